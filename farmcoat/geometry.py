@@ -1,0 +1,134 @@
+"""Mesh geometry: checks, welding of coincident vertices, area-weighted vertex normals.
+
+Everything here takes and returns numpy arrays. Welding is by exact position: the copies of a vertex
+split along a UV seam share one welded index, so normals and orientation fields computed on the welded
+mesh and scattered back make the seam invisible (FIELD.md, Inputs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FarmcoatError
+
+
+@dataclass(frozen=True)
+class Weld:
+    """The result of welding vertices at identical positions.
+
+    ``vertices`` (W,3) are the unique positions in order of first appearance, ``faces`` (F,3) index
+    them, ``index`` (N,) maps each original vertex to its welded vertex and ``first`` (W,) gives the
+    lowest original index of each welded vertex (the one that stands for it, e.g. as a feather root).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    index: np.ndarray
+    first: np.ndarray
+
+    def scatter(self, values: np.ndarray) -> np.ndarray:
+        """Per-welded-vertex ``values`` back to the original vertices."""
+        return np.asarray(values)[self.index]
+
+
+def weld(vertices, faces) -> Weld:
+    """Weld vertices with bit-identical positions; faces are remapped (none are dropped)."""
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    # +0.0 turns -0.0 into 0.0 so that both weld together.
+    _, first, inverse = np.unique(V + 0.0, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    # np.unique sorts lexicographically; renumber so welded vertices keep first-appearance order.
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    index = rank[inverse]
+    first = first[order]
+    return Weld(vertices=V[first], faces=index[F], index=index, first=first)
+
+
+def face_normals_unnormalised(vertices, faces) -> np.ndarray:
+    """``(b - a) x (c - a)`` for every triangle: twice the area times the unit normal."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return np.cross(b - a, c - a)
+
+
+def _area_weighted_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    fn = face_normals_unnormalised(V, F)
+    acc = np.zeros_like(V)
+    for corner in range(3):
+        np.add.at(acc, F[:, corner], fn)
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    # A vertex no face touches has no normal; it stays zero rather than NaN.
+    return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Unit area-weighted vertex normals (N,3), computed on the welded mesh and scattered back.
+
+    The normal of a vertex is the normalised sum of the unnormalised cross products of the faces
+    around it; copies of a vertex along a UV seam get the normal of the welded vertex.
+    """
+    w = weld(vertices, faces)
+    return w.scatter(_area_weighted_normals(w.vertices, w.faces))
+
+
+def referenced(faces, count: int) -> np.ndarray:
+    """Boolean mask (count,) of the vertices that at least one face uses."""
+    mask = np.zeros(count, dtype=bool)
+    mask[np.asarray(faces, dtype=np.int64).reshape(-1)] = True
+    return mask
+
+
+def check_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+    """Validate a triangle mesh for the coat; return ``(V, F)`` as float64 / int64 arrays.
+
+    Rejects (with one line naming ``name``): non-finite vertices, no faces, faces that are not
+    triangles or index out of range, degenerate faces (a repeated vertex or zero area) and
+    non-manifold edges (shared by more than two faces). Duplicate and isolated vertices are allowed.
+    """
+    try:
+        V = np.asarray(vertices, dtype=np.float64)
+        F = np.asarray(faces, dtype=np.int64)
+    except (TypeError, ValueError) as exc:
+        raise FarmcoatError(f"{name}: vertices and faces must be numeric arrays ({exc})") from None
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise FarmcoatError(f"{name}: vertices must be a non-empty (N, 3) array, got shape {V.shape}")
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        raise FarmcoatError(
+            f"{name}: {int(bad.sum())} vertices are NaN or infinite (first: vertex {int(np.argmax(bad))})")
+    if F.size == 0:
+        raise FarmcoatError(f"{name}: the mesh has no faces")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise FarmcoatError(f"{name}: faces must be triangles (F, 3), got shape {F.shape}")
+    if F.min() < 0 or F.max() >= len(V):
+        raise FarmcoatError(f"{name}: face indices must lie in 0..{len(V) - 1}, found {F.min()}..{F.max()}")
+    w = weld(V, F)
+    Fw = w.faces
+    repeated = (Fw[:, 0] == Fw[:, 1]) | (Fw[:, 1] == Fw[:, 2]) | (Fw[:, 2] == Fw[:, 0])
+    zero_area = ~(np.linalg.norm(face_normals_unnormalised(V, F), axis=1) > 0)
+    degenerate = repeated | zero_area
+    if degenerate.any():
+        raise FarmcoatError(
+            f"{name}: {int(degenerate.sum())} degenerate faces (a repeated vertex or zero area; "
+            f"first: face {int(np.argmax(degenerate))})")
+    edges = np.sort(np.concatenate([Fw[:, [0, 1]], Fw[:, [1, 2]], Fw[:, [2, 0]]]), axis=1)
+    unique_edges, counts = np.unique(edges, axis=0, return_counts=True)
+    over = counts > 2
+    if over.any():
+        a, b = unique_edges[np.argmax(over)]
+        raise FarmcoatError(
+            f"{name}: {int(over.sum())} non-manifold edges shared by more than two faces "
+            f"(first: between vertices {int(w.first[a])} and {int(w.first[b])})")
+    return V, F
+
+
+def bounding_diagonal(vertices) -> float:
+    """Length of the diagonal of the axis-aligned bounding box."""
+    V = np.asarray(vertices, dtype=np.float64)
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
