@@ -1,0 +1,44 @@
+"""Static meshes read with trimesh, keeping the file's vertices."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from farmcoat.animation.body import Body
+from farmcoat.errors import FarmcoatError
+
+
+def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices ``(N, 3)`` float64 and triangles ``(F, 3)`` int64 of a mesh file.
+
+    Vertices keep the file's order: nothing is merged or split (an OBJ's UV seams do not split
+    vertices), so a sequence of exported frames lines up vertex for vertex. Vertices that no
+    triangle uses are dropped (keeping the order of the rest) because they carry no surface and
+    make the Laplacians of the later steps singular. STL has no shared vertices, so its equal
+    corners are merged.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FarmcoatError(f"{path}: mesh: file not found")
+    try:
+        mesh = trimesh.load(str(path), process=False, force="mesh", maintain_order=True)
+        if path.suffix.lower() == ".stl":
+            mesh.merge_vertices()
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {exc})") from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        raise FarmcoatError(f"{path}: mesh: has no faces")
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.isfinite(vertices).all():
+        raise FarmcoatError(f"{path}: mesh: vertex positions contain NaN or infinity")
+    return vertices, faces
+
+
+def load_static(path) -> Body:
+    """A body that does not move."""
+    vertices, faces = read_mesh(path)
+    return Body(path, faces, vertices, frame_range=None)
