@@ -1,0 +1,134 @@
+"""Checks of a renderer-neutral :class:`~farmcoat.render.scene.Scene` before any renderer sees it.
+
+Every renderer calls :func:`validate_scene` first, so a bad job fails with one line naming the
+field instead of a renderer crash (Dr.Jit aborts, POV-Ray parse errors) deep in a farm worker.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from farmcoat.errors import FarmcoatError
+
+AOVS = ("depth", "normal", "feather_id")
+INTEGRATORS = ("path", "direct")
+LIGHTS = ("constant", "envmap", "directional", "area")
+MATERIALS = ("principled", "diffuse", "roughplastic")
+MAX_FEATHER_ID = 2**24 - 2  # ids (+1) are carried as float32, exact up to 2**24
+
+
+def _vector(value, where: str) -> np.ndarray:
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise FarmcoatError(f"{where}: {value!r} is not three finite numbers")
+    return v
+
+
+def _colour(value, where: str, upper: float | None = None) -> None:
+    c = _vector(value, where)
+    if (c < 0).any() or (upper is not None and (c > upper).any()):
+        bound = f"in [0, {upper:g}]" if upper is not None else ">= 0"
+        raise FarmcoatError(f"{where}: {tuple(c.tolist())} must be {bound}")
+
+
+def _positive_int(value, where: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise FarmcoatError(f"{where}: {value!r} must be an integer >= 1")
+
+
+def validate_camera(camera, source: str = "scene") -> None:
+    """Origin != target, up neither zero nor parallel to the view direction, 0 < fov < 180."""
+    origin = _vector(camera.origin, f"{source}: camera.origin")
+    target = _vector(camera.target, f"{source}: camera.target")
+    up = _vector(camera.up, f"{source}: camera.up")
+    forward = target - origin
+    if not np.linalg.norm(forward) > 0:
+        raise FarmcoatError(f"{source}: camera.target: equals camera.origin, so there is no view direction")
+    if not np.linalg.norm(up) > 0:
+        raise FarmcoatError(f"{source}: camera.up: is the zero vector")
+    sine = np.linalg.norm(np.cross(forward, up)) / (np.linalg.norm(forward) * np.linalg.norm(up))
+    if not sine > 1e-6:
+        raise FarmcoatError(f"{source}: camera.up: is parallel to the view direction (origin -> target)")
+    if not 0 < float(camera.fov) < 180:
+        raise FarmcoatError(f"{source}: camera.fov: {camera.fov!r} must be between 0 and 180 degrees")
+    if not 0 < float(camera.near) < float(camera.far):
+        raise FarmcoatError(f"{source}: camera.near: {camera.near!r} must be > 0 and < camera.far ({camera.far!r})")
+
+
+def validate_light(light, where: str) -> None:
+    if light.kind not in LIGHTS:
+        raise FarmcoatError(f"{where}.kind: unknown light {light.kind!r} (valid: {', '.join(LIGHTS)})")
+    if light.kind == "constant":
+        _colour(light.radiance, f"{where}.radiance")
+    elif light.kind == "envmap":
+        if not light.filename or not Path(light.filename).is_file():
+            raise FarmcoatError(f"{where}.filename: {light.filename!r} is not an image file")
+        if not float(light.scale) >= 0:
+            raise FarmcoatError(f"{where}.scale: {light.scale!r} must be >= 0")
+    elif light.kind == "directional":
+        _colour(light.irradiance, f"{where}.irradiance")
+        if not np.linalg.norm(_vector(light.direction, f"{where}.direction")) > 0:
+            raise FarmcoatError(f"{where}.direction: is the zero vector")
+    else:
+        _colour(light.radiance, f"{where}.radiance")
+        p = _vector(light.position, f"{where}.position")
+        if not np.linalg.norm(_vector(light.target, f"{where}.target") - p) > 0:
+            raise FarmcoatError(f"{where}.target: equals the light position, so the light faces nowhere")
+        if not float(light.size) > 0:
+            raise FarmcoatError(f"{where}.size: {light.size!r} must be > 0")
+
+
+def validate_material(material, where: str) -> None:
+    if material.kind not in MATERIALS:
+        raise FarmcoatError(f"{where}.kind: unknown material {material.kind!r} (valid: {', '.join(MATERIALS)})")
+    _colour(material.colour, f"{where}.colour", upper=1.0)
+    for name in ("roughness", "variation"):
+        value = getattr(material, name)
+        if not 0 <= float(value) <= 1:
+            raise FarmcoatError(f"{where}.{name}: {value!r} must be in [0, 1]")
+
+
+def validate_mesh(item, where: str) -> None:
+    """Shapes, finiteness, face indices in range, per-face arrays of the right length."""
+    v = np.asarray(item.vertices)
+    f = np.asarray(item.faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise FarmcoatError(f"{where}.vertices: shape {v.shape} is not (N, 3)")
+    if not np.isfinite(v).all():
+        raise FarmcoatError(f"{where}.vertices: contains NaN or infinite values")
+    if f.ndim != 2 or f.shape[1] != 3 or (f.size and not np.issubdtype(f.dtype, np.integer)):
+        raise FarmcoatError(f"{where}.faces: shape {f.shape} of {f.dtype} is not integer (F, 3)")
+    if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
+        raise FarmcoatError(f"{where}.faces: index out of range for {v.shape[0]} vertices")
+    if item.feather_id is not None:
+        ids = np.asarray(item.feather_id)
+        if ids.shape != (f.shape[0],) or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+            raise FarmcoatError(f"{where}.feather_id: shape {ids.shape} of {ids.dtype} is not integer ({f.shape[0]},)")
+        if ids.size and (ids.min() < -1 or ids.max() > MAX_FEATHER_ID):
+            raise FarmcoatError(f"{where}.feather_id: ids must be in [-1, {MAX_FEATHER_ID}] (-1: no feather)")
+    if item.face_colours is not None:
+        c = np.asarray(item.face_colours, dtype=np.float64)
+        if c.shape != (f.shape[0], 3) or not np.isfinite(c).all() or (c < 0).any():
+            raise FarmcoatError(f"{where}.face_colours: must be ({f.shape[0]}, 3) finite values >= 0")
+    validate_material(item.material, f"{where}.material")
+
+
+def validate_scene(scene, source: str = "scene") -> None:
+    """Raise :class:`FarmcoatError` (one line, naming ``source`` and the field) for the first problem."""
+    for name in ("width", "height", "spp"):
+        _positive_int(getattr(scene, name), f"{source}: {name}")
+    if isinstance(scene.seed, bool) or not isinstance(scene.seed, (int, np.integer)) or scene.seed < 0:
+        raise FarmcoatError(f"{source}: seed: {scene.seed!r} must be an integer >= 0")
+    _positive_int(scene.max_depth, f"{source}: max_depth")
+    if scene.integrator not in INTEGRATORS:
+        raise FarmcoatError(f"{source}: integrator: unknown {scene.integrator!r} (valid: {', '.join(INTEGRATORS)})")
+    unknown = [a for a in scene.aovs if a not in AOVS]
+    if unknown:
+        raise FarmcoatError(f"{source}: aovs: unknown {', '.join(map(repr, unknown))} (valid: {', '.join(AOVS)})")
+    validate_camera(scene.camera, source)
+    for i, light in enumerate(scene.lights):
+        validate_light(light, f"{source}: lights[{i}]")
+    for i, item in enumerate(scene.meshes):
+        validate_mesh(item, f"{source}: meshes[{i}] ({item.name})")
