@@ -82,6 +82,14 @@ class Roots:
     centre: tuple | None = None
     radius: float | None = None
 
+    @classmethod
+    def thinned(cls, every=None, spacing=None, count=None) -> "Roots":
+        """All vertices, or one of the thinning modes (at most one may be given)."""
+        given = {k: v for k, v in (("every", every), ("spacing", spacing), ("count", count)) if v is not None}
+        if len(given) > 1:
+            raise FarmcoatError(f"roots: choose one of every, spacing or count, not {' and '.join(given)}")
+        return cls(*next(iter(given.items()))) if given else cls()
+
     def select(self, surface: Surface) -> np.ndarray:
         n = len(surface.vertices)
         if self.mode == "all":
@@ -193,9 +201,26 @@ class GrownCoat:
     field: VectorField
     roots: np.ndarray
     feathers: np.ndarray
+    placed: int
 
     def coat(self) -> "Coat":
         return Coat.from_feathers(self.feathers, self.spec.template, names=[self.spec.name])
+
+    def write_arrows(self, path) -> Path:
+        """The orientation field as arrows of length s (times the coat's scale), one per vertex."""
+        from .guides import write_arrows
+
+        s = self.surface
+        return write_arrows(path, s.vertices, self.tangents, s.normals, self.scales * float(self.spec.scale))
+
+    def write_field_lines(self, path, step: float | None = None, count: int = 20) -> Path:
+        """Field lines from the roots (Algorithm 1) as OBJ polylines; ``step`` defaults to a tenth
+        of the mean feather size."""
+        from .guides import write_polylines
+
+        if step is None:
+            step = float(self.scales[self.roots].mean() * float(self.spec.scale)) / 10 if len(self.roots) else 1.0
+        return write_polylines(path, self.field.trace(self.surface.vertices[self.roots], step, count))
 
 
 def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.ndarray, VectorField]:
@@ -207,19 +232,23 @@ def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.nda
     return T, s, vf
 
 
-def grow(surface: Surface, spec: CoatSpec, roots: np.ndarray | None = None) -> GrownCoat:
+def grow(surface: Surface, spec: CoatSpec, cull=None) -> GrownCoat:
     """Grow one coat: orientation field, vector field, placement and deformation.
 
-    ``roots`` (surface indices) overrides the spec's placement, e.g. with a camera-visible subset.
+    ``cull(centres (M,3), radii (M,)) -> keep (M,) bool``, when given, drops feathers before they are
+    deformed, from the bounding sphere of FIELD.md (e.g. those outside the camera's view).
     """
-    T, s, vf = orient_surface(surface, spec)
-    if roots is None:
-        roots = spec.roots.select(surface)
     if spec.deform not in ("field", "rigid"):
         raise FarmcoatError(f"deform: unknown mode {spec.deform!r} (choose field or rigid)")
+    T, s, vf = orient_surface(surface, spec)
+    roots = spec.roots.select(surface)
+    placed = len(roots)
+    scales = s * float(spec.scale)
+    if cull is not None:
+        roots = roots[cull(surface.vertices[roots], scales[roots] * spec.template.radius)]
     place = deform if spec.deform == "field" else rigid
-    feathers = place(vf, spec.template, roots, s * float(spec.scale))
-    return GrownCoat(spec, surface, T, s, vf, np.asarray(roots, dtype=np.int64), feathers)
+    feathers = place(vf, spec.template, roots, scales)
+    return GrownCoat(spec, surface, T, s, vf, roots, feathers, placed)
 
 
 # -- the assembled mesh ---------------------------------------------------------------------------

@@ -144,6 +144,18 @@ class Template:
         """Radius (per unit scale) of a sphere around the root holding every deformed vertex."""
         return float(self.reach.max())
 
+    def save(self, path) -> Path:
+        """Write the template (triangulated) to any mesh format trimesh writes, atomically."""
+        import trimesh
+
+        from .fileio import atomic_path
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            trimesh.Trimesh(self.vertices, self.faces, process=False).export(
+                str(tmp), file_type=path.suffix.lstrip(".").lower())
+        return path
+
     # -- sources ----------------------------------------------------------------------------------
     @classmethod
     def load(cls, path) -> "Template":

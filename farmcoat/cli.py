@@ -1,0 +1,282 @@
+"""The ``farmcoat`` command line: a few lines per command over the library.
+
+Every bad input is a :class:`~farmcoat.errors.FarmcoatError`: printed as one line, exit code 2,
+no traceback (Click's own usage errors exit with 2 as well).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import FarmcoatError
+
+
+class Group(click.Group):
+    """A click group whose commands turn FarmcoatError into one line and exit code 2."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except FarmcoatError as exc:
+            click.echo(f"farmcoat: error: {exc}", err=True)
+            sys.exit(2)
+        except KeyboardInterrupt:
+            click.echo("farmcoat: interrupted", err=True)
+            sys.exit(130)
+
+
+@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="farmcoat")
+def main():
+    """farmcoat: coats of non-intersecting feathers, scales, quills and fur grown along field lines.
+
+    Grow a coat on a mesh (coat), run a job's frames locally (run) or on a farm (submit, worker),
+    and check renders against golden images (check, bless). `farmcoat COMMAND --help` for more.
+    """
+
+
+# -- the coat core ---------------------------------------------------------------------------------
+def field_options(fn):
+    """The field parameters of FIELD.md as options (defaults: the paper's owl, Figure 6)."""
+    options = [
+        click.option("--n1", type=float, default=0.5, show_default=True, help="Repulsion from the surface."),
+        click.option("--n2", type=float, default=1.0, show_default=True, help="Cut-over distance (> 0)."),
+        click.option("--k1", type=float, default=8.0, show_default=True, help="Decay of the normal term (>= 0)."),
+        click.option("--k2", type=float, default=8.0, show_default=True, help="Decay of the tangent term (>= 0)."),
+        click.option("--b", "b", type=float, default=0.01, show_default=True, help="Normal weight in the width field."),
+        click.option("--neighbours", type=int, default=10, show_default=True, help="Nearest vertices summed (K)."),
+    ]
+    for option in reversed(options):
+        fn = option(fn)
+    return fn
+
+
+@main.command()
+@click.argument("mesh", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--keys", "keys_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="YAML file with a keys: list, in a job's key syntax (vertex or near, curve).")
+@click.option("--frame", type=int, default=None, help="Frame at which to evaluate keyframed keys (default: first).")
+@click.option("--template", default="builtin:contour", show_default=True,
+              help="builtin:NAME (contour, flight, scale, quill, clump) or a mesh file.")
+@field_options
+@click.option("--orientation", type=click.Choice(["heat", "diffusion"]), default="heat", show_default=True,
+              help="How keys are extended over the surface (diffusion: the paper's, for comparison).")
+@click.option("--rigid", is_flag=True, help="Lay feathers rigidly on the tangent planes (the paper's Figure 4a).")
+@click.option("--every", type=int, default=None, help="Place a feather on every k-th vertex only.")
+@click.option("--spacing", type=float, default=None, help="Thin roots so that no two are closer than this.")
+@click.option("--count", type=int, default=None, help="Pick this many well-spread roots.")
+@click.option("--scale", type=float, default=1.0, show_default=True, help="Multiply every feather's size.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Coat mesh to write (.ply keeps feather ids; .obj, .glb, .stl).")
+@click.option("--arrows", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the orientation field as arrows (a mesh, like the paper's Figure 2a).")
+@click.option("--field-lines", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write field lines from the roots as OBJ polylines (Figure 2b).")
+@click.option("--line-step", type=float, default=None, help="Field-line step (default: mean feather size / 10).")
+@click.option("--line-count", type=int, default=20, show_default=True, help="Points per field line.")
+def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orientation, rigid, every, spacing,
+         count, scale, out, arrows, field_lines, line_step, line_count):
+    """Grow one coat on MESH and write it to --out.
+
+    \b
+    Example:
+      farmcoat coat scenes/assets/spot.obj --keys scenes/spot/keys.yaml \\
+          --template builtin:contour --n2 0.05 --out out/spot-coat.ply --arrows out/spot-arrows.ply
+    """
+    from .animation.static import read_mesh
+    from .coat import CoatSpec, Roots, Surface, grow
+    from .feather import Template
+    from .job import load_keys_file
+    from .keys import key_vectors_static
+
+    V, F = read_mesh(mesh)
+    surface = Surface(V, F, name=str(mesh))
+    keys, vectors = key_vectors_static(load_keys_file(keys_path), V, F, frame)
+    spec = CoatSpec(Template.from_spec(template), keys, vectors, n1=n1, n2=n2, k1=k1, k2=k2, b=b,
+                    neighbours=neighbours, roots=Roots.thinned(every, spacing, count), scale=scale,
+                    orientation=orientation, deform="rigid" if rigid else "field")
+    grown = grow(surface, spec)
+    if arrows:
+        grown.write_arrows(arrows)
+    if field_lines:
+        grown.write_field_lines(field_lines, line_step, line_count)
+    grown.coat().save(out)
+    click.echo(f"{out}: {len(grown.roots)} feathers of {len(spec.template.vertices)} vertices")
+
+
+@main.command()
+@click.argument("name")
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Mesh file to write (.obj, .ply, ...).")
+def template(name, out):
+    """Write the built-in template NAME (contour, flight, scale, quill, clump) to a mesh file,
+    as a starting point for your own."""
+    from .feather import Template
+
+    Template.builtin(name).save(out)
+    click.echo(f"{out}: builtin:{name}")
+
+
+# -- jobs -----------------------------------------------------------------------------------------------
+def frames_option(fn):
+    return click.option("--frames", "frames_text", default=None, metavar="RANGE",
+                        help="Frames to run instead of the job's (1-48, 1-48x2, 1,5,10-20).")(fn)
+
+
+def _frames(frames_text):
+    if frames_text is None:
+        return None
+    from .frames import parse_frames
+
+    try:
+        return parse_frames(frames_text)
+    except FarmcoatError as exc:
+        raise FarmcoatError(f"--frames: {exc}") from None
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@frames_option
+def validate(job_file, frames_text):
+    """Check JOB_FILE completely (schema, files, vertices, frames, templates) without running it."""
+    from .pipeline import Shot, load_job
+
+    shot = Shot(load_job(job_file), frames=_frames(frames_text))
+    click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats)")
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@frames_option
+def info(job_file, frames_text):
+    """Print a job's frames, body and, per coat, its template and feather count."""
+    from .pipeline import Shot, describe, load_job
+
+    click.echo(describe(Shot(load_job(job_file), frames=_frames(frames_text))))
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@frames_option
+@click.option("-j", "--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Frames computed at once, each in its own spawned process.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory (default: the job's output).")
+@click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat as OUT/coats/NAME.####.ply.")
+@click.option("--force", is_flag=True, help="Run frames even when their outputs are up to date.")
+def run(job_file, frames_text, workers, out_dir, write_coats, force):
+    """Run JOB_FILE's frames locally in worker processes, with progress, and write the manifest.
+
+    Frames whose outputs exist with the same inputs are skipped. Ctrl-C stops cleanly: finished
+    frames are kept, no partial file is left.
+    """
+    from .pipeline import run_job
+
+    def progress(done, total, frame, eta):
+        click.echo(f"\r[{done}/{total}] frame {frame} done, ETA {eta:5.1f} s ", nl=False, err=True)
+
+    summary = run_job(job_file, frames=_frames(frames_text), workers=workers, out_dir=out_dir,
+                      write_coats=write_coats, progress=progress, force=force)
+    click.echo("", err=True)
+    click.echo(summary.describe())
+    sys.exit(1 if summary.failed else 0)
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--frame", type=int, required=True, help="The frame to compute.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory (default: the job's output).")
+@click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
+def frame(job_file, frame, out_dir, write_coats):
+    """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...)."""
+    from .pipeline import run_single
+
+    record = run_single(job_file, frame, out_dir=out_dir, write_coat=write_coats)
+    click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
+    if record["status"] != "done":
+        click.echo(f"farmcoat: error: {record['error']}", err=True)
+        sys.exit(1)
+
+
+# -- rendering -------------------------------------------------------------------------------------------
+@main.command()
+def doctor():
+    """Report the rendering environment: libLLVM versions, CUDA, the Mitsuba variant chosen, POV-Ray."""
+    from .render.povray import find_povray
+    from .render.variant import doctor_report
+
+    click.echo(doctor_report())
+    try:
+        click.echo(f"povray: {find_povray()}")
+    except FarmcoatError as exc:
+        click.echo(f"povray: {exc}")
+
+
+@main.command()
+@click.argument("out_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--png", is_flag=True, help="Write a tone-mapped PNG beside each EXR.")
+@click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None, help="Contact sheet PNG.")
+@click.option("--columns", type=click.IntRange(min=1), default=None, help="Columns of the contact sheet.")
+@click.option("--gif", type=click.Path(dir_okay=False, path_type=Path), default=None, help="Animated GIF.")
+@click.option("--fps", type=float, default=24.0, show_default=True, help="GIF frame rate.")
+def preview(out_dir, png, sheet, columns, gif, fps):
+    """Previews of a run's frames (OUT_DIR/frames/*.exr): PNGs, a contact sheet, an animated GIF."""
+    from .render import preview as pv
+
+    paths = pv.frame_paths(out_dir)
+    if png:
+        for path in paths:
+            pv.write_png(path.with_suffix(".png"), pv.read_rgba(path))
+    if sheet:
+        pv.write_contact_sheet(sheet, paths, columns)
+    if gif:
+        pv.write_gif(gif, paths, fps)
+    click.echo(f"{out_dir}: {len(paths)} frames previewed")
+
+
+# -- golden images --------------------------------------------------------------------------------------
+@main.command()
+@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--golden", "golden_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Directory of golden EXRs (same file names).")
+@click.option("--fail", type=float, default=None, help="Per-pixel difference that counts as failing.")
+@click.option("--failpercent", type=float, default=None, help="Percent of pixels allowed over --fail.")
+@click.option("--hardfail", type=float, default=None, help="Any pixel over this fails the frame.")
+@click.option("--warn", type=float, default=None, help="Per-pixel difference that counts as a warning.")
+@click.option("--warnpercent", type=float, default=None, help="Percent of pixels allowed over --warn.")
+@click.option("--flip", type=float, default=None, help="Largest allowed HDR-FLIP mean.")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where the HTML report and diff images go (default: OUT_DIR/check).")
+def check(out_dir, golden_dir, fail, failpercent, hardfail, warn, warnpercent, flip, report_dir):
+    """Compare a run's frames with golden images. Exit 0: pass, 1: a frame failed, 2: bad input."""
+    from . import check as golden
+
+    thresholds = golden.thresholds_for(out_dir, {"fail": fail, "failpercent": failpercent, "hardfail": hardfail,
+                                                 "warn": warn, "warnpercent": warnpercent, "flip": flip})
+    report = golden.check_dirs(out_dir, golden_dir, thresholds, report_dir=report_dir)
+    click.echo("\n".join(report.lines()))
+    click.echo(report.summary())
+    click.echo(f"report: {report.report_path}")
+    sys.exit(report.exit_code)
+
+
+@main.command()
+@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--golden", "golden_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Directory to hold the golden EXRs.")
+@frames_option
+def bless(out_dir, golden_dir, frames_text):
+    """Accept a run's frames as the new goldens (refusing frames that did not render cleanly)."""
+    from . import check as golden
+
+    for path in golden.bless(out_dir, golden_dir, frames=_frames(frames_text)):
+        click.echo(f"blessed {path}")
+
+
+if __name__ == "__main__":
+    main()

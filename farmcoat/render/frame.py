@@ -1,0 +1,76 @@
+"""A job frame's coats as a renderer-neutral scene, rendered by the job's renderer to an EXR."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..job import Material as MaterialSpec
+from .scene import Camera, Light, Material, MeshItem, Scene
+
+#: A coat without a material of its own: warm brown, each feather a little different.
+_COAT_DEFAULT = MaterialSpec(type="diffuse", colour=(0.45, 0.32, 0.2), roughness=0.5, variation=0.15)
+
+
+def _material(spec: MaterialSpec, seed: int) -> Material:
+    return Material(kind=spec.type, colour=tuple(spec.colour), roughness=spec.roughness,
+                    variation=spec.variation, seed=seed)
+
+
+def _light(spec) -> Light:
+    values = spec.model_dump()
+    kind = values.pop("type")
+    if "filename" in values:
+        values["filename"] = str(values["filename"])
+    return Light(kind=kind, **values)
+
+
+def build_scene(job, coats) -> Scene:
+    """The scene of one frame: the body, each coat as one mesh with per-face feather ids."""
+    render = job.render
+    meshes = [MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed))]
+    for index, grown in enumerate(coats.grown):
+        coat = grown.coat()
+        spec = render.coat_materials.get(grown.spec.name, _COAT_DEFAULT)
+        material = _material(spec, job.seed + 1000 * (index + 1))
+        meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material, feather_id=coat.feather_id))
+    camera = Camera(**render.camera.at(coats.frame))
+    return Scene(meshes=meshes, camera=camera, lights=[_light(light) for light in render.lights],
+                 width=render.width, height=render.height, spp=render.spp, seed=job.seed + coats.frame,
+                 integrator=render.integrator, max_depth=render.max_depth, aovs=tuple(render.aovs))
+
+
+def _threads(threads):
+    if threads is not None:
+        return threads
+    env = os.environ.get("FARMCOAT_THREADS")
+    return int(env) if env else None
+
+
+def render_frame_coats(job, coats, paths: dict, threads=None, metadata=None) -> dict:
+    """Render a frame with the job's renderer to ``paths["exr"]`` (and a PNG preview on request).
+
+    Returns what the manifest records of the render (renderer, variant).
+    """
+    render = job.render
+    scene = build_scene(job, coats)
+    meta = {"job": job.name, "frame": str(coats.frame), **(metadata or {})}
+    if render.renderer == "povray":
+        from . import povray
+
+        layers = povray.render(scene, paths["exr"], half=render.half, threads=_threads(threads), metadata=meta)
+        info = {"renderer": "povray", "variant": "povray"}
+    else:
+        from . import mitsuba
+        from .variant import set_variant
+
+        variant = set_variant(render.variant)
+        layers = mitsuba.render_to_exr(scene, paths["exr"], variant=render.variant, half=render.half,
+                                       threads=_threads(threads), metadata=meta)
+        info = {"renderer": "mitsuba", "variant": variant}
+    if render.png:
+        from .preview import tonemap, write_png
+
+        write_png(paths["png"], tonemap(np.asarray(layers["rgba"])))
+    return info
