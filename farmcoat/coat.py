@@ -25,7 +25,9 @@ class Surface:
     """A body mesh prepared for coats (vertices ``(W,3)``, faces, unit ``normals``).
 
     ``index`` maps each body vertex to its surface vertex (-1 for isolated vertices) and
-    ``original`` each surface vertex to the lowest body vertex at its position.
+    ``original`` each surface vertex to the lowest body vertex at its position. ``rest_vertices``
+    stay those the surface was made from when it is :meth:`moved`: placement uses them, so a
+    feather stays on its vertex however the body moves.
     """
 
     def __init__(self, vertices, faces, name: str = "mesh"):
@@ -41,6 +43,7 @@ class Surface:
         self.index = renum[w.index]
         self.original = w.first[used]
         self.normals = _area_weighted_normals(self.vertices, self.faces)
+        self.rest_vertices = self.vertices
 
     def surface_indices(self, body_indices, what: str = "vertex") -> np.ndarray:
         """Body vertex indices -> surface indices, rejecting out-of-range and isolated vertices."""
@@ -73,7 +76,8 @@ class Roots:
     ``mode``: ``all``, ``every`` (every k-th vertex), ``indices`` (body vertex indices), ``mask`` (a
     boolean per body vertex), ``spacing`` (greedy thinning: no two roots closer than ``value``) or
     ``count`` (farthest-point sampling of ``value`` roots). ``region`` (body vertex indices) or
-    ``centre`` + ``radius`` restrict the result to a subset. Every mode is deterministic.
+    ``centre`` + ``radius`` restrict the result to a subset. Every mode is deterministic and works on
+    the rest pose, so the same vertices grow feathers at every frame.
     """
 
     mode: str = "all"
@@ -106,9 +110,9 @@ class Roots:
             hit = np.flatnonzero(mask.astype(bool))
             roots = np.unique(surface.index[hit][surface.index[hit] >= 0])
         elif self.mode == "spacing":
-            roots = thin_by_spacing(surface.vertices, _positive_float(self.value, "roots.spacing"))
+            roots = thin_by_spacing(surface.rest_vertices, _positive_float(self.value, "roots.spacing"))
         elif self.mode == "count":
-            roots = farthest_points(surface.vertices, _positive_int(self.value, "roots.count"))
+            roots = farthest_points(surface.rest_vertices, _positive_int(self.value, "roots.count"))
         else:
             raise FarmcoatError(
                 f"roots: unknown mode {self.mode!r} (choose all, every, indices, mask, spacing or count)")
@@ -122,7 +126,7 @@ class Roots:
             keep &= allowed[roots]
         if self.centre is not None:
             radius = _positive_float(self.radius, "roots.region.radius")
-            keep &= np.linalg.norm(surface.vertices[roots] - np.asarray(self.centre, float), axis=1) <= radius
+            keep &= np.linalg.norm(surface.rest_vertices[roots] - np.asarray(self.centre, float), axis=1) <= radius
         return keep
 
 

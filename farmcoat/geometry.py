@@ -132,3 +132,21 @@ def bounding_diagonal(vertices) -> float:
     """Length of the diagonal of the axis-aligned bounding box."""
     V = np.asarray(vertices, dtype=np.float64)
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def winding_number(vertices, faces, points) -> np.ndarray:
+    """Generalised winding numbers (M,) of ``points`` with respect to a triangle mesh.
+
+    About 1 inside a closed, outward-oriented mesh and 0 outside; on open meshes it degrades
+    gracefully (Jacobson et al. 2013), so ``> 0.5`` is a robust "inside" test.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    out = np.empty(len(points))
+    for i, p in enumerate(np.asarray(points, dtype=np.float64).reshape(-1, 3)):
+        a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
+        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+        det = np.einsum("ij,ij->i", a, np.cross(b, c))
+        div = la * lb * lc + (a * b).sum(1) * lc + (b * c).sum(1) * la + (c * a).sum(1) * lb
+        out[i] = np.arctan2(det, div).sum() / (2 * np.pi)
+    return out

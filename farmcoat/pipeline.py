@@ -25,7 +25,7 @@ from .coat import Coat, CoatSpec, GrownCoat, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
 from .fileio import atomic_write_text
-from .geometry import vertex_normals
+from .geometry import vertex_normals, winding_number
 from .job import Job, job_hash, load_job, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
 
@@ -51,6 +51,7 @@ class Shot:
             raise job.error(str(exc), "body", "mesh") from None
         self.frames = list(job.frame_list() if frames is None else frames)
         self._check_frames()
+        self._check_camera()
         self.rest_normals = vertex_normals(self.body.rest_vertices, self.body.faces)
         self.templates, self.curves, self.roots = [], [], []
         for i, coat in enumerate(job.coats):
@@ -75,6 +76,23 @@ class Shot:
         if outside:
             raise self.job.error(f"frame {outside[0]} is outside the animation of {self.body.source.name} "
                                  f"(frames {span[0]}..{span[1]})", "frames")
+        if self.job.body.sequence is not None:
+            # Read every frame now: a missing file or a topology change stops the job before it starts.
+            for frame in frames:
+                try:
+                    self.body.vertices_at(frame)
+                except FarmcoatError as exc:
+                    raise self.job.error(str(exc), "body", "sequence") from None
+
+    def _check_camera(self):
+        """A camera inside the body sees nothing but the inside of the coat: refuse it."""
+        if self.job.render is None:
+            return
+        for frame in self.frames:
+            origin = self.job.render.camera.at(frame)["origin"]
+            if winding_number(self.body.vertices_at(frame), self.body.faces, [origin])[0] > 0.5:
+                raise self.job.error(f"the camera at {np.round(origin, 4).tolist()} is inside the body "
+                                     f"at frame {frame}", "render", "camera", "origin")
 
     def _check_vertices(self, vertices, coat_index: int, what: str):
         try:
