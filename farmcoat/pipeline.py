@@ -85,9 +85,17 @@ class Shot:
                     raise self.job.error(str(exc), "body", "sequence") from None
 
     def _check_camera(self):
-        """A camera inside the body sees nothing but the inside of the coat: refuse it."""
+        """A camera inside the body sees nothing but the inside of the coat: refuse it. (And a
+        POV-Ray job needs povray before any frame starts.)"""
         if self.job.render is None:
             return
+        if self.job.render.renderer == "povray":
+            from .render.povray import find_povray
+
+            try:
+                find_povray()
+            except FarmcoatError as exc:
+                raise self.job.error(str(exc), "render", "renderer") from None
         for frame in self.frames:
             origin = self.job.render.camera.at(frame)["origin"]
             if winding_number(self.body.vertices_at(frame), self.body.faces, [origin])[0] > 0.5:
