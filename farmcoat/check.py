@@ -36,7 +36,7 @@ import numpy as np
 
 from farmcoat import report
 from farmcoat.errors import FarmcoatError
-from farmcoat.fileio import atomic_path, atomic_write_text
+from farmcoat.fileio import atomic_path, atomic_write_text, file_sha256
 from farmcoat.render.exr import read_exr
 
 COLOUR = ("R", "G", "B", "A")
@@ -409,14 +409,6 @@ def _load(path: Path | None) -> tuple[dict | None, str | None]:
         return None, str(exc)
 
 
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _bless_problem(out_dir: Path, key: str, entry) -> tuple[str | None, Path | None]:
     """Why frame ``key`` of the manifest cannot be blessed (None if it can), and its EXR path."""
     if not isinstance(entry, dict):
@@ -489,7 +481,7 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
         with atomic_path(dst) as tmp:
             shutil.copyfile(src, tmp)
         previous[dst.name] = {"frame": int(key) if key.isdigit() else key,
-                              "job_hash": manifest.get("job_hash"), "sha256": _file_sha256(dst)}
+                              "job_hash": manifest.get("job_hash"), "sha256": file_sha256(dst)}
         written.append(dst)
     record = {k: manifest.get(k) for k in ("job", "job_hash", "farmcoat", "variant", "spp", "seed")}
     record.update(metadata or {})

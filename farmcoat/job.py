@@ -42,6 +42,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from .errors import FarmcoatError
+from .fileio import file_sha256
 from .frames import parse_frames
 from .keys import KeyCurve, interpolate
 
@@ -901,19 +902,11 @@ def _canonical(obj, base: Path):
     return obj
 
 
-def _file_digest(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def job_hash(job: Job) -> str:
     """sha256 (hex) of the validated job in canonical JSON together with the contents of every file
     it reads: the same job and inputs give the same hash in any process, on any machine."""
     base = job.path.parent if job.path is not None else Path.cwd()
-    files = {Path(os.path.relpath(p, base)).as_posix(): _file_digest(p) for p in job.input_files()}
+    files = {Path(os.path.relpath(p, base)).as_posix(): file_sha256(p) for p in job.input_files()}
     document = {"job": _canonical(job, base), "files": files}
     blob = json.dumps(document, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()

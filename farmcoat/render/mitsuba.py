@@ -38,7 +38,7 @@ import numpy as np
 from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import vertex_normals
 from farmcoat.render import variant as _variant
-from farmcoat.render.colours import feather_colours
+from farmcoat.render.colours import face_colours
 from farmcoat.render.exr import write_exr
 from farmcoat.render.validate import validate_scene
 from farmcoat.render.visible import camera_basis
@@ -66,18 +66,6 @@ def _mitsuba_message(exc: Exception) -> str:
 
 def _rgb(value) -> dict:
     return {"type": "rgb", "value": [float(c) for c in value]}
-
-
-def face_colours(item) -> np.ndarray | None:
-    """(F,3) per-face colours of a MeshItem: ``face_colours`` if given, else the material colour
-    jittered per feather when ``variation > 0``, else None (one colour for the whole mesh)."""
-    if item.face_colours is not None:
-        return np.asarray(item.face_colours, dtype=np.float64)
-    if item.material.variation > 0:
-        faces = np.asarray(item.faces)
-        ids = np.zeros(len(faces), np.int64) if item.feather_id is None else np.asarray(item.feather_id)
-        return feather_colours(item.material, ids)
-    return None
 
 
 def _bsdf(material, per_face: bool) -> dict:
