@@ -24,7 +24,6 @@ refuses frames that did not render cleanly.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import shutil

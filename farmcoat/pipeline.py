@@ -21,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from .animation import load_body
-from .coat import Coat, CoatSpec, GrownCoat, Roots, Surface, grow
+from .coat import Coat, CoatSpec, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
 from .fileio import atomic_write_text
@@ -43,9 +43,10 @@ class Shot:
         self.job = job
         self.hash = job_hash(job)
         b = job.body
+        sequence = None if b.sequence is None else str(b.sequence)
         try:
-            self.body = load_body(b.mesh, animation=b.animation, sequence=None if b.sequence is None else str(b.sequence),
-                                  rest_frame=b.rest_frame, fps=job.fps)
+            self.body = load_body(b.mesh, animation=b.animation, sequence=sequence, rest_frame=b.rest_frame,
+                                  fps=job.fps)
             self.surface = Surface(self.body.rest_vertices, self.body.faces, name=str(b.mesh))
         except FarmcoatError as exc:
             raise job.error(str(exc), "body", "mesh") from None
