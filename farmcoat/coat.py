@@ -56,6 +56,10 @@ class Surface:
             raise FarmcoatError(f"{self.name}: {what} {int(idx[mapped < 0][0])} belongs to no face")
         return mapped
 
+    def body_normals(self) -> np.ndarray:
+        """The unit normals per body vertex (zero for isolated vertices)."""
+        return np.where(self.index[:, None] >= 0, self.normals[self.index], 0.0)
+
     def moved(self, vertices) -> "Surface":
         """The same surface with the body's vertices moved (same topology), normals recomputed."""
         out = object.__new__(Surface)
@@ -168,7 +172,8 @@ def farthest_points(points: np.ndarray, count: int) -> np.ndarray:
     current = 0
     for i in range(count):
         chosen[i] = current
-        dist = np.minimum(dist, np.linalg.norm(points - points[current], axis=1))
+        diff = points - points[current]
+        np.minimum(dist, np.einsum("ij,ij->i", diff, diff), out=dist)
         current = int(np.argmax(dist))
     return np.sort(chosen)
 
@@ -236,16 +241,18 @@ def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.nda
     return T, s, vf
 
 
-def grow(surface: Surface, spec: CoatSpec, cull=None) -> GrownCoat:
+def grow(surface: Surface, spec: CoatSpec, roots=None, cull=None) -> GrownCoat:
     """Grow one coat: orientation field, vector field, placement and deformation.
 
+    ``roots`` (surface indices) are the spec's placement, computed once for an animation since it
+    only depends on the rest pose (default: ``spec.roots.select(surface)``).
     ``cull(centres (M,3), radii (M,)) -> keep (M,) bool``, when given, drops feathers before they are
     deformed, from the bounding sphere of FIELD.md (e.g. those outside the camera's view).
     """
     if spec.deform not in ("field", "rigid"):
         raise FarmcoatError(f"deform: unknown mode {spec.deform!r} (choose field or rigid)")
     T, s, vf = orient_surface(surface, spec)
-    roots = spec.roots.select(surface)
+    roots = spec.roots.select(surface) if roots is None else np.asarray(roots, dtype=np.int64)
     placed = len(roots)
     scales = s * float(spec.scale)
     if cull is not None:

@@ -25,7 +25,7 @@ from .coat import Coat, CoatSpec, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
 from .fileio import atomic_write_text
-from .geometry import vertex_normals, winding_number
+from .geometry import winding_number
 from .job import Job, job_hash, load_job, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
 
@@ -53,7 +53,7 @@ class Shot:
         self.frames = list(job.frame_list() if frames is None else frames)
         self._check_frames()
         self._check_camera()
-        self.rest_normals = vertex_normals(self.body.rest_vertices, self.body.faces)
+        self.rest_normals = self.surface.body_normals()
         self.templates, self.curves, self.roots = [], [], []
         for i, coat in enumerate(job.coats):
             try:
@@ -65,6 +65,8 @@ class Shot:
             self._check_vertices(keys, i, "keys")
             self.curves.append(curves)
             self.roots.append(self._roots(i))
+        # Placement depends on the rest pose alone: once per shot, not per frame.
+        self.root_indices = [roots.select(self.surface) for roots in self.roots]
 
     def _check_frames(self):
         self._check_frames_of(self.frames)
@@ -168,7 +170,7 @@ def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
     V = shot.body.vertices_at(frame)
     F = shot.body.faces
     surface = shot.surface.moved(V)
-    normals = vertex_normals(V, F)
+    normals = surface.body_normals()
     cull = _cull_for(job, frame)
     out = FrameCoats(frame, V, F)
     for i, coat in enumerate(job.coats):
@@ -176,7 +178,7 @@ def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
         spec = CoatSpec(shot.templates[i], keys, vectors, **coat.field.at(frame), roots=shot.roots[i],
                         scale=coat.scale_at(frame), orientation=coat.orientation, deform=coat.deform, name=coat.name)
         try:
-            out.grown.append(grow(surface, spec, cull=cull))
+            out.grown.append(grow(surface, spec, roots=shot.root_indices[i], cull=cull))
         except FarmcoatError as exc:
             raise job.error(f"frame {frame}: {exc}", "coats", i) from None
     return out
@@ -354,7 +356,7 @@ def describe(shot: Shot) -> str:
              f"body: {job.body.mesh.name}, {len(body.rest_vertices)} vertices, {len(shot.surface.vertices)} welded, "
              f"{len(body.faces)} faces, {span}"]
     for i, coat in enumerate(job.coats):
-        roots = shot.roots[i].select(shot.surface)
+        roots = shot.root_indices[i]
         tpl = shot.templates[i]
         lines.append(f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}: "
                      f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys")
