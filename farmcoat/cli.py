@@ -127,6 +127,17 @@ def frames_option(fn):
                         help="Frames to run instead of the job's (1-48, 1-48x2, 1,5,10-20).")(fn)
 
 
+def set_option(fn):
+    return click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+                        help="Override a job value, e.g. --set render.spp=4 --set coats.0.field.n1=0.6.")(fn)
+
+
+def _overrides(settings) -> dict:
+    from .job import parse_override
+
+    return dict(parse_override(s) for s in settings)
+
+
 def _frames(frames_text):
     if frames_text is None:
         return None
@@ -141,22 +152,24 @@ def _frames(frames_text):
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
-def validate(job_file, frames_text):
+@set_option
+def validate(job_file, frames_text, settings):
     """Check JOB_FILE completely (schema, files, vertices, frames, templates) without running it."""
     from .pipeline import Shot, load_job
 
-    shot = Shot(load_job(job_file), frames=_frames(frames_text))
+    shot = Shot(load_job(job_file, _overrides(settings)), frames=_frames(frames_text))
     click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats)")
 
 
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
-def info(job_file, frames_text):
+@set_option
+def info(job_file, frames_text, settings):
     """Print a job's frames, body and, per coat, its template and feather count."""
     from .pipeline import Shot, describe, load_job
 
-    click.echo(describe(Shot(load_job(job_file), frames=_frames(frames_text))))
+    click.echo(describe(Shot(load_job(job_file, _overrides(settings)), frames=_frames(frames_text))))
 
 
 @main.command()
@@ -168,7 +181,8 @@ def info(job_file, frames_text):
               help="Output directory (default: the job's output).")
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat as OUT/coats/NAME.####.ply.")
 @click.option("--force", is_flag=True, help="Run frames even when their outputs are up to date.")
-def run(job_file, frames_text, workers, out_dir, write_coats, force):
+@set_option
+def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
     """Run JOB_FILE's frames locally in worker processes, with progress, and write the manifest.
 
     Frames whose outputs exist with the same inputs are skipped. Ctrl-C stops cleanly: finished
@@ -180,7 +194,7 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force):
         click.echo(f"\r[{done}/{total}] frame {frame} done, ETA {eta:5.1f} s ", nl=False, err=True)
 
     summary = run_job(job_file, frames=_frames(frames_text), workers=workers, out_dir=out_dir,
-                      write_coats=write_coats, progress=progress, force=force)
+                      write_coats=write_coats, progress=progress, force=force, overrides=_overrides(settings))
     click.echo("", err=True)
     click.echo(summary.describe())
     sys.exit(1 if summary.failed else 0)
@@ -192,11 +206,12 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force):
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output directory (default: the job's output).")
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
-def frame(job_file, frame, out_dir, write_coats):
+@set_option
+def frame(job_file, frame, out_dir, write_coats, settings):
     """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...)."""
     from .pipeline import run_single
 
-    record = run_single(job_file, frame, out_dir=out_dir, write_coat=write_coats)
+    record = run_single(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=_overrides(settings))
     click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
     if record["status"] != "done":
         click.echo(f"farmcoat: error: {record['error']}", err=True)

@@ -593,6 +593,7 @@ class Job(_Spec):
     _shown: str = PrivateAttr("job")
     _lines: dict = PrivateAttr(default_factory=dict)
     _source: str = PrivateAttr("")
+    _overrides: dict = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -629,6 +630,11 @@ class Job(_Spec):
     def path(self) -> Optional[Path]:
         """The job file (absolute), or None for a job not loaded from a file."""
         return self._path
+
+    @property
+    def overrides(self) -> dict:
+        """The ``--set`` overrides applied on top of the file (dotted key -> value)."""
+        return dict(self._overrides)
 
     @property
     def source_text(self) -> str:
@@ -736,7 +742,7 @@ def _dotted(path: tuple) -> str:
 
 def _where(shown: str, lines: dict, path: tuple) -> str:
     line = next((lines[path[:n]] for n in range(len(path), 0, -1) if path[:n] in lines), None)
-    place = f"{shown}:{line}" if line else shown
+    place = f"{shown} ({line})" if isinstance(line, str) else f"{shown}:{line}" if line else shown
     return f"{place}: {_dotted(path)}" if path else place
 
 
@@ -824,15 +830,59 @@ def _read_yaml(path, what: str, expected: str = ""):
     return data, lines, shown, text
 
 
-def load_job(path) -> Job:
-    """Read, parse and validate the job file at ``path``. Raises one-line :class:`FarmcoatError`."""
+def parse_override(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` from the command line: a dotted key (list items by number) and a YAML value."""
+    key, sep, value = str(text).partition("=")
+    if not sep or not key.strip():
+        raise FarmcoatError(f"--set {text}: expected KEY=VALUE, e.g. render.spp=4 or coats.0.field.n1=0.6")
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise FarmcoatError(f"--set {text}: the value is not valid YAML ({exc})") from None
+
+
+def _apply_overrides(data: dict, lines: dict, overrides: dict) -> None:
+    """Set each dotted key of ``overrides`` in the parsed job (creating mappings on the way)."""
+    for dotted, value in overrides.items():
+        parts = [int(p) if p.lstrip("-").isdigit() else p for p in str(dotted).split(".")]
+        node = data
+        for depth, part in enumerate(parts[:-1]):
+            where = ".".join(map(str, parts[: depth + 1]))
+            if isinstance(node, list):
+                if not (isinstance(part, int) and -len(node) <= part < len(node)):
+                    raise FarmcoatError(f"--set {dotted}: there is no {where} in the job")
+                child = node[part]
+            else:
+                child = node.get(part)
+            if child is None and isinstance(node, dict):
+                child = node[part] = {}
+            if not isinstance(child, (dict, list)):
+                raise FarmcoatError(f"--set {dotted}: {where} is not a mapping or list in the job")
+            node = child
+        last = parts[-1]
+        if isinstance(node, list):
+            if not (isinstance(last, int) and -len(node) <= last < len(node)):
+                raise FarmcoatError(f"--set {dotted}: no item {last} in the list")
+        node[last] = value
+        lines[tuple(parts)] = f"--set {dotted}"
+
+
+def load_job(path, overrides: dict | None = None) -> Job:
+    """Read, parse and validate the job file at ``path``. Raises one-line :class:`FarmcoatError`.
+
+    ``overrides`` maps dotted keys to values set on top of the file before validation (``--set``
+    on the command line), e.g. ``{"render.spp": 4, "coats.0.field.n1": 0.6}``.
+    """
     data, lines, shown, text = _read_yaml(path, "job file", " (expected name:, body:, coats:, ...)")
+    if overrides:
+        _apply_overrides(data, lines, overrides)
     absolute = Path(os.path.abspath(path))
     try:
         job = Job.model_validate(data, context={"base": absolute.parent})
     except ValidationError as exc:
         raise _one_line(exc, data, lines, shown) from None
     job._path, job._shown, job._lines, job._source = absolute, shown, lines, text
+    job._overrides = dict(overrides or {})
     return job
 
 

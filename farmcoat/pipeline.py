@@ -197,22 +197,25 @@ def output_paths(job: Job, frame: int, out_dir: Path | None = None) -> dict:
 _SHOTS: dict = {}
 
 
-def _shot_for(job_path: str) -> Shot:
+def _shot_for(job_path, overrides: dict | None = None) -> Shot:
     """A per-process cache: a worker builds the shot once and reuses it for all its frames."""
-    if job_path not in _SHOTS:
+    key = (str(Path(job_path).resolve()), json.dumps(overrides or {}, sort_keys=True))
+    if key not in _SHOTS:
         _SHOTS.clear()
-        _SHOTS[job_path] = Shot(load_job(job_path))
-    return _SHOTS[job_path]
+        _SHOTS[key] = Shot(load_job(key[0], overrides))
+    return _SHOTS[key]
 
 
-def run_frame(job_path, frame: int, out_dir=None, write_coat: bool = False, threads: int | None = None) -> dict:
+def run_frame(job_path, frame: int, out_dir=None, write_coat: bool = False, threads: int | None = None,
+              overrides: dict | None = None) -> dict:
     """Compute (and render, when the job has a ``render:`` section) one frame; return its record.
 
     Files are written atomically. The record holds the status, outputs (relative to the output
-    directory), feather counts, timings and the frame's input hash.
+    directory), feather counts, timings and the frame's input hash. ``overrides`` are ``--set``
+    values applied on top of the job file (see :func:`farmcoat.job.load_job`).
     """
     started = time.perf_counter()
-    shot = _shot_for(str(Path(job_path).resolve()))
+    shot = _shot_for(job_path, overrides)
     job = shot.job
     out = Path(out_dir or job.output)
     paths = output_paths(job, frame, out)
@@ -264,7 +267,8 @@ def write_manifest(out_dir, manifest: dict) -> None:
 
 def new_manifest(shot: Shot, previous: dict) -> dict:
     job = shot.job
-    manifest = {"job": job.name, "job_file": str(job.path), "job_hash": shot.hash, "farmcoat": __version__,
+    manifest = {"job": job.name, "job_file": str(job.path), "overrides": job.overrides, "job_hash": shot.hash,
+                "farmcoat": __version__,
                 "versions": _versions(), "check": job.check.model_dump(),
                 "frames": dict(previous.get("frames", {}))}
     if job.render is not None:
@@ -298,9 +302,9 @@ def _worker_init(threads: int):
 
 
 def _worker_frame(args):
-    job_path, frame, out_dir, write_coat, threads = args
+    job_path, frame, out_dir, write_coat, threads, overrides = args
     try:
-        return frame, run_frame(job_path, frame, out_dir, write_coat=write_coat, threads=threads)
+        return frame, run_frame(job_path, frame, out_dir, write_coat=write_coat, threads=threads, overrides=overrides)
     except Exception as exc:  # a bug must not take the pool down: record it against the frame
         log.exception("frame %s", frame)
         return frame, {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "outputs": {}}
@@ -328,12 +332,12 @@ class RunSummary:
         return "\n".join(lines)
 
 
-def run_single(job_path, frame: int, out_dir=None, write_coat: bool = False) -> dict:
+def run_single(job_path, frame: int, out_dir=None, write_coat: bool = False, overrides: dict | None = None) -> dict:
     """One frame in this process, recorded in the manifest (what `farmcoat frame` does)."""
-    shot = _shot_for(str(Path(job_path).resolve()))
+    shot = _shot_for(job_path, overrides)
     shot._check_frames_of([frame])
     out = Path(out_dir or shot.job.output)
-    record = run_frame(job_path, frame, out, write_coat=write_coat)
+    record = run_frame(job_path, frame, out, write_coat=write_coat, overrides=overrides)
     update_manifest(shot, out, {frame: record})
     return record
 
@@ -369,15 +373,16 @@ def describe(shot: Shot) -> str:
 
 
 def run_job(job_path, frames=None, workers: int = 1, out_dir=None, write_coats: bool = False,
-            progress=None, force: bool = False) -> RunSummary:
+            progress=None, force: bool = False, overrides: dict | None = None) -> RunSummary:
     """Run a job's frames in ``workers`` spawned processes (drjit and Mitsuba are not fork-safe).
 
     Frames already done with the same input hash are skipped unless ``force``. ``progress(done,
     total, frame, eta_seconds)`` is called after each frame. On Ctrl-C the pool is stopped, finished
-    frames stay recorded in the manifest and no partial file is left.
+    frames stay recorded in the manifest and no partial file is left. ``overrides``: as for
+    :func:`farmcoat.job.load_job`.
     """
     started = time.perf_counter()
-    job = load_job(job_path)
+    job = load_job(job_path, overrides)
     shot = Shot(job, frames=frames)
     out = Path(out_dir or job.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -388,7 +393,7 @@ def run_job(job_path, frames=None, workers: int = 1, out_dir=None, write_coats: 
     threads = max(1, (os.cpu_count() or 1) // workers)
     done, failed, errors = [], [], {}
     write_manifest(out, manifest)
-    args = [(str(Path(job_path).resolve()), f, str(out), write_coats, threads) for f in todo]
+    args = [(str(Path(job_path).resolve()), f, str(out), write_coats, threads, overrides) for f in todo]
     ctx = multiprocessing.get_context("spawn")
     pool = ctx.Pool(workers, initializer=_worker_init, initargs=(threads,)) if todo else None
     try:

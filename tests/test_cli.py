@@ -231,3 +231,14 @@ def test_every_command_has_help():
     for command in main.commands:
         code, out = invoke(command, "--help")
         assert code == 0 and "Usage:" in out and len(out.splitlines()) > 3, command
+
+
+def test_set_overrides_job_values(tmp_path):
+    job = tmp_path / "job.yaml"
+    job.write_text(GOOD_JOB)
+    code, out = invoke("info", job, "--set", "render.width=64", "--set", "coats.0.roots.count=20")
+    assert code == 0, out
+    assert "64x24" in out and "20 feathers" in out
+    assert_bad(*invoke("validate", job, "--set", "render.spp=0"), "(--set render.spp)", "render.spp")
+    assert_bad(*invoke("validate", job, "--set", "coats.3.field.n1=1"), "there is no coats.3")
+    assert_bad(*invoke("validate", job, "--set", "render.spp"), "expected KEY=VALUE")
