@@ -1,6 +1,13 @@
-# The demo: Spot the cow in a coat of contour feathers, the camera turning a little around her,
-# the feathers on her back lifting and shrinking as the keys change. Renders in seconds.
+# The demo: Spot the cow in a coat of contour feathers, seen from the front as the camera turns a
+# little round her, while the big feathers on her back shrink and turn a little to one side.
+# Renders in seconds.
 #   farmcoat run jobs/demo.yaml        (writes out/demo/)
+#
+# Spot's head is towards -z and her tail towards +z, +y is up. The keys lay the feathers from the
+# head back to the tail, and down the legs: small on the face, large on the back and flanks. The
+# field's cut-over n2 (a distance in mesh units) is about the spacing of the mesh's vertices
+# (Spot is 1.7 units long, her vertices about 0.045 apart); n1 0.3 lifts each feather just enough
+# to clear the ones it covers.
 name: demo
 frames: 1-4
 fps: 24
@@ -11,18 +18,36 @@ body:
 coats:
   - name: contour
     template: builtin:contour
-    field: {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}
+    field: {n1: 0.3, n2: 0.03, k1: 8, k2: 8, b: 0.01, neighbours: 10}
     keys:
-      - near: [0.0, -0.08, 1.05]      # snout: small feathers pointing back over the head
-        curve: [{frame: 1, direction: [0, 0.3, -1], length: 0.05}]
-      - near: [0.0, 0.55, 0.0]        # back
+      - near: [0.0, 0.30, -0.67]      # snout: small feathers pointing up the face
+        curve: [{frame: 1, direction: [0, 1, 0], length: 0.06}]
+      - near: [0.0, 0.76, -0.45]      # between the horns: back over the head
+        curve: [{frame: 1, direction: [0, 0, 1], length: 0.08}]
+      - near: [0.0, 0.30, 0.31]       # back
         curve:
-          - {frame: 1, direction: [0, 0, -1], length: 0.12}
-          - {frame: 4, direction: [0.4, 0, -1], length: 0.09}
-      - near: [0.0, 0.3, -0.67]       # rump
-        curve: [{frame: 1, direction: [0, -1, -0.2], length: 0.1}]
-      - near: [0.0, -0.45, 0.0]       # belly
-        curve: [{frame: 1, direction: [0, 0, -1], length: 0.08}]
+          - {frame: 1, direction: [0, 0, 1], length: 0.15}
+          - {frame: 4, direction: [0.4, 0, 1], length: 0.12}
+      - near: [0.0, 0.19, 0.81]       # rump
+        curve: [{frame: 1, direction: [0, -0.5, 1], length: 0.15}]
+      - near: [0.0, -0.08, 1.05]      # tail
+        curve: [{frame: 1, direction: [0, -1, 0], length: 0.1}]
+      - near: [0.0, -0.53, 0.42]      # belly
+        curve: [{frame: 1, direction: [0, 0, 1], length: 0.12}]
+      - near: [0.0, -0.13, -0.21]     # chest
+        curve: [{frame: 1, direction: [0, -1, 0.3], length: 0.1}]
+      - near: [0.36, -0.05, 0.39]     # flanks
+        curve: [{frame: 1, direction: [0, -0.3, 1], length: 0.15}]
+      - near: [-0.36, -0.05, 0.39]
+        curve: [{frame: 1, direction: [0, -0.3, 1], length: 0.15}]
+      - near: [0.23, -0.7, 0.03]      # feet: down the legs
+        curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
+      - near: [-0.23, -0.7, 0.03]
+        curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
+      - near: [0.2, -0.7, 0.79]
+        curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
+      - near: [-0.2, -0.7, 0.79]
+        curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
 render:
   renderer: mitsuba
   width: 320
@@ -30,12 +55,12 @@ render:
   spp: 16
   png: true
   camera:
-    origin: [{frame: 1, value: [2.6, 0.9, 2.2]}, {frame: 4, value: [2.9, 1.0, 1.6]}]
-    target: [0, 0.1, 0.1]
-    fov: 38
+    origin: [{frame: 1, value: [3.5, 1.2, -2.1]}, {frame: 4, value: [3.8, 1.3, -1.0]}]
+    target: [0, 0.1, 0.15]
+    fov: 40
   lights:
-    - {type: constant, radiance: [0.35, 0.38, 0.45]}
-    - {type: directional, direction: [-0.5, -1, -0.4], irradiance: [2.6, 2.5, 2.3]}
-  body_material: {type: diffuse, colour: [0.8, 0.75, 0.7]}
+    - {type: constant, radiance: [0.3, 0.33, 0.4]}
+    - {type: directional, direction: [-0.2, -1, 0.8], irradiance: [2.2, 2.1, 1.9]}
+  body_material: {type: diffuse, colour: [0.3, 0.22, 0.15]}
   coat_materials:
-    contour: {type: principled, colour: [0.55, 0.38, 0.22], roughness: 0.55, variation: 0.2}
+    contour: {type: principled, colour: [0.5, 0.32, 0.18], roughness: 0.55, variation: 0.25}
