@@ -270,7 +270,9 @@ def new_manifest(shot: Shot, previous: dict) -> dict:
     manifest = {"job": job.name, "job_file": str(job.path), "overrides": job.overrides, "job_hash": shot.hash,
                 "farmcoat": __version__,
                 "versions": _versions(), "check": job.check.model_dump(),
-                "frames": dict(previous.get("frames", {}))}
+                # Records of another version of the job describe files this run replaces: drop them.
+                "frames": {f: r for f, r in previous.get("frames", {}).items()
+                           if r.get("input_hash") == shot.frame_hash(int(f))}}
     if job.render is not None:
         manifest.update(renderer=job.render.renderer, spp=job.render.spp, seed=job.seed,
                         width=job.render.width, height=job.render.height)
@@ -362,7 +364,8 @@ def describe(shot: Shot) -> str:
     for i, coat in enumerate(job.coats):
         roots = shot.root_indices[i]
         tpl = shot.templates[i]
-        lines.append(f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}: "
+        where = " within a region" if shot.roots[i].region is not None or shot.roots[i].centre is not None else ""
+        lines.append(f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}{where}: "
                      f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys")
     if job.render is not None:
         r = job.render

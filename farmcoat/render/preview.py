@@ -135,9 +135,18 @@ def write_gif(path, exr_paths, fps: float = 24) -> None:
 
 
 def frame_paths(out_dir) -> list[Path]:
-    """The EXR frames of a run (``OUT/frames/*.exr``), in frame order."""
-    frames = Path(out_dir) / "frames"
-    paths = [p for p in frames.glob("*.exr") if not p.name.startswith(".")]
+    """The EXR frames of a run in frame order: those its manifest records as done, or, without a
+    manifest, every ``OUT/frames/*.exr``."""
+    from ..pipeline import read_manifest
+
+    out = Path(out_dir)
+    frames = out / "frames"
+    records = read_manifest(out).get("frames", {})
+    if records:
+        paths = [out / r["outputs"]["exr"] for r in records.values()
+                 if r.get("status") == "done" and "exr" in r.get("outputs", {})]
+    else:
+        paths = [p for p in frames.glob("*.exr") if not p.name.startswith(".")]
     if not paths:
         raise FarmcoatError(f"{frames}: no EXR frames to preview")
 
