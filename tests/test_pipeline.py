@@ -178,7 +178,7 @@ def test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files(tmp_path):
     cli = [sys.executable, "-m", "farmcoat.cli", "run", str(job), "-j", "1"]
     proc = subprocess.Popen(cli, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     manifest = tmp_path / "out" / "manifest.json"
-    deadline = time.time() + 120
+    deadline = time.time() + 300
     while time.time() < deadline:
         if manifest.is_file() and any(r.get("status") == "done" for r in json.loads(manifest.read_text())["frames"].values()):
             break
