@@ -13,6 +13,7 @@ import json
 import logging
 import multiprocessing
 import os
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -301,6 +302,8 @@ def is_done(shot: Shot, frame: int, record: dict | None, out_dir: Path) -> bool:
 # -- local workers -----------------------------------------------------------------------------------
 def _worker_init(threads: int):
     os.environ["FARMCOAT_THREADS"] = str(threads)
+    # Ctrl-C reaches the whole process group: the parent alone handles it and stops the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _worker_frame(args):
