@@ -293,5 +293,132 @@ def bless(out_dir, golden_dir, frames_text):
         click.echo(f"blessed {path}")
 
 
+# -- the farm -------------------------------------------------------------------------------------------
+def farm_options(fn):
+    """Where the farm is: --broker (or FARMCOAT_BROKER) and --farm-dir (or FARMCOAT_FARM_DIR)."""
+    fn = click.option("--farm-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+                      help="Farm directory (default: $FARMCOAT_FARM_DIR or ~/.local/share/farmcoat/farm).")(fn)
+    return click.option("--broker", default=None, metavar="URL",
+                        help="redis://[:PASSWORD@]HOST:PORT/DB or rediss://... (default: $FARMCOAT_BROKER, "
+                             "else the embedded SQLite broker in the farm directory).")(fn)
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@frames_option
+@set_option
+@click.option("--priority", type=click.IntRange(0, 9), default=0, show_default=True,
+              help="Higher runs first (Redis brokers).")
+@click.option("--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory (default: the job's output).")
+@click.option("--queue", default=None, help="Queue to send the tasks to (default: farmcoat).")
+@click.option("--max-attempts", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Attempts per frame before it is marked failed.")
+@click.option("--backoff", type=click.FloatRange(min=0), default=10.0, show_default=True,
+              help="Seconds before the first retry; doubled at each attempt.")
+@click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
+@farm_options
+def submit(job_file, frames_text, settings, priority, chunk, out_dir, queue, max_attempts, backoff, write_coats,
+           broker, farm_dir):
+    """Enqueue JOB_FILE's frames on the farm (one task per frame or chunk); prints the job id.
+
+    Frames already done or in flight are not enqueued again."""
+    from . import farm
+
+    submitted = farm.submit(job_file, frames=_frames(frames_text), priority=priority, chunk=chunk, out_dir=out_dir,
+                            queue=queue, max_attempts=max_attempts, backoff=backoff, write_coats=write_coats,
+                            overrides=_overrides(settings), broker=broker, farm_dir=farm_dir)
+    click.echo(submitted.describe())
+
+
+@main.command()
+@click.option("-c", "--concurrency", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Worker processes (frames rendered at once); cores are divided among them.")
+@click.option("-Q", "--queues", default=None, help="Comma-separated queues to serve (default: farmcoat).")
+@click.option("--lease", type=click.FloatRange(min=1), default=60.0, show_default=True,
+              help="Seconds a frame stays claimed without a heartbeat before it is put back.")
+@click.option("--name", default=None, help="Worker name shown in status (default: host and pid).")
+@click.option("--loglevel", default="INFO", show_default=True, help="Celery log level.")
+@farm_options
+def worker(concurrency, queues, lease, name, loglevel, broker, farm_dir):
+    """Start farm workers that render frames until stopped (Ctrl-C or SIGTERM: a warm shutdown)."""
+    from .farm.worker import run_worker
+
+    sys.exit(run_worker(concurrency=concurrency, queues=queues.split(",") if queues else None, broker=broker,
+                        farm_dir=farm_dir, lease=lease, name=name, loglevel=loglevel))
+
+
+@main.command()
+@click.argument("job_id", required=False)
+@farm_options
+def status(job_id, broker, farm_dir):
+    """Progress of every job, or per frame of JOB_ID: state, attempts, worker, time."""
+    from . import farm
+
+    handle = farm.open_farm(broker, farm_dir)
+    click.echo(farm.format_status(farm.status(job_id, farm=handle), handle, detail=job_id is not None))
+
+
+@main.command()
+@click.argument("job_id")
+@farm_options
+def cancel(job_id, broker, farm_dir):
+    """Stop JOB_ID: queued frames are dropped, frames being rendered finish."""
+    from . import farm
+
+    click.echo(f"{job_id}: {len(farm.cancel(job_id, broker=broker, farm_dir=farm_dir))} frames cancelled")
+
+
+@main.command()
+@click.argument("job_id")
+@click.option("--failed", "which", flag_value="failed", default=True, help="Retry failed frames (default).")
+@click.option("--cancelled", "which", flag_value="cancelled", help="Retry failed and cancelled frames.")
+@farm_options
+def retry(job_id, which, broker, farm_dir):
+    """Enqueue JOB_ID's failed (or also cancelled) frames again."""
+    from . import farm
+
+    frames = farm.retry(job_id, failed_only=which == "failed", broker=broker, farm_dir=farm_dir)
+    click.echo(f"{job_id}: {len(frames)} frames enqueued again")
+
+
+@main.command()
+@click.argument("job_id")
+@click.argument("frame", type=int)
+@farm_options
+def logs(job_id, frame, broker, farm_dir):
+    """Print the log of FRAME of JOB_ID."""
+    from . import farm
+
+    click.echo(farm.logs(job_id, frame, broker=broker, farm_dir=farm_dir), nl=False)
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--slurm", is_flag=True, required=True, help="Write a SLURM array-job script (the one format so far).")
+@click.option("--script", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Script to write (default: OUT/NAME.sbatch).")
+@frames_option
+@set_option
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output directory (default: the job's output).")
+@click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
+@click.option("--sbatch", "sbatch_options", multiple=True, metavar="KEY=VALUE",
+              help="An #SBATCH option, e.g. --sbatch time=00:30:00 --sbatch partition=render.")
+def export(job_file, slurm, script, frames_text, settings, out_dir, write_coats, sbatch_options):
+    """Write a script for a farm manager that runs `farmcoat frame` per frame (SLURM arrays)."""
+    from .farm import export_slurm
+
+    sbatch = {}
+    for option in sbatch_options:
+        key, sep, value = option.partition("=")
+        if not sep or not key:
+            raise FarmcoatError(f"--sbatch {option}: expected KEY=VALUE, e.g. time=00:30:00")
+        sbatch[key] = value
+    path = export_slurm(job_file, script, _frames(frames_text), out_dir, write_coats, _overrides(settings), sbatch)
+    click.echo(f"{path}: submit it with sbatch {path}")
+
+
 if __name__ == "__main__":
     main()

@@ -8,6 +8,7 @@ it is built from the job alone, so any process can compute any frame with the sa
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import logging
@@ -25,7 +26,7 @@ from .animation import load_body
 from .coat import Coat, CoatSpec, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, file_lock
 from .geometry import winding_number
 from .job import Job, job_hash, load_job, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
@@ -198,13 +199,22 @@ def output_paths(job: Job, frame: int, out_dir: Path | None = None) -> dict:
 _SHOTS: dict = {}
 
 
-def _shot_for(job_path, overrides: dict | None = None) -> Shot:
-    """A per-process cache: a worker builds the shot once and reuses it for all its frames."""
+def _stamp(files) -> tuple:
+    return tuple((p.stat().st_mtime_ns, p.stat().st_size) if p.exists() else None for p in files)
+
+
+def shot_for(job_path, overrides: dict | None = None) -> Shot:
+    """A per-process cache: a worker builds the shot once and reuses it for all its frames, and
+    builds it again when the job file or one of its input files has changed since (a farm worker
+    outlives one version of a job)."""
     key = (str(Path(job_path).resolve()), json.dumps(overrides or {}, sort_keys=True))
-    if key not in _SHOTS:
+    cached = _SHOTS.get(key)
+    if cached is None or cached[1] != _stamp(cached[2]):
         _SHOTS.clear()
-        _SHOTS[key] = Shot(load_job(key[0], overrides))
-    return _SHOTS[key]
+        shot = Shot(load_job(key[0], overrides))
+        files = (Path(key[0]), *shot.job.input_files())
+        _SHOTS[key] = cached = (shot, _stamp(files), files)
+    return cached[0]
 
 
 def run_frame(job_path, frame: int, out_dir=None, write_coat: bool = False, threads: int | None = None,
@@ -216,7 +226,7 @@ def run_frame(job_path, frame: int, out_dir=None, write_coat: bool = False, thre
     values applied on top of the job file (see :func:`farmcoat.job.load_job`).
     """
     started = time.perf_counter()
-    shot = _shot_for(job_path, overrides)
+    shot = shot_for(job_path, overrides)
     job = shot.job
     out = Path(out_dir or job.output)
     paths = output_paths(job, frame, out)
@@ -280,6 +290,7 @@ def new_manifest(shot: Shot, previous: dict) -> dict:
     return manifest
 
 
+@functools.lru_cache(maxsize=1)
 def _versions() -> dict:
     from importlib import metadata
 
@@ -339,7 +350,7 @@ class RunSummary:
 
 def run_single(job_path, frame: int, out_dir=None, write_coat: bool = False, overrides: dict | None = None) -> dict:
     """One frame in this process, recorded in the manifest (what `farmcoat frame` does)."""
-    shot = _shot_for(job_path, overrides)
+    shot = shot_for(job_path, overrides)
     shot._check_frames_of([frame])
     out = Path(out_dir or shot.job.output)
     record = run_frame(job_path, frame, out, write_coat=write_coat, overrides=overrides)
@@ -348,10 +359,12 @@ def run_single(job_path, frame: int, out_dir=None, write_coat: bool = False, ove
 
 
 def update_manifest(shot: Shot, out: Path, records: dict) -> dict:
-    """Merge per-frame records into OUT/manifest.json (read, update, write atomically)."""
-    manifest = new_manifest(shot, read_manifest(out))
-    manifest["frames"].update({str(f): r for f, r in records.items()})
-    write_manifest(out, manifest)
+    """Merge per-frame records into OUT/manifest.json: read, update and write atomically under a
+    lock, so frames finishing in several processes (farm workers, SLURM array tasks) all land."""
+    with file_lock(Path(out) / ".manifest.lock"):
+        manifest = new_manifest(shot, read_manifest(out))
+        manifest["frames"].update({str(f): r for f, r in records.items()})
+        write_manifest(out, manifest)
     return manifest
 
 
@@ -392,23 +405,22 @@ def run_job(job_path, frames=None, workers: int = 1, out_dir=None, write_coats: 
     shot = Shot(job, frames=frames)
     out = Path(out_dir or job.output)
     out.mkdir(parents=True, exist_ok=True)
-    manifest = new_manifest(shot, read_manifest(out) if not force else {})
-    todo = [f for f in shot.frames if force or not is_done(shot, f, manifest["frames"].get(str(f)), out)]
+    previous = read_manifest(out).get("frames", {})
+    todo = [f for f in shot.frames if force or not is_done(shot, f, previous.get(str(f)), out)]
     skipped = [f for f in shot.frames if f not in todo]
     workers = max(1, min(int(workers), len(todo) or 1))
     threads = max(1, (os.cpu_count() or 1) // workers)
     done, failed, errors = [], [], {}
-    write_manifest(out, manifest)
+    update_manifest(shot, out, {})
     args = [(str(Path(job_path).resolve()), f, str(out), write_coats, threads, overrides) for f in todo]
     ctx = multiprocessing.get_context("spawn")
     pool = ctx.Pool(workers, initializer=_worker_init, initargs=(threads,)) if todo else None
     try:
         for frame, record in (pool.imap_unordered(_worker_frame, args) if pool else []):
-            manifest["frames"][str(frame)] = record
+            update_manifest(shot, out, {frame: record})
             (done if record["status"] == "done" else failed).append(frame)
             if record["status"] != "done":
                 errors[frame] = record["error"]
-            write_manifest(out, manifest)
             if progress:
                 elapsed = time.perf_counter() - started
                 finished = len(done) + len(failed)

@@ -1,0 +1,122 @@
+"""Where the farm lives: the farm directory, the broker URL, and a password-free way to show it.
+
+With no broker given the farm is embedded: kombu's SQLAlchemy transport over SQLite files in the
+farm directory, so ``submit`` and ``worker`` on one machine need nothing started. Past one machine
+the broker is Redis (``redis://`` or ``rediss://`` for TLS, a password in the URL if the server
+wants one); the farm's own frame state then lives in the same Redis database, so every machine
+sees it. The password is never shown: everything printed or logged goes through :func:`redact`.
+"""
+
+from __future__ import annotations
+
+import os
+import ssl
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+
+from ..errors import FarmcoatError
+
+BROKER_ENV = "FARMCOAT_BROKER"
+FARM_DIR_ENV = "FARMCOAT_FARM_DIR"
+DEFAULT_FARM_DIR = Path("~/.local/share/farmcoat/farm")
+
+#: Query parameters of a rediss:// URL that configure TLS (as redis-py names them).
+_TLS_PARAMS = ("ssl_cert_reqs", "ssl_ca_certs", "ssl_certfile", "ssl_keyfile")
+_CERT_REQS = {"required": ssl.CERT_REQUIRED, "optional": ssl.CERT_OPTIONAL, "none": ssl.CERT_NONE}
+
+
+def redact(url: str) -> str:
+    """``url`` with any password replaced by ``***`` (in the user part or a ``password=`` query)."""
+    url = str(url)
+    try:
+        parts = urlsplit(url)
+        query = parse_qsl(parts.query, keep_blank_values=True)
+        secret_query = any(k.lower() == "password" for k, _ in query)
+        if parts.password is None and not secret_query:
+            return url
+        netloc = parts.netloc
+        if parts.password is not None:
+            netloc = f"{parts.username or ''}:***@{netloc.rpartition('@')[2]}"
+        query = [(k, "***" if k.lower() == "password" else v) for k, v in query]
+        return urlunsplit((parts.scheme, netloc, parts.path, urlencode(query, safe="*/"), parts.fragment))
+    except ValueError:
+        # Unparsable: show only the scheme, never the rest (it may hold the password).
+        return url.split("://", 1)[0] + "://***"
+
+
+def farm_dir(path=None) -> Path:
+    """The farm directory: ``path`` (--farm-dir), else $FARMCOAT_FARM_DIR, else ~/.local/share/farmcoat/farm."""
+    chosen = path or os.environ.get(FARM_DIR_ENV) or DEFAULT_FARM_DIR
+    return Path(chosen).expanduser().resolve()
+
+
+@dataclass(frozen=True)
+class FarmConfig:
+    """One farm: its directory, broker and result backend (URLs with passwords: show :attr:`shown`)."""
+
+    farm_dir: Path
+    broker: str
+    backend: str
+    kind: str  # "sqlite" (embedded) or "redis"
+    tls: dict | None = None  # ssl options for a rediss:// broker, as Celery's broker_use_ssl
+
+    @property
+    def shown(self) -> str:
+        """The broker URL without its password, for logs and status."""
+        return redact(self.broker)
+
+    def scrub(self, text: str) -> str:
+        """``text`` (an error message, say) with the broker's password, if any, replaced by ``***``."""
+        password = urlsplit(self.broker).password
+        return str(text).replace(password, "***") if password else str(text)
+
+    @property
+    def state_url(self) -> str:
+        """Where the farm's frame state is kept (an SQLite file, or the Redis database with TLS options)."""
+        if self.kind == "sqlite":
+            return str(self.farm_dir / "state.sqlite")
+        return self._redis_with_tls()
+
+    def _redis_with_tls(self) -> str:
+        if not self.tls:
+            return self.broker
+        parts = urlsplit(self.broker)
+        reqs = {v: k for k, v in _CERT_REQS.items()}[self.tls["ssl_cert_reqs"]]
+        query = parse_qsl(parts.query) + [("ssl_cert_reqs", reqs)]
+        query += [(k, self.tls[k]) for k in _TLS_PARAMS[1:] if self.tls.get(k)]
+        return urlunsplit(parts._replace(query=urlencode(query)))
+
+
+def farm_config(broker: str | None = None, farm_dir_path=None) -> FarmConfig:
+    """The farm for ``--broker`` / $FARMCOAT_BROKER (embedded SQLite when neither is given) and
+    ``--farm-dir`` / $FARMCOAT_FARM_DIR. Raises :class:`FarmcoatError` for a URL it cannot use."""
+    where = "--broker" if broker else f"${BROKER_ENV}"
+    url = (broker or os.environ.get(BROKER_ENV) or "").strip()
+    root = farm_dir(farm_dir_path)
+    if not url:
+        root.mkdir(parents=True, exist_ok=True)
+        return FarmConfig(root, f"sqla+sqlite:///{root / 'broker.sqlite'}", f"db+sqlite:///{root / 'results.sqlite'}",
+                          "sqlite")
+    try:
+        parts = urlsplit(url)
+        _ = parts.port  # raises ValueError for a port that is not a number
+    except ValueError as exc:
+        raise FarmcoatError(f"{where}: {redact(url)}: not a valid URL ({exc})") from None
+    if parts.scheme not in ("redis", "rediss"):
+        raise FarmcoatError(f"{where}: {redact(url)}: unsupported broker (use redis://HOST:6379/0, "
+                            f"rediss:// for TLS, or leave it out for the embedded SQLite farm)")
+    if not parts.hostname:
+        raise FarmcoatError(f"{where}: {redact(url)}: no host (expected redis://HOST:PORT/DB)")
+    db = parts.path.strip("/") or "0"
+    if not db.isdigit():
+        raise FarmcoatError(f"{where}: {redact(url)}: the database must be a number (got '{db}')")
+    query = dict(parse_qsl(parts.query))
+    tls = None
+    if parts.scheme == "rediss":
+        reqs = query.pop("ssl_cert_reqs", "required").lower().removeprefix("cert_")
+        if reqs not in _CERT_REQS:
+            raise FarmcoatError(f"{where}: {redact(url)}: ssl_cert_reqs must be required, optional or none")
+        tls = {"ssl_cert_reqs": _CERT_REQS[reqs], **{k: query.pop(k) for k in _TLS_PARAMS[1:] if k in query}}
+    clean = urlunsplit(parts._replace(path=f"/{db}", query=urlencode(query)))
+    return FarmConfig(root, clean, clean, "redis", tls)

@@ -1,0 +1,88 @@
+"""Jobs for farms that already have a manager: a SLURM array job whose tasks each run
+``farmcoat frame JOB --frame N`` (no queue at all).
+
+When the frames are one range (1-48, or 1-48x2) inside SLURM's default array bounds (0-1000) the
+array indices are the frames themselves; any other frame list (gaps, negative or large frame
+numbers) is run through a mapping from array index to frame, written in the script.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shlex
+from pathlib import Path
+
+from ..fileio import atomic_write_text
+from ..frames import format_frames, parse_frames
+
+#: The largest array index SLURM accepts with its default MaxArraySize (1001).
+SLURM_MAX_INDEX = 1000
+
+
+def _single_range(frames: list[int]) -> str | None:
+    """``A-B`` or ``A-B:S`` (SLURM's syntax) when ``frames`` is one evenly spaced run inside the bounds."""
+    if frames[0] < 0 or frames[-1] > SLURM_MAX_INDEX:
+        return None
+    if len(frames) == 1:
+        return str(frames[0])
+    step = frames[1] - frames[0]
+    if any(b - a != step for a, b in itertools.pairwise(frames)):
+        return None
+    return f"{frames[0]}-{frames[-1]}" + (f":{step}" if step > 1 else "")
+
+
+def slurm_script(job_path, frames=None, out_dir=None, write_coats: bool = False, overrides: dict | None = None,
+                 sbatch: dict | None = None) -> str:
+    """The text of an array-job script rendering ``frames`` (a list or range text; default: all the
+    job's frames).
+
+    ``overrides``: ``--set`` values passed on to every task. ``sbatch``: extra ``#SBATCH`` options,
+    e.g. ``{"partition": "render", "time": "01:00:00"}``.
+    The script runs ``$FARMCOAT`` (default ``farmcoat``) so a site can point it at its install.
+    """
+    from ..pipeline import Shot, load_job
+
+    job = load_job(job_path, overrides)
+    frames = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames).frames
+    out = Path(os.path.abspath(out_dir or job.output))
+    direct = _single_range(frames)
+    array = direct or f"0-{len(frames) - 1}"
+    options = {"job-name": f"farmcoat-{job.name}", "array": array,
+               "output": str(out / "logs" / f"slurm-{job.name}-%A_%a.out"), **(sbatch or {})}
+    command = ["frame", shlex.quote(str(job.path)), "--frame", '"$FRAME"']
+    if out_dir is not None:
+        command += ["--out", shlex.quote(str(out))]
+    if write_coats:
+        command.append("--coats")
+    for key, value in (overrides or {}).items():
+        command += ["--set", shlex.quote(f"{key}={json.dumps(value)}")]
+    lines = ["#!/bin/bash",
+             f"# farmcoat: job {job.name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
+             "# Submit with: sbatch THIS_FILE (scenes and outputs on a filesystem every node shares).",
+             *[f"#SBATCH --{k}={v}" for k, v in options.items()],
+             "set -euo pipefail"]
+    if direct:
+        lines.append('FRAME="$SLURM_ARRAY_TASK_ID"')
+    else:
+        lines += ["# Array index -> frame (the frames are not one evenly spaced run inside 0..1000).",
+                  f"FRAMES=({' '.join(str(f) for f in frames)})",
+                  'FRAME="${FRAMES[$SLURM_ARRAY_TASK_ID]}"']
+    lines.append('exec "${FARMCOAT:-farmcoat}" ' + " ".join(command))
+    return "\n".join(lines) + "\n"
+
+
+def export_slurm(job_path, script=None, frames=None, out_dir=None, write_coats: bool = False,
+                 overrides: dict | None = None, sbatch: dict | None = None) -> Path:
+    """Write the SLURM array script (default OUT/NAME.sbatch, executable) and create OUT/logs,
+    where SLURM writes each task's output. Returns the script's path."""
+    from ..pipeline import load_job
+
+    job = load_job(job_path, overrides)
+    out = Path(os.path.abspath(out_dir or job.output))
+    path = Path(script) if script is not None else out / f"{job.name}.sbatch"
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch))
+    path.chmod(path.stat().st_mode | 0o111)
+    return path

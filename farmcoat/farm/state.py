@@ -1,0 +1,347 @@
+"""The farm's own record of every frame: its state, lease, attempts, worker, times and failure.
+
+The broker alone cannot be trusted to deliver a frame again when a whole worker dies (kombu's
+SQLite transport never does; Redis only after its visibility timeout), so the farm keeps each
+frame's state itself::
+
+    queued --claim--> running --finish--> done | failed
+                        |  \\--fail----> retrying --(backoff over)--> queued
+                        \\--lease expired--> requeued --claim--> running ...
+    queued | requeued | retrying | running --cancel--> cancelled
+
+A running frame holds a *lease* that its worker renews; a frame whose lease has expired (its worker
+died or hangs) is put back by the reaper. A retrying frame's lease is the end of its back-off. Every
+change is a compare-and-set over one frame record, so two workers can never both own a frame: the
+loser of a race sees the winner's record and skips.
+
+The transitions are the pure functions below; a :class:`Store` applies them atomically. There are
+two stores with the same interface: :class:`SqliteStore` (the embedded farm, one file in the farm
+directory) and :class:`RedisStore` (hashes in the broker's Redis database, shared by all machines).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import sqlite3
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+
+from ..errors import FarmcoatError
+from .brokers import FarmConfig, redact
+
+log = logging.getLogger(__name__)
+
+STATES = ("queued", "running", "retrying", "requeued", "done", "failed", "cancelled")
+#: States a frame is in until it is finished (a frame in one of them is not enqueued again).
+ACTIVE = frozenset({"queued", "running", "retrying", "requeued"})
+#: States whose lease runs out: a running frame's worker lease, a retrying frame's back-off.
+LEASED = frozenset({"running", "retrying"})
+
+JOB_ID = re.compile(r"[A-Za-z0-9_.-]{1,120}")
+
+Change = Callable[[int, "dict | None"], "dict | None"]
+
+
+# -- transitions (pure: a record in, a new record or None for "no change" out) -------------------------
+def queued(now: float) -> dict:
+    """A fresh frame record, waiting for a worker."""
+    return {"state": "queued", "attempts": 0, "worker": None, "token": None, "lease_until": None,
+            "queued_at": now, "started_at": None, "finished_at": None, "seconds": None, "error": None,
+            "note": None, "requeued": 0, "skipped": False}
+
+
+def claimable(rec: dict | None, now: float) -> bool:
+    """A frame a worker may take now: waiting, or held under a lease that has run out."""
+    if rec is None:
+        return False
+    return rec["state"] in ("queued", "requeued") or (rec["state"] in LEASED and rec["lease_until"] < now)
+
+
+def claim(rec: dict | None, now: float, worker: str, token: str, lease: float) -> dict | None:
+    if not claimable(rec, now):
+        return None
+    return {**rec, "state": "running", "attempts": rec["attempts"] + 1, "worker": worker, "token": token,
+            "lease_until": now + lease, "started_at": now, "finished_at": None, "seconds": None}
+
+
+def renew(rec: dict | None, now: float, token: str, lease: float) -> dict | None:
+    if rec is None or rec["state"] != "running" or rec["token"] != token:
+        return None
+    return {**rec, "lease_until": now + lease}
+
+
+def finish(rec: dict | None, now: float, token: str, status: str, seconds: float, error: str | None,
+           skipped: bool = False) -> dict | None:
+    """done or failed, by the worker that holds the frame (a stale worker's result is dropped)."""
+    if rec is None or rec["token"] != token or rec["state"] not in ("running", "cancelled"):
+        return None
+    return {**rec, "state": status, "token": None, "lease_until": None, "finished_at": now,
+            "seconds": seconds, "error": error, "skipped": skipped}
+
+
+def fail(rec: dict | None, now: float, token: str, error: str, max_attempts: int, backoff: float) -> dict | None:
+    """A failed attempt: retry after ``backoff * 2**(attempts-1)`` seconds, or fail for good."""
+    if rec is None or rec["token"] != token or rec["state"] != "running":
+        return None
+    if rec["attempts"] >= max_attempts:
+        return finish(rec, now, token, "failed", now - rec["started_at"], f"{error} (after {rec['attempts']} attempts)")
+    delay = min(backoff * 2 ** (rec["attempts"] - 1), 3600.0)
+    return {**rec, "state": "retrying", "token": None, "lease_until": now + delay, "error": error,
+            "finished_at": now, "seconds": now - rec["started_at"]}
+
+
+def expire(rec: dict | None, now: float, max_attempts: int) -> dict | None:
+    """The reaper's move for a frame whose lease ran out: back into the queue (or failed when a
+    worker was lost on every attempt, as with a frame that runs its machine out of memory)."""
+    if rec is None or rec["state"] not in LEASED or rec["lease_until"] >= now:
+        return None
+    if rec["state"] == "retrying":
+        return {**rec, "state": "queued", "lease_until": None, "queued_at": now}
+    note = f"lease of {rec['worker']} expired"
+    if rec["attempts"] >= max_attempts:
+        return {**rec, "state": "failed", "token": None, "lease_until": None, "finished_at": now,
+                "error": f"worker lost: {note} (after {rec['attempts']} attempts)", "note": note}
+    return {**rec, "state": "requeued", "token": None, "lease_until": None, "queued_at": now, "note": note,
+            "requeued": rec["requeued"] + 1}
+
+
+def cancel(rec: dict | None) -> dict | None:
+    if rec is None or rec["state"] not in ACTIVE:
+        return None
+    # A running frame keeps its token: its worker's result is still recorded when it finishes.
+    return {**rec, "state": "cancelled", "lease_until": None}
+
+
+# -- stores ----------------------------------------------------------------------------------------
+class Store(ABC):
+    """Jobs and their frame records, changed atomically."""
+
+    @abstractmethod
+    def put_job(self, job: dict) -> None:
+        """Create or replace a job record (a JSON-able dict with an ``id``)."""
+
+    @abstractmethod
+    def get_job(self, job_id: str) -> dict | None:
+        """The job record, or None."""
+
+    @abstractmethod
+    def jobs(self) -> list[dict]:
+        """Every job record, oldest first."""
+
+    @abstractmethod
+    def frames(self, job_id: str) -> dict[int, dict]:
+        """The frame records of a job, by frame."""
+
+    @abstractmethod
+    def update(self, job_id: str, frames, change: Change) -> dict[int, dict]:
+        """Apply ``change(frame, record or None) -> new record or None`` to each frame as one atomic
+        step; return the new records of the frames that changed."""
+
+    @abstractmethod
+    def due(self, now: float) -> list[tuple[str, int]]:
+        """(job id, frame) of every frame whose lease has run out by ``now``."""
+
+    def job(self, job_id) -> dict:
+        """The job record; :class:`FarmcoatError` for an id the farm does not know."""
+        if not isinstance(job_id, str) or not JOB_ID.fullmatch(job_id):
+            raise FarmcoatError(f"job id {str(job_id)[:60]!r}: not a job id (letters, digits, '_', '.', '-')")
+        job = self.get_job(job_id)
+        if job is None:
+            known = [j["id"] for j in self.jobs()][-5:]
+            hint = f" (known: {', '.join(known)})" if known else " (no jobs submitted to this farm)"
+            raise FarmcoatError(f"job id {job_id!r}: unknown job{hint}")
+        return job
+
+    def close(self) -> None:
+        """Release connections."""
+
+
+class SqliteStore(Store):
+    """The embedded farm's state: one SQLite file (WAL mode), a connection per thread."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        self._local = threading.local()
+        with self._db() as db:
+            db.executescript("""
+                CREATE TABLE IF NOT EXISTS jobs (id TEXT PRIMARY KEY, seq INTEGER, data TEXT NOT NULL);
+                CREATE TABLE IF NOT EXISTS frames (job TEXT NOT NULL, frame INTEGER NOT NULL, data TEXT NOT NULL,
+                                                   lease_until REAL, PRIMARY KEY (job, frame));
+                CREATE INDEX IF NOT EXISTS frames_lease ON frames (lease_until) WHERE lease_until IS NOT NULL;
+            """)
+
+    def _db(self) -> sqlite3.Connection:
+        db = getattr(self._local, "db", None)
+        if db is None:
+            db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")
+            self._local.db = db
+        return db
+
+    def put_job(self, job):
+        db = self._db()
+        db.execute("INSERT INTO jobs (id, seq, data) VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?) "
+                   "ON CONFLICT (id) DO UPDATE SET data = excluded.data", (job["id"], json.dumps(job)))
+
+    def get_job(self, job_id):
+        row = self._db().execute("SELECT data FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return json.loads(row[0]) if row else None
+
+    def jobs(self):
+        return [json.loads(d) for (d,) in self._db().execute("SELECT data FROM jobs ORDER BY seq")]
+
+    def frames(self, job_id):
+        rows = self._db().execute("SELECT frame, data FROM frames WHERE job = ? ORDER BY frame", (job_id,))
+        return {f: json.loads(d) for f, d in rows}
+
+    def update(self, job_id, frames, change):
+        db = self._db()
+        frames = [int(f) for f in frames]
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            old = {}
+            for i in range(0, len(frames), 500):
+                chunk = frames[i:i + 500]
+                marks = ",".join("?" * len(chunk))
+                old.update(db.execute(f"SELECT frame, data FROM frames WHERE job = ? AND frame IN ({marks})",
+                                      (job_id, *chunk)).fetchall())
+            new = {}
+            for f in frames:
+                rec = change(f, json.loads(old[f]) if f in old else None)
+                if rec is not None:
+                    new[f] = rec
+            db.executemany("INSERT OR REPLACE INTO frames (job, frame, data, lease_until) VALUES (?, ?, ?, ?)",
+                           [(job_id, f, json.dumps(r), r["lease_until"] if r["state"] in LEASED else None)
+                            for f, r in new.items()])
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        return new
+
+    def due(self, now):
+        return self._db().execute("SELECT job, frame FROM frames WHERE lease_until < ?", (now,)).fetchall()
+
+    def close(self):
+        db = getattr(self._local, "db", None)
+        if db is not None:
+            db.close()
+            self._local.db = None
+
+
+class RedisStore(Store):
+    """The state in Redis: a hash of jobs, a hash of frame records per job, a sorted set of leases.
+
+    Each change is optimistic (WATCH the job's frame hash, compute, MULTI/EXEC, again on conflict).
+    While Redis is unreachable (restarting, say) every call waits and tries again for up to
+    ``patience`` seconds, so a worker finishing a frame records it once Redis is back.
+    """
+
+    PREFIX = "farmcoat:"
+
+    def __init__(self, url: str, patience: float = 300.0):
+        import redis
+
+        self._redis = redis
+        self.shown = redact(url)
+        self.client = redis.Redis.from_url(url, socket_timeout=30, socket_connect_timeout=5, health_check_interval=10)
+        self.patience = patience
+
+    def _retry(self, fn):
+        errors = (self._redis.ConnectionError, self._redis.TimeoutError, self._redis.exceptions.BusyLoadingError)
+        deadline, delay, warned = time.monotonic() + self.patience, 0.2, False
+        while True:
+            try:
+                return fn()
+            except errors as exc:
+                if time.monotonic() + delay > deadline:
+                    raise FarmcoatError(f"{self.shown}: Redis unreachable ({type(exc).__name__})") from None
+                if not warned:
+                    log.warning("farm state at %s unreachable (%s); trying again", self.shown, type(exc).__name__)
+                    warned = True
+                time.sleep(delay)
+                delay = min(delay * 2, 2.0)
+
+    def _frames_key(self, job_id):
+        return f"{self.PREFIX}frames:{job_id}"
+
+    def put_job(self, job):
+        def put():
+            with self.client.pipeline() as p:
+                p.hsetnx(f"{self.PREFIX}job-seq", job["id"], time.time())
+                p.hset(f"{self.PREFIX}jobs", job["id"], json.dumps(job))
+                p.execute()
+        self._retry(put)
+
+    def get_job(self, job_id):
+        raw = self._retry(lambda: self.client.hget(f"{self.PREFIX}jobs", job_id))
+        return json.loads(raw) if raw else None
+
+    def jobs(self):
+        def read():
+            with self.client.pipeline() as p:
+                p.hgetall(f"{self.PREFIX}jobs")
+                p.hgetall(f"{self.PREFIX}job-seq")
+                return p.execute()
+        jobs, seq = self._retry(read)
+        order = sorted(jobs, key=lambda k: float(seq.get(k, 0)))
+        return [json.loads(jobs[k]) for k in order]
+
+    def frames(self, job_id):
+        raw = self._retry(lambda: self.client.hgetall(self._frames_key(job_id)))
+        return dict(sorted((int(f), json.loads(d)) for f, d in raw.items()))
+
+    def update(self, job_id, frames, change):
+        key, leases = self._frames_key(job_id), f"{self.PREFIX}leases"
+        frames = [int(f) for f in frames]
+
+        def attempt():
+            with self.client.pipeline() as p:
+                while True:
+                    try:
+                        p.watch(key)
+                        raw = p.hmget(key, [str(f) for f in frames]) if frames else []
+                        new = {}
+                        for f, r in zip(frames, raw):
+                            rec = change(f, json.loads(r) if r else None)
+                            if rec is not None:
+                                new[f] = rec
+                        if not new:
+                            p.unwatch()
+                            return new
+                        p.multi()
+                        p.hset(key, mapping={str(f): json.dumps(r) for f, r in new.items()})
+                        held = {f"{job_id}\t{f}": r["lease_until"] for f, r in new.items() if r["state"] in LEASED}
+                        gone = [f"{job_id}\t{f}" for f, r in new.items() if r["state"] not in LEASED]
+                        if held:
+                            p.zadd(leases, held)
+                        if gone:
+                            p.zrem(leases, *gone)
+                        p.execute()
+                        return new
+                    except self._redis.WatchError:
+                        continue
+        return self._retry(attempt)
+
+    def due(self, now):
+        members = self._retry(lambda: self.client.zrangebyscore(f"{self.PREFIX}leases", "-inf", f"({now}"))
+        out = []
+        for m in members:
+            job_id, _, frame = m.decode().rpartition("\t")
+            out.append((job_id, int(frame)))
+        return out
+
+    def close(self):
+        self.client.close()
+
+
+def open_store(config: FarmConfig, patience: float = 300.0) -> Store:
+    """The state store of a farm: SQLite in the farm directory, or the broker's Redis database."""
+    if config.kind == "sqlite":
+        return SqliteStore(config.state_url)
+    return RedisStore(config.state_url, patience=patience)

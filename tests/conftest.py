@@ -1,0 +1,117 @@
+"""Shared fixtures: a real redis-server on a free loopback port for the farm tests."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+REDIS_PASSWORD = "farm-s3cret-pw"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class RedisServer:
+    """redis-server on 127.0.0.1 with a password and an append-only file (so a restart keeps the
+    queue), data in ``directory``. ``tls`` (a dict of cert/key/ca paths) serves TLS instead of TCP."""
+
+    def __init__(self, executable: str, directory: Path, password: str = REDIS_PASSWORD, tls: dict | None = None):
+        self.executable, self.directory, self.password, self.tls = executable, Path(directory), password, tls
+        self.port = free_port()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.process = None
+
+    @property
+    def url(self) -> str:
+        if self.tls:
+            return (f"rediss://:{self.password}@127.0.0.1:{self.port}/0"
+                    f"?ssl_cert_reqs=required&ssl_ca_certs={self.tls['ca']}")
+        return f"redis://:{self.password}@127.0.0.1:{self.port}/0"
+
+    def start(self, timeout: float = 15.0) -> None:
+        ports = ["--port", "0", "--tls-port", str(self.port), "--tls-cert-file", str(self.tls["cert"]),
+                 "--tls-key-file", str(self.tls["key"]), "--tls-ca-cert-file", str(self.tls["ca"]),
+                 "--tls-auth-clients", "no"] if self.tls else ["--port", str(self.port)]
+        self.process = subprocess.Popen(
+            [self.executable, *ports, "--bind", "127.0.0.1", "--save", "", "--appendonly", "yes",
+             "--dir", str(self.directory), "--requirepass", self.password, "--logfile", "redis.log"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        import redis
+
+        client = redis.Redis.from_url(self.url, socket_connect_timeout=1)
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                if client.ping():
+                    client.close()
+                    return
+            except (redis.ConnectionError, redis.exceptions.BusyLoadingError):
+                pass
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                log = (self.directory / "redis.log").read_text()[-2000:] if (self.directory / "redis.log").exists() else ""
+                self.stop()
+                raise RuntimeError(f"redis-server did not answer PING on port {self.port}: {log}")
+            time.sleep(0.05)
+
+    def stop(self, timeout: float = 15.0) -> None:
+        """Stop it as an operator would (SIGTERM: it writes its append-only file and exits)."""
+        if self.process is None:
+            return
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.process = None
+
+
+def _redis_executable() -> str:
+    exe = shutil.which("redis-server")
+    if exe is None:
+        pytest.skip("redis-server is not installed (scripts/setup.sh installs Debian's redis-server package)")
+    return exe
+
+
+@pytest.fixture
+def redis_server(tmp_path):
+    """A running redis-server (password :data:`REDIS_PASSWORD`), stopped after the test."""
+    server = RedisServer(_redis_executable(), tmp_path / "redis")
+    server.start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def redis_tls_server(tmp_path):
+    """A redis-server serving TLS only, with a throw-away CA (made with the openssl command)."""
+    openssl = shutil.which("openssl")
+    if openssl is None:
+        pytest.skip("the openssl command is not installed (needed to make test certificates)")
+    exe = _redis_executable()
+    d = tmp_path / "tls"
+    d.mkdir()
+
+    def run(*args):
+        subprocess.run([openssl, *args], cwd=d, check=True, capture_output=True, timeout=60)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=farmcoat test CA")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=127.0.0.1")
+    (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "server.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+        "-out", "server.pem", "-days", "2", "-extfile", "ext.cnf")
+    server = RedisServer(exe, tmp_path / "redis-tls", tls={"cert": d / "server.pem", "key": d / "server.key",
+                                                           "ca": d / "ca.pem"})
+    server.start()
+    yield server
+    server.stop()
