@@ -42,3 +42,17 @@ def load_static(path) -> Body:
     """A body that does not move."""
     vertices, faces = read_mesh(path)
     return Body(path, faces, vertices, frame_range=None)
+
+
+def write_obj(path, vertices, faces, comment: str = "", digits: int = 5) -> None:
+    """Write a triangle mesh as a plain OBJ with fixed-precision coordinates, atomically.
+
+    The bytes depend only on the arrays (no library version or timestamp), so a build script that
+    writes a committed mesh reproduces it exactly.
+    """
+    from farmcoat.fileio import atomic_write_text
+
+    lines = [f"# {comment}"] if comment else []
+    lines += [f"v {x:.{digits}f} {y:.{digits}f} {z:.{digits}f}" for x, y, z in np.asarray(vertices)]
+    lines += [f"f {a} {b} {c}" for a, b, c in np.asarray(faces) + 1]
+    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from farmcoat.fileio import atomic_write_text
+from farmcoat.animation.static import write_obj
 
 HERE = Path(__file__).resolve().parent
 HEIGHT = 12.0
@@ -67,20 +67,13 @@ def pinecone_mesh() -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces[np.lexsort(faces.T[::-1])]
 
 
-def obj_text(vertices: np.ndarray, faces: np.ndarray, comment: str) -> str:
-    lines = [f"# {comment}"]
-    lines += [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
-    lines += [f"f {a} {b} {c}" for a, b, c in faces + 1]
-    return "\n".join(lines) + "\n"
-
-
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "pinecone.obj")
     args = parser.parse_args(argv)
     vertices, faces = pinecone_mesh()
     comment = f"pine-cone-like body, {len(vertices)} vertices on a golden-angle spiral, made by scenes/pinecone/build.py"
-    atomic_write_text(args.out, obj_text(vertices, faces, comment))
+    write_obj(args.out, vertices, faces, comment)
     print(f"{args.out}: {len(vertices)} vertices, {len(faces)} faces, "
           f"extent {np.round(vertices.max(0) - vertices.min(0), 2).tolist()}")
 

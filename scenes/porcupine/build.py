@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from farmcoat.fileio import atomic_write_text
+from farmcoat.animation.static import write_obj
 
 HERE = Path(__file__).resolve().parent
 #: (centre, radii) of the ellipsoids, in mesh units.
@@ -115,20 +115,13 @@ def porcupine_mesh() -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
-def obj_text(vertices: np.ndarray, faces: np.ndarray, comment: str) -> str:
-    lines = [f"# {comment}"]
-    lines += [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
-    lines += [f"f {a} {b} {c}" for a, b, c in faces + 1]
-    return "\n".join(lines) + "\n"
-
-
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "porcupine.obj")
     args = parser.parse_args(argv)
     vertices, faces = porcupine_mesh()
     comment = f"porcupine-like body, {len(vertices)} vertices, made by scenes/porcupine/build.py"
-    atomic_write_text(args.out, obj_text(vertices, faces, comment))
+    write_obj(args.out, vertices, faces, comment)
     print(f"{args.out}: {len(vertices)} vertices, {len(faces)} faces, "
           f"extent {np.round(vertices.max(0) - vertices.min(0), 1).tolist()}")
 
