@@ -233,22 +233,31 @@ def rigid(field: VectorField, template: Template, roots, scale) -> np.ndarray:
     return field.V[roots][:, None, :] + s[:, None, None] * np.einsum("jc,mcd->mjd", template.vertices, R)
 
 
+def _layer_tables(template: Template) -> tuple:
+    """The template's base vertex and layers as the flat tables of ``_kernels.deform_kernel``."""
+    t, layers = template.vertices, template.layers
+
+    def joined(name):
+        return np.concatenate([np.zeros(0, dtype=np.int64)] + [getattr(x, name) for x in layers]).astype(np.int64)
+
+    def offsets(sizes):
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+    child, parent = joined("pairs_child"), joined("pairs_parent")
+    # Each vertex's first assigned neighbour: its search starts from that one's neighbours.
+    source = np.full(len(t), -1, dtype=np.int64)
+    source[child[::-1]] = parent[::-1]
+    return (t[template.base].copy(), joined("parents"), offsets([len(x.parents) for x in layers]),
+            joined("vertices"), offsets([len(x.vertices) for x in layers]), offsets(joined("counts")),
+            parent, joined("pairs_slot"), t[child] - t[parent], source)
+
+
 def deform(field: VectorField, template: Template, roots, scale) -> np.ndarray:
-    """Feathers (M,J,3) deformed layer by layer along the field's frames (Algorithm 2)."""
+    """Feathers (M,J,3) deformed layer by layer along the field's frames (Algorithm 2); each
+    feather runs start to finish in compiled code (``VectorField._deform``)."""
     roots, s = _roots_and_scales(field, roots, scale)
-    t = template.vertices
-    M, J = len(roots), len(t)
-    P = np.empty((M, J, 3))
-    R = root_frames(field, roots)
-    P[:, template.base] = field.V[roots] + s[:, None] * np.einsum("c,mcd->md", t[template.base], R)
-    if M == 0:
-        return P
-    for layer in template.layers:
-        B = field.frames(P[:, layer.parents].reshape(-1, 3)).reshape(M, len(layer.parents), 3, 3)
-        offsets = t[layer.pairs_child] - t[layer.pairs_parent]
-        predicted = P[:, layer.pairs_parent] + s[:, None, None] * np.einsum(
-            "pc,mpcd->mpd", offsets, B[:, layer.pairs_slot])
-        P[:, layer.vertices] = np.add.reduceat(predicted, layer.starts, axis=1) / layer.counts[None, :, None]
+    P = np.empty((len(roots), len(template.vertices), 3))
+    field._deform(P, roots, s, template.base, _layer_tables(template))
     return P
 
 

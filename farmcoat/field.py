@@ -1,30 +1,26 @@
 """The vector field around the body (FIELD.md, equations 1 to 3), its frames and its field lines.
 
-``VectorField`` precomputes a k-d tree over the body's vertices, then answers many queries:
-``evaluate`` (F and G), ``frames`` (rows g, f, n) and ``trace`` (field lines). Queries are vectorised
-over points and processed in chunks so that memory stays bounded for any number of points.
+``VectorField`` buckets the body's vertices in a grid once, then answers many queries: ``evaluate``
+(F and G), ``frames`` (rows g, f, n), ``directions`` and ``trace`` (field lines). Each query runs in
+compiled kernels (:mod:`farmcoat._kernels`, numba): an exact K-nearest search fused with the sums and
+the frame, one point at a time in parallel, so memory is just the output and results do not depend on
+the thread count. ``FARMCOAT_THREADS`` limits the threads (for worker processes sharing a machine).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
 from .geometry import bounding_diagonal
 
-#: Points per chunk: bounds the (chunk, K, 3) temporaries to a few tens of MB.
-CHUNK = 1 << 15
-#: Extra k-d tree candidates beyond K, so that ties at the K-th distance can be resolved by index.
-_EXTRA = 4
-#: FIELD.md's threshold for a width direction that is (nearly) parallel to the length direction.
-_PARALLEL = 1e-9
 
+def _compiled():
+    """The compiled kernels; numba takes ~0.4 s to import, so it loads with the first field rather
+    than with ``import farmcoat``."""
+    from . import _kernels
 
-def _normalise(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    length = np.sqrt((v * v).sum(axis=-1))
-    safe = np.where(length > 0, length, 1.0)
-    return v / safe[..., None], length
+    return _kernels
 
 
 def _check_parameters(n1, n2, k1, k2, b, neighbours) -> tuple:
@@ -63,12 +59,33 @@ class VectorField:
         if self.N.shape != self.V.shape or self.T.shape != self.V.shape:
             raise FarmcoatError(
                 f"field: normals {self.N.shape} and tangents {self.T.shape} must match vertices {self.V.shape}")
+        for name, array in (("vertices", self.V), ("normals", self.N), ("tangents", self.T)):
+            if not np.isfinite(array).all():
+                raise FarmcoatError(f"field: {(~np.isfinite(array).all(axis=1)).sum()} {name} are NaN or infinite")
         self.n1, self.n2, self.k1, self.k2, self.b, self.neighbours = _check_parameters(
             n1, n2, k1, k2, b, neighbours)
         self.U = np.cross(self.T, self.N)
         self.eps = 1e-7 * bounding_diagonal(self.V)
+        if not self.eps > 0:
+            raise FarmcoatError("field: the vertices are all at one point (bounding box diagonal 0)")
         self.K = min(self.neighbours, len(self.V))
-        self._tree = cKDTree(self.V) if self.K < len(self.V) else None
+        self._body = _compiled().build_body(self.V, self.N, self.T, self.U, self.K,
+                                            self.n1, self.n2, self.k1, self.k2, self.b, self.eps)
+
+    def _points(self, P) -> np.ndarray:
+        P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        if not np.isfinite(P).all():
+            raise FarmcoatError(f"field: {(~np.isfinite(P).all(axis=1)).sum()} query points are NaN or infinite")
+        return P
+
+    def _run(self, P, mode) -> np.ndarray:
+        """The kernel's rows (M, width) for ``mode`` at points ``P``."""
+        P = self._points(P)
+        kernels = _compiled()
+        out = np.empty((len(P), kernels.WIDTH[mode]))
+        with kernels.threads():
+            kernels.field_kernel(P, mode, out, self._body)
+        return out
 
     # -- neighbours ---------------------------------------------------------------------------
     def nearest(self, P) -> tuple[np.ndarray, np.ndarray]:
@@ -76,129 +93,48 @@ class VectorField:
 
         Ties are broken by the lower vertex index, so the choice is exact and reproducible.
         """
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        if self._tree is None:
-            return self._brute_nearest(P)
-        count = min(self.K + _EXTRA, len(self.V))
-        _, cand = self._tree.query(P, k=count, workers=-1)
-        cand = cand.reshape(len(P), count)
-        diff = P[:, None, :] - self.V[cand]
-        dist = np.sqrt((diff * diff).sum(axis=-1))
-        order = np.lexsort((cand, dist), axis=-1)
-        cand = np.take_along_axis(cand, order, axis=-1)
-        dist = np.take_along_axis(dist, order, axis=-1)
-        # A vertex outside the candidates could tie the K-th distance only if the last candidate is
-        # (to rounding) as near as the K-th one; such points are settled by brute force.
-        if count < len(self.V):
-            unsure = ~(dist[:, self.K - 1] * (1 + 1e-12) < dist[:, -1])
-        else:
-            unsure = np.zeros(len(P), dtype=bool)
-        idx, d = cand[:, : self.K], dist[:, : self.K]
-        if unsure.any():
-            bi, bd = self._brute_nearest(P[unsure])
-            idx, d = idx.copy(), d.copy()
-            idx[unsure], d[unsure] = bi, bd
-        return idx, d
+        P = self._points(P)
+        if self.K == len(self.V):
+            return self._all_sorted(P)
+        index = np.empty((len(P), self.K), dtype=np.int64)
+        dist = np.empty((len(P), self.K))
+        with _compiled().threads():
+            _compiled().nearest_kernel(P, index, dist, self._body)
+        return index, dist
 
-    def _brute_nearest(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out_i = np.empty((len(P), self.K), dtype=np.int64)
-        out_d = np.empty((len(P), self.K))
-        rows = max(1, (1 << 22) // len(self.V))
-        ids = np.arange(len(self.V))
+    def _all_sorted(self, P) -> tuple[np.ndarray, np.ndarray]:
+        """K == N: every vertex, sorted by (distance, index), a bounded number of rows at a time."""
+        index = np.empty((len(P), self.K), dtype=np.int64)
+        dist = np.empty((len(P), self.K))
+        rows = max(1, (1 << 20) // len(self.V))
         for s in range(0, len(P), rows):
             diff = P[s:s + rows, None, :] - self.V[None, :, :]
-            dist = np.sqrt((diff * diff).sum(axis=-1))
-            order = np.lexsort((np.broadcast_to(ids, dist.shape), dist), axis=-1)[:, : self.K]
-            out_i[s:s + rows] = order
-            out_d[s:s + rows] = np.take_along_axis(dist, order, axis=-1)
-        return out_i, out_d
+            d = np.sqrt((diff * diff).sum(axis=-1))
+            # Columns are in index order, so a stable sort breaks ties by the lower index.
+            index[s:s + rows] = np.argsort(d, axis=1, kind="stable")
+            dist[s:s + rows] = np.take_along_axis(d, index[s:s + rows], axis=1)
+        return index, dist
 
-    # -- equations (1) to (3) -----------------------------------------------------------------
-    def _sums(self, P: np.ndarray, idx: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = np.maximum(dist, self.eps)
-        Ni = self.N[idx]
-        dperp = ((P[:, None, :] - self.V[idx]) * Ni).sum(axis=-1)
-        a = self.n1 * (1.0 - dperp / self.n2)
-        # Weights d^-k rescaled by one common factor per point (the largest weight) against overflow.
-        logd = np.log(d)
-        lw1, lw2 = -self.k1 * logd, -self.k2 * logd
-        top = np.maximum(lw1.max(axis=1), lw2.max(axis=1))[:, None]
-        w1, w2 = np.exp(lw1 - top), np.exp(lw2 - top)
-        aw = (a * w1)[..., None] * Ni
-        F = aw.sum(axis=1) + (w2[..., None] * self.T[idx]).sum(axis=1)
-        G = self.b * aw.sum(axis=1) + (w2[..., None] * self.U[idx]).sum(axis=1)
-        return F, G
-
-    def _chunks(self, P):
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        for s in range(0, len(P), CHUNK):
-            chunk = P[s:s + CHUNK]
-            idx, dist = self.nearest(chunk)
-            yield s, chunk, idx, dist
-
+    # -- equations (1) to (3) and frames --------------------------------------------------------
     def evaluate(self, P) -> tuple[np.ndarray, np.ndarray]:
         """F and G (equations 2 and 3) at points ``P`` (M,3), each rescaled per point by one
         positive factor (directions are exact)."""
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        F, G = np.empty_like(P), np.empty_like(P)
-        for s, chunk, idx, dist in self._chunks(P):
-            F[s:s + len(chunk)], G[s:s + len(chunk)] = self._sums(chunk, idx, dist)
-        return F, G
-
-    # -- frames -------------------------------------------------------------------------------
-    def _frames(self, P, idx, dist) -> np.ndarray:
-        F, G = self._sums(P, idx, dist)
-        near = idx[:, 0]
-        f = self._length_direction(F, near)
-        Gp = G - (G * f).sum(axis=1, keepdims=True) * f
-        g, glen = _normalise(Gp)
-        bad = ~(glen > _PARALLEL * np.sqrt((G * G).sum(axis=1)))
-        if bad.any():
-            g[bad] = self._fallback_width(f[bad], near[bad])
-        n = np.cross(g, f)
-        return np.stack([g, f, n], axis=1)
-
-    def _length_direction(self, F: np.ndarray, near: np.ndarray) -> np.ndarray:
-        f, flen = _normalise(F)
-        # Exact cancellation of F is measure-zero; the nearest normal keeps the frame finite.
-        zero = ~(flen > 0)
-        if zero.any():
-            f[zero] = self.N[near[zero]]
-        return f
-
-    def _fallback_width(self, f: np.ndarray, near: np.ndarray) -> np.ndarray:
-        """FIELD.md's width when G is parallel to F: the nearest vertex's U, else N x f."""
-        Un = self.U[near]
-        Up = Un - (Un * f).sum(axis=1, keepdims=True) * f
-        g, glen = _normalise(Up)
-        bad = ~(glen > _PARALLEL * np.sqrt((Un * Un).sum(axis=1)))
-        if bad.any():
-            g[bad], length = _normalise(np.cross(self.N[near[bad]], f[bad]))
-            # N parallel to f as well: any unit vector perpendicular to f keeps the frame finite.
-            worst = ~(length > 0)
-            if worst.any():
-                fb = f[bad][worst]
-                axis = np.where(np.abs(fb[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-                sub = g[bad]
-                sub[worst] = _normalise(np.cross(axis, fb))[0]
-                g[bad] = sub
-        return g
+        out = self._run(P, _compiled().EVALUATE)
+        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
 
     def frames(self, P) -> np.ndarray:
         """Orthonormal frames (M,3,3) at points ``P``; rows are g (width), f (length), n (thickness)."""
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        out = np.empty((len(P), 3, 3))
-        for s, chunk, idx, dist in self._chunks(P):
-            out[s:s + len(chunk)] = self._frames(chunk, idx, dist)
-        return out
+        return self._run(P, _compiled().FRAMES).reshape(-1, 3, 3)
 
     def directions(self, P) -> np.ndarray:
         """Unit length directions f = F/|F| (M,3) at points ``P``."""
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        out = np.empty_like(P)
-        for s, chunk, idx, dist in self._chunks(P):
-            out[s:s + len(chunk)] = self._length_direction(self._sums(chunk, idx, dist)[0], idx[:, 0])
-        return out
+        return self._run(P, _compiled().DIRECTIONS)
+
+    def _deform(self, out, roots, s, base, layers) -> None:
+        """FIELD.md's Algorithm 2 into ``out`` (M,J,3) in one compiled pass; ``feather.deform``
+        validates the arguments and flattens the template's layers."""
+        with _compiled().threads():
+            _compiled().deform_kernel(out, roots, s, base, layers, self._body)
 
     # -- field lines (Algorithm 1) --------------------------------------------------------------
     def trace(self, starts, step, count, method="euler") -> np.ndarray:

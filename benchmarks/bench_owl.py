@@ -1,0 +1,100 @@
+"""The owl case of the paper's Table 1: 4234 feathers of a 49-vertex template on a ~10k-vertex body.
+
+Field n1 0.5, n2 1, k1 = k2 = 8, b 0.01, 10 neighbours (the paper's Figure 6). The paper's scripted
+prototype took 625 s. Prints the time of the orientation field, of the deformation, and the scaling
+of the deformation with the number of feathers, plus the peak memory of the deformation.
+
+    .venv/bin/python benchmarks/bench_owl.py [--max-feathers 100000] [--repeat 5]
+
+Measured on the 2-core development machine (other jobs loading it at the same time: best of N runs;
+CPU time is summed over threads, so about twice the wall time when both cores are free):
+
+    before (numpy sums on a cKDTree query, commit e3556cf):
+        owl 900 ms (CPU 960 ms); 1k 0.30 s, 10k 2.13 s, 100k 24.9 s (250 us a feather);
+        peak memory 70.8 MiB for the owl (output 4.7 MiB), 0.37 GiB for 100k
+    after (compiled kernels, farmcoat._kernels):
+        owl 57-63 ms (CPU 113-116 ms), 115 ms while another job held a core;
+        1k 0.03 s, 10k 0.28 s, 100k 2.9 s (about 28 us a feather of CPU, linear);
+        peak memory 4.8 MiB for the owl, 0.11 GiB for 100k (the output itself);
+        first call of a fresh install compiles for about 12 s, later processes load the cache in ~0.15 s
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+from pathlib import Path
+
+import numba
+import numpy as np
+import trimesh
+
+import farmcoat as fc
+from farmcoat.coat import Surface, farthest_points
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def owl_body() -> Surface:
+    """Spot the cow subdivided once: 11.7k welded vertices, about the owl's body size."""
+    mesh = trimesh.load(str(ROOT / "scenes" / "assets" / "spot.obj"), process=False, force="mesh")
+    surface = Surface(mesh.vertices, mesh.faces)
+    V, F = trimesh.remesh.subdivide(surface.vertices, surface.faces)
+    return Surface(V, F, "spot (subdivided)")
+
+
+def best_of(fn, repeat=3, cpu=False):
+    """The least wall time (or, with ``cpu``, process CPU time over all threads) of ``repeat`` runs."""
+    clock = time.process_time if cpu else time.perf_counter
+    times = []
+    for _ in range(repeat):
+        t = clock()
+        out = fn()
+        times.append(clock() - t)
+    return min(times), out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--max-feathers", type=int, default=100_000)
+    ap.add_argument("--repeat", type=int, default=5, help="best of this many runs (other load comes and goes)")
+    args = ap.parse_args()
+    body = owl_body()
+    V, F = body.vertices, body.faces
+    t_orient, (T, s) = best_of(lambda: fc.orientation_field(V, F, [0, len(V) // 2], [[0, 0, -0.04], [0, -0.03, 0]]))
+    t_field, field = best_of(lambda: fc.VectorField(V, body.normals, T, 0.5, 1.0, 8, 8, 0.01, neighbours=10))
+    template = fc.Template.builtin("contour")
+    roots = farthest_points(V, 4234)
+    t_first, _ = best_of(lambda: fc.deform(field, template, roots[:1], s), repeat=1)
+    t_owl, P = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat)
+    t_cpu, _ = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat, cpu=True)
+    print(f"body: {len(V)} vertices; template: {len(template.vertices)} vertices, {len(template.layers)} layers; "
+          f"{numba.config.NUMBA_NUM_THREADS} threads")
+    print(f"orientation field (vector heat): {t_orient * 1e3:8.1f} ms")
+    print(f"vector field (grid):             {t_field * 1e3:8.1f} ms")
+    print(f"first deform (compile or cache): {t_first * 1e3:8.1f} ms")
+    print(f"owl coat, 4234 feathers:         {t_owl * 1e3:8.1f} ms   (CPU {t_cpu * 1e3:.1f} ms; paper's prototype: 625 s)")
+    tracemalloc.start()
+    fc.deform(field, template, roots, s)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    print(f"peak memory of the deformation:  {peak / 2**20:8.1f} MiB  (output {P.nbytes / 2**20:.1f} MiB)")
+    print("scaling (feathers -> seconds, us per feather):")
+    rng = np.random.default_rng(0)
+    for count in (1_000, 10_000, 100_000, 1_000_000):
+        if count > args.max_feathers:
+            break
+        many = rng.integers(0, len(V), count)
+        t, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=args.repeat if count <= 10_000 else 2)
+        print(f"  {count:7d}  {t:8.3f} s  {t / count * 1e6:7.1f} us")
+    if args.max_feathers >= 100_000:
+        tracemalloc.start()
+        out = fc.deform(field, template, rng.integers(0, len(V), 100_000), s)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        print(f"peak memory for 100k feathers:   {peak / 2**30:8.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)")
+
+
+if __name__ == "__main__":
+    main()
