@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import trimesh
 
 from farmcoat.coat import Surface
@@ -71,7 +72,8 @@ def bare_render(job_path: Path) -> float:
 
     scene_dict = to_mitsuba_dict(scene)
     t = time.perf_counter()
-    mi.render(mi.load_dict(scene_dict), spp=scene.spp, seed=scene.seed)
+    # mi.render is lazy: converting the image forces the render itself.
+    np.asarray(mi.render(mi.load_dict(scene_dict), spp=scene.spp, seed=scene.seed))
     return time.perf_counter() - t
 
 

@@ -483,6 +483,9 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
                               "job_hash": manifest.get("job_hash"), "sha256": file_sha256(dst)}
         written.append(dst)
     record = {k: manifest.get(k) for k in ("job", "job_hash", "farmcoat", "variant", "spp", "seed")}
+    # The variant is recorded per frame (each worker picks its own); name those blessed.
+    variants = sorted({entries[k].get("variant") for k in keys if entries[k].get("variant")})
+    record["variant"] = record["variant"] or ", ".join(variants) or None
     record.update(metadata or {})
     record["frames"] = dict(sorted(previous.items()))
     try:

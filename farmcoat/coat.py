@@ -201,7 +201,11 @@ class CoatSpec:
 
 @dataclass
 class GrownCoat:
-    """A coat's intermediate state (for previews and culling) and its feathers (M,J,3)."""
+    """A coat's intermediate state (for previews and culling) and its feathers (M,J,3).
+
+    ``placed`` counts the feathers of the full placement; ``ids`` (M,) gives each generated feather
+    its index in it, so a feather keeps its id (and its colour) whether or not others are culled.
+    """
 
     spec: CoatSpec
     surface: Surface
@@ -211,9 +215,11 @@ class GrownCoat:
     roots: np.ndarray
     feathers: np.ndarray
     placed: int
+    ids: np.ndarray
 
     def coat(self) -> "Coat":
-        return Coat.from_feathers(self.feathers, self.spec.template, names=[self.spec.name])
+        return Coat.from_feathers(self.feathers, self.spec.template, names=[self.spec.name], ids=self.ids,
+                                  placed=self.placed)
 
     def write_arrows(self, path) -> Path:
         """The orientation field as arrows of length s (times the coat's scale), one per vertex."""
@@ -255,39 +261,48 @@ def grow(surface: Surface, spec: CoatSpec, roots=None, cull=None) -> GrownCoat:
     roots = spec.roots.select(surface) if roots is None else np.asarray(roots, dtype=np.int64)
     placed = len(roots)
     scales = s * float(spec.scale)
+    ids = np.arange(placed)
     if cull is not None:
-        roots = roots[cull(surface.vertices[roots], scales[roots] * spec.template.radius)]
+        ids = np.flatnonzero(cull(surface.vertices[roots], scales[roots] * spec.template.radius))
+        roots = roots[ids]
     place = deform if spec.deform == "field" else rigid
     feathers = place(vf, spec.template, roots, scales)
-    return GrownCoat(spec, surface, T, s, vf, roots, feathers, placed)
+    return GrownCoat(spec, surface, T, s, vf, roots, feathers, placed, ids)
 
 
 # -- the assembled mesh ---------------------------------------------------------------------------
 @dataclass
 class Coat:
     """A coat as one triangle mesh: ``vertices`` (V,3), ``faces`` (F,3), ``feather_id`` (F,) and
-    ``coat_id`` (F,) per face (an index into ``names``)."""
+    ``coat_id`` (F,) per face (an index into ``names``). Feather ids number the full placement
+    (``id_count`` of them), so culled coats keep the ids the full coat has."""
 
     vertices: np.ndarray
     faces: np.ndarray
     feather_id: np.ndarray
     coat_id: np.ndarray
     names: list
+    id_count: int = 0
 
     @classmethod
-    def from_feathers(cls, feathers: np.ndarray, template: Template, names=("coat",)) -> "Coat":
-        """FIELD.md's output order: feathers in root order, template faces offset per feather."""
+    def from_feathers(cls, feathers: np.ndarray, template: Template, names=("coat",), ids=None,
+                      placed: int | None = None) -> "Coat":
+        """FIELD.md's output order: feathers in root order, template faces offset per feather.
+
+        ``ids`` (M,) are the feathers' ids (default 0..M-1) out of ``placed`` (default M)."""
         M, J = feathers.shape[:2]
+        ids = np.arange(M) if ids is None else np.asarray(ids, dtype=np.int64)
         tri = template.faces
         faces = (tri[None, :, :] + (J * np.arange(M))[:, None, None]).reshape(-1, 3)
-        fid = np.repeat(np.arange(M), len(tri))
-        return cls(feathers.reshape(-1, 3), faces, fid, np.zeros(len(faces), dtype=np.int64), list(names))
+        fid = np.repeat(ids, len(tri))
+        return cls(feathers.reshape(-1, 3), faces, fid, np.zeros(len(faces), dtype=np.int64), list(names),
+                   M if placed is None else int(placed))
 
     @classmethod
     def concatenate(cls, coats: list) -> "Coat":
-        """Several coats as one mesh; feather ids stay unique across coats."""
+        """Several coats as one mesh; each coat's ids are offset by the id counts before it."""
         vo = fo = 0
-        parts = ([], [], [], [], [])
+        parts = ([], [], [], [])
         names = []
         for coat in coats:
             parts[0].append(coat.vertices)
@@ -296,10 +311,10 @@ class Coat:
             parts[3].append(coat.coat_id + len(names))
             names += coat.names
             vo += len(coat.vertices)
-            fo += int(coat.feather_id.max()) + 1 if len(coat.feather_id) else 0
+            fo += coat.id_count
         if not coats:
             return cls(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), [])
-        return cls(*(np.concatenate(p) for p in parts[:4]), names)
+        return cls(*(np.concatenate(p) for p in parts), names, fo)
 
     def trimesh(self):
         import trimesh

@@ -37,8 +37,9 @@ def weld(vertices, faces) -> Weld:
     """Weld vertices with bit-identical positions; faces are remapped (none are dropped)."""
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
-    # +0.0 turns -0.0 into 0.0 so that both weld together.
-    _, first, inverse = np.unique(V + 0.0, axis=0, return_index=True, return_inverse=True)
+    # Rows compared as raw bytes (much faster than unique(axis=0)); +0.0 turns -0.0 into 0.0 first.
+    rows = np.ascontiguousarray(V + 0.0).view(np.dtype((np.void, V.itemsize * 3))).reshape(-1)
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
     # np.unique sorts lexicographically; renumber so welded vertices keep first-appearance order.
     order = np.argsort(first, kind="stable")
@@ -61,7 +62,8 @@ def _area_weighted_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     fn = face_normals_unnormalised(V, F)
     acc = np.zeros_like(V)
     for corner in range(3):
-        np.add.at(acc, F[:, corner], fn)
+        for axis in range(3):
+            acc[:, axis] += np.bincount(F[:, corner], weights=fn[:, axis], minlength=len(V))
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     # A vertex no face touches has no normal; it stays zero rather than NaN.
     return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)

@@ -560,13 +560,17 @@ class Render(_Spec):
 
 
 class Check(_Spec):
-    """Golden-image thresholds: a frame warns above ``warn``, fails above ``fail`` when more than
-    ``failpercent`` % of pixels exceed it, and fails outright above ``hardfail``."""
+    """Golden-image thresholds: a frame warns when more than ``warnpercent`` % of pixels differ by
+    more than ``warn``, fails when more than ``failpercent`` % differ by more than ``fail``, fails
+    outright when any pixel differs by more than ``hardfail``, and fails when the HDR-FLIP mean
+    exceeds ``flip``."""
 
     fail: NonNegative = 0.02
     failpercent: _number(ge=0, le=100) = 1.0
     hardfail: NonNegative = 0.5
     warn: NonNegative = 0.01
+    warnpercent: _number(ge=0, le=100) = 0.1
+    flip: NonNegative = 0.01
 
     @model_validator(mode="after")
     def _ordered(self):

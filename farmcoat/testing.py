@@ -37,15 +37,16 @@ def assert_frames_match(out_dir, golden_dir, thresholds: Thresholds | None = Non
 
 
 def assert_job_matches(job_path, golden_dir, out_dir=None, frames=None, workers: int = 1,
-                       thresholds: Thresholds | None = None, report_dir=None) -> CheckReport:
+                       thresholds: Thresholds | None = None, report_dir=None, overrides=None) -> CheckReport:
     """Render ``job_path``'s frames (or ``frames``) into ``out_dir`` (default: the job's output) and
-    check them against ``golden_dir`` as :func:`assert_frames_match` does. A frame that fails to
-    render is an AssertionError naming it and its error."""
+    check them against ``golden_dir`` as :func:`assert_frames_match` does. ``overrides`` are set on
+    top of the job file (see :func:`farmcoat.job.load_job`). A frame that fails to render is an
+    AssertionError naming it and its error."""
     from farmcoat.job import load_job
     from farmcoat.pipeline import run_job
 
-    out = out_dir or load_job(job_path).output
-    summary = run_job(job_path, frames=frames, workers=workers, out_dir=out)
+    out = out_dir or load_job(job_path, overrides).output
+    summary = run_job(job_path, frames=frames, workers=workers, out_dir=out, overrides=overrides)
     if summary.failed:
         raise AssertionError(summary.describe())
     return assert_frames_match(out, golden_dir, thresholds=thresholds, report_dir=report_dir)

@@ -150,6 +150,10 @@ def test_visible_only_generates_the_visible_subset_exactly(tmp_path):
     keep = np.searchsorted(full.roots, seen.roots)
     np.testing.assert_array_equal(full.roots[keep], seen.roots)
     assert seen.feathers.tobytes() == full.feathers[keep].tobytes()
+    # ... and keeps their ids (hence their colours) out of the full placement.
+    np.testing.assert_array_equal(seen.ids, keep)
+    coat = seen.coat()
+    assert coat.id_count == full.placed and set(np.unique(coat.feather_id)) == set(keep)
 
 
 def test_run_writes_manifest_and_skips_done_frames(tmp_path):
