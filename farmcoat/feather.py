@@ -67,7 +67,8 @@ class Template:
             if len(p) < 3:
                 raise FarmcoatError(f"{name}: face {i} has {len(p)} vertices; a face needs at least 3")
             if p.min() < 0 or p.max() >= len(V):
-                raise FarmcoatError(f"{name}: face {i} indexes vertex {int(p.max() if p.max() >= len(V) else p.min())}, outside 0..{len(V) - 1}")
+                bad = int(p.max() if p.max() >= len(V) else p.min())
+                raise FarmcoatError(f"{name}: face {i} indexes vertex {bad}, outside 0..{len(V) - 1}")
         self.vertices = V
         self.polygons = polys
         self.faces = self._triangulate(polys)
@@ -259,8 +260,3 @@ def deform(field: VectorField, template: Template, roots, scale) -> np.ndarray:
     P = np.empty((len(roots), len(template.vertices), 3))
     field._deform(P, roots, s, template.base, _layer_tables(template))
     return P
-
-
-def bound_radii(template: Template, roots_scale) -> np.ndarray:
-    """Culling radii s * max_j h_j, one per feather."""
-    return np.abs(np.asarray(roots_scale, dtype=np.float64)) * template.radius
