@@ -3,7 +3,7 @@
 docs/demo.png is frame 1 of the demo; docs/examples.png is a contact sheet of one frame of each
 example, labelled with the job's name. Run the jobs first (their preview settings, as committed):
 
-    for j in demo wingfold elephant scales quills povray; do .venv/bin/farmcoat run jobs/$j.yaml -j 2; done
+    for j in demo wingfold elephant scales quills cow bunny povray; do .venv/bin/farmcoat run jobs/$j.yaml -j 2; done
     .venv/bin/python docs/make_images.py
 """
 
@@ -15,7 +15,8 @@ from farmcoat.render.preview import contact_sheet, read_rgba, tonemap, write_png
 
 ROOT = Path(__file__).resolve().parents[1]
 #: (job, frame) shown on the sheet, in order.
-SHEET = [("demo", 1), ("wingfold", 21), ("wingfold", 48), ("elephant", 60), ("scales", 1), ("quills", 1)]
+SHEET = [("demo", 1), ("wingfold", 21), ("wingfold", 48), ("elephant", 60), ("scales", 1), ("quills", 1),
+         ("cow", 1), ("bunny", 1), ("povray", 1)]
 
 
 def frame_image(job: str, frame: int):
