@@ -30,6 +30,8 @@ DIFFUSION_ITERATIONS = 200
 
 METHODS = ("heat", "diffusion")
 
+_REFUSED: set = set()  # meshes the manifold solver refused, already reported
+
 
 def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     length = np.linalg.norm(v, axis=-1)
@@ -125,8 +127,12 @@ def _heat(V, F, N, ks, key_dir, key_len):
     try:
         solver = pp3d.MeshVectorHeatSolver(V, F)
     except RuntimeError as exc:
-        log.warning("orientation: the mesh solver refused this mesh (%s); using the point cloud solver",
-                    str(exc).splitlines()[0][-120:])
+        # Once per mesh and process: every frame of an animation would say the same.
+        key = (len(V), F.tobytes()[:4096])
+        if key not in _REFUSED:
+            _REFUSED.add(key)
+            log.warning("orientation: the mesh solver refused this mesh (%s); using the point cloud solver",
+                        str(exc).splitlines()[0][-120:])
         solver = pp3d.PointCloudHeatSolver(V)
     bx, by, _ = solver.get_tangent_frames()
     local = np.stack([(key_dir * bx[ks]).sum(axis=1), (key_dir * by[ks]).sum(axis=1)], axis=1)
