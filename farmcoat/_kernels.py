@@ -21,7 +21,6 @@ reference-counts every array passed in a call, and inlining lets it drop those c
 
 from __future__ import annotations
 
-import os
 from contextlib import contextmanager
 from typing import NamedTuple
 
@@ -29,7 +28,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .errors import FarmcoatError
+from .threads import env_threads
 
 # error_model="numpy": no zero-division checks (every divisor here is positive by construction).
 _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
@@ -128,16 +127,8 @@ def threads():
     """Threads for the kernels run inside: ``FARMCOAT_THREADS`` if set (worker processes sharing a
     machine divide its cores), else every core numba sees. Work items are handed out one at a time,
     so a thread slowed by other load does not hold up the rest."""
-    value = os.environ.get("FARMCOAT_THREADS", "").strip()
     pool = numba.config.NUMBA_NUM_THREADS
-    count = pool
-    if value:
-        try:
-            count = int(value)
-        except ValueError:
-            count = 0
-        if count < 1:
-            raise FarmcoatError(f"FARMCOAT_THREADS: must be a whole number >= 1, got {value!r}")
+    count = env_threads() or pool
     before = numba.get_num_threads()
     numba.set_num_threads(min(count, pool))
     try:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from ..job import Material as MaterialSpec
+from ..threads import env_threads
 from .scene import Camera, Light, Material, MeshItem, Scene
 
 #: A coat without a material of its own: warm brown, each feather a little different.
@@ -42,10 +41,7 @@ def build_scene(job, coats) -> Scene:
 
 
 def _threads(threads):
-    if threads is not None:
-        return threads
-    env = os.environ.get("FARMCOAT_THREADS")
-    return int(env) if env else None
+    return threads if threads is not None else env_threads()
 
 
 def render_frame_coats(job, coats, paths: dict, threads=None, metadata=None) -> dict:
