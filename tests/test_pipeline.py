@@ -197,3 +197,18 @@ def test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files(tmp_path):
     for f in done:
         assert (tmp_path / "out" / frames[f]["outputs"]["exr"]).is_file()
     assert not [p for p in (tmp_path / "out").rglob("*") if ".tmp" in p.name]
+
+
+def test_feather_ids_are_unique_across_coats(wing_job, tmp_path):
+    from farmcoat.render.frame import build_scene
+
+    job_path = tmp_path / "render.yaml"
+    job_path.write_text(Path(wing_job).read_text() + "render:\n  camera: {origin: [1.5, 4, 3], target: [1.5, 0, -0.2]}\n")
+    job = load_job(job_path)
+    coats = frame_coat(Shot(job), 5)
+    scene = build_scene(job, coats)
+    n0, n1 = (g.placed for g in coats.grown)
+    contour, flight = (np.unique(m.feather_id) for m in scene.meshes[1:])
+    assert n0 == 120 and n1 > 0
+    assert contour.tolist() == list(range(n0)) and flight.tolist() == list(range(n0, n0 + n1))
+    assert np.array_equal(np.unique(coats.coat().feather_id), np.arange(n0 + n1))

@@ -26,14 +26,18 @@ def _light(spec) -> Light:
 
 
 def build_scene(job, coats) -> Scene:
-    """The scene of one frame: the body, each coat as one mesh with per-face feather ids."""
+    """The scene of one frame: the body, each coat as one mesh with per-face feather ids, unique
+    across the frame's coats (as in :meth:`farmcoat.coat.Coat.concatenate`) for the feather_id AOV."""
     render = job.render
     meshes = [MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed))]
+    offset = 0
     for index, grown in enumerate(coats.grown):
         coat = grown.coat()
         spec = render.coat_materials.get(grown.spec.name, _COAT_DEFAULT)
         material = _material(spec, job.seed + 1000 * (index + 1))
-        meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material, feather_id=coat.feather_id))
+        meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material,
+                               feather_id=coat.feather_id + offset))
+        offset += coat.id_count
     camera = Camera(**render.camera.at(coats.frame))
     return Scene(meshes=meshes, camera=camera, lights=[_light(light) for light in render.lights],
                  width=render.width, height=render.height, spp=render.spp, seed=job.seed + coats.frame,
