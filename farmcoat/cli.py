@@ -85,7 +85,7 @@ def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orient
     \b
     Example:
       farmcoat coat scenes/assets/spot.obj --keys scenes/spot/keys.yaml \\
-          --template builtin:contour --n2 0.05 --out out/spot-coat.ply --arrows out/spot-arrows.ply
+          --template builtin:contour --n1 0.3 --n2 0.03 --out out/spot-coat.ply --arrows out/spot-arrows.ply
     """
     from .animation.static import read_mesh
     from .coat import CoatSpec, Roots, Surface, grow
