@@ -53,7 +53,7 @@ class Shot:
         except FarmcoatError as exc:
             raise job.error(str(exc), "body", "mesh") from None
         self.frames = list(job.frame_list() if frames is None else frames)
-        self._check_frames()
+        self.check_frames(self.frames)
         self._check_camera()
         self.rest_normals = self.surface.body_normals()
         self.templates, self.curves, self.roots = [], [], []
@@ -70,10 +70,8 @@ class Shot:
         # Placement depends on the rest pose alone: once per shot, not per frame.
         self.root_indices = [roots.select(self.surface) for roots in self.roots]
 
-    def _check_frames(self):
-        self._check_frames_of(self.frames)
-
-    def _check_frames_of(self, frames):
+    def check_frames(self, frames):
+        """Refuse frames outside the animation; for a mesh sequence, read each frame's file now."""
         span = self.body.frame_range
         if span is None:
             return
@@ -351,7 +349,7 @@ class RunSummary:
 def run_single(job_path, frame: int, out_dir=None, write_coat: bool = False, overrides: dict | None = None) -> dict:
     """One frame in this process, recorded in the manifest (what `farmcoat frame` does)."""
     shot = shot_for(job_path, overrides)
-    shot._check_frames_of([frame])
+    shot.check_frames([frame])
     out = Path(out_dir or shot.job.output)
     record = run_frame(job_path, frame, out, write_coat=write_coat, overrides=overrides)
     update_manifest(shot, out, {frame: record})
