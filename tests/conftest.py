@@ -8,7 +8,9 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import trimesh
 
 REDIS_PASSWORD = "farm-s3cret-pw"
 
@@ -115,3 +117,16 @@ def redis_tls_server(tmp_path):
     server.start()
     yield server
     server.stop()
+
+
+@pytest.fixture(scope="module")
+def blob():
+    """A bumpy sphere (curved, concave and convex, 162 vertices) with normals, an orientation field
+    from two keys and feather scales: ``(V, F, N, T, s)``."""
+    import farmcoat as fc
+
+    m = trimesh.creation.icosphere(subdivisions=2)
+    V = m.vertices * (1 + 0.15 * np.sin(3 * m.vertices[:, :1]) * np.cos(2 * m.vertices[:, 1:2]))
+    N = fc.vertex_normals(V, m.faces)
+    T, s = fc.orientation_field(V, m.faces, [0, 40], [[0, 0, -1.0], [1.0, 0.2, 0.0]])
+    return V, np.asarray(m.faces), N, T, s * 0.3

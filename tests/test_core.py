@@ -22,16 +22,6 @@ def load(name):
     return np.asarray(m.vertices, float), np.asarray(m.faces)
 
 
-@pytest.fixture(scope="module")
-def blob():
-    """A bumpy sphere: curved, concave and convex, 162 vertices."""
-    m = trimesh.creation.icosphere(subdivisions=2)
-    V = m.vertices * (1 + 0.15 * np.sin(3 * m.vertices[:, :1]) * np.cos(2 * m.vertices[:, 1:2]))
-    N = fc.vertex_normals(V, m.faces)
-    T, s = fc.orientation_field(V, m.faces, [0, 40], [[0, 0, -1.0], [1.0, 0.2, 0.0]])
-    return V, np.asarray(m.faces), N, T, s * 0.3
-
-
 def random_points(V, count, seed=0, spread=0.3):
     rng = np.random.default_rng(seed)
     return V[rng.integers(0, len(V), count)] + spread * rng.normal(size=(count, 3))

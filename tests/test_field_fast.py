@@ -8,7 +8,6 @@ extreme exponents) shows the search is exact and the rescaling equivalent.
 
 import numpy as np
 import pytest
-import trimesh
 
 import farmcoat as fc
 from farmcoat import _kernels
@@ -61,15 +60,6 @@ def oracle_frames(field, P):
 
 
 # -- bodies ------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def blob():
-    m = trimesh.creation.icosphere(subdivisions=2)
-    V = m.vertices * (1 + 0.15 * np.sin(3 * m.vertices[:, :1]) * np.cos(2 * m.vertices[:, 1:2]))
-    N = fc.vertex_normals(V, m.faces)
-    T, _ = fc.orientation_field(V, m.faces, [0, 40], [[0, 0, -1.0], [1.0, 0.2, 0.0]])
-    return V, N, T
-
-
 def grid_body(n=7, spacing=1.0):
     """A flat regular grid: many exactly equidistant vertices."""
     x, y = np.meshgrid(np.arange(n) * spacing, np.arange(n) * spacing)
@@ -116,14 +106,14 @@ def assert_field_matches(field, P, atol=1e-12):
     (0.5, 1.0, 8, 8, 0.01, 1),      # the nearest vertex alone
 ])
 def test_random_points_match_the_oracle(blob, n1, n2, k1, k2, b, K):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, n1, n2, k1, k2, b, neighbours=K)
     P = np.concatenate([near_points(V, 300, 0.05, 1), near_points(V, 100, 0.6, 2), V[:20]])
     assert_field_matches(field, P)
 
 
 def test_all_vertices_when_k_is_at_least_n(blob):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     for K in (len(V), len(V) + 100):
         field = fc.VectorField(V, N, T, 1.0, 0.6, 3, 5, 0.2, neighbours=K)
         assert field.K == len(V)
@@ -144,7 +134,7 @@ def test_exact_ties_on_a_grid_go_to_the_lower_index():
 
 
 def test_far_points_and_points_outside_the_grid(blob):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 4, 0.01, neighbours=10)
     rng = np.random.default_rng(4)
     P = np.concatenate([rng.normal(size=(50, 3)) * 30, [[1e6, -1e6, 3e5], [0, 0, 1e-300], [-40, 0, 0]]])
@@ -203,7 +193,7 @@ def test_degenerate_inputs_give_finite_frames():
 
 # -- determinism and threads ---------------------------------------------------------------------------
 def test_bit_identical_for_any_thread_count_and_point_order(blob, monkeypatch):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 8, 0.01)
     P = near_points(V, 3000, 0.1, 7)
     tpl = fc.Template.builtin("contour")
@@ -219,7 +209,7 @@ def test_bit_identical_for_any_thread_count_and_point_order(blob, monkeypatch):
 
 @pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
 def test_bad_thread_count(blob, monkeypatch, value):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 8, 0.01)
     monkeypatch.setenv("FARMCOAT_THREADS", value)
     with pytest.raises(FarmcoatError, match=f"FARMCOAT_THREADS: must be a whole number >= 1, got '{value}'"):
@@ -227,14 +217,14 @@ def test_bad_thread_count(blob, monkeypatch, value):
 
 
 def test_non_finite_query_points(blob):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 8, 0.01)
     with pytest.raises(FarmcoatError, match="field: 2 query points are NaN or infinite"):
         field.frames([[0, 0, np.nan], [0, 0, 0], [np.inf, 0, 0]])
 
 
 def test_non_finite_body(blob):
-    V, N, T = blob
+    V, _, N, T, _ = blob
     bad = N.copy()
     bad[3] = np.nan
     with pytest.raises(FarmcoatError, match="field: 1 normals are NaN or infinite"):
@@ -267,7 +257,7 @@ def layer_by_layer(field, template, roots, s):
                                                 ("flight", (0.5, 1.0, 8, 8, 0.01, 6), 4.0)])
 def test_deform_equals_the_layer_by_layer_loop(blob, name, params, size):
     # Feathers from small (one search box per point) to larger than the body (shells).
-    V, N, T = blob
+    V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, *params[:5], neighbours=params[5])
     tpl = fc.Template.builtin(name)
     roots = np.arange(len(V))
