@@ -68,7 +68,7 @@ class Thresholds:
     """Pass/warn/fail limits (idiff-style; differences are absolute, in linear pixel values).
 
     The defaults of ``fail``, ``failpercent``, ``hardfail`` and ``warn`` are those of the job
-    schema's ``check:`` section (:class:`farmcoat.job.Check`), which also requires
+    schema's ``check:`` section (:class:`farmcoat.job.CheckSpec`), which also requires
     ``warn <= fail <= hardfail``.
 
     ``fail``: a pixel "fails" when its largest per-channel |new - golden| exceeds this.

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from . import __version__
+from ._version import __version__
 from .errors import FarmcoatError
 
 
@@ -141,7 +141,7 @@ def _overrides(settings) -> dict:
 def _frames(frames_text):
     if frames_text is None:
         return None
-    from .frames import parse_frames
+    from .frameranges import parse_frames
 
     try:
         return parse_frames(frames_text)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .animation import load_body
 from .coat import Coat, CoatSpec, Roots, Surface, grow
 from .errors import FarmcoatError
@@ -336,7 +336,7 @@ class RunSummary:
     errors: dict = field(default_factory=dict)
 
     def describe(self) -> str:
-        from .frames import format_frames
+        from .frameranges import format_frames
 
         lines = [f"{len(self.done)} frames done, {len(self.skipped)} up to date, {len(self.failed)} failed "
                  f"in {self.seconds:.1f} s; manifest: {self.manifest}"]
@@ -368,7 +368,7 @@ def update_manifest(shot: Shot, out: Path, records: dict) -> dict:
 
 def describe(shot: Shot) -> str:
     """A job's frames, body and per coat: template, placement and the feather count at rest."""
-    from .frames import format_frames
+    from .frameranges import format_frames
 
     job, body = shot.job, shot.body
     span = "static" if body.frame_range is None else f"animation frames {body.frame_range[0]}..{body.frame_range[1]}"

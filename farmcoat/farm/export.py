@@ -15,7 +15,7 @@ import shlex
 from pathlib import Path
 
 from ..fileio import atomic_write_text
-from ..frames import format_frames, parse_frames
+from ..frameranges import format_frames, parse_frames
 
 #: The largest array index SLURM accepts with its default MaxArraySize (1001).
 SLURM_MAX_INDEX = 1000

@@ -46,7 +46,7 @@ class Submitted:
     tasks: int
 
     def describe(self) -> str:
-        from ..frames import format_frames
+        from ..frameranges import format_frames
 
         def show(frames):
             return f" ({format_frames(frames)})" if frames else ""
@@ -66,7 +66,7 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
     A frame is retried up to ``max_attempts`` attempts, waiting ``backoff * 2**(attempt-1)`` seconds.
     ``overrides``: ``--set`` values (see :func:`farmcoat.job.load_job`), applied by every worker.
     """
-    from ..frames import parse_frames
+    from ..frameranges import parse_frames
     from ..pipeline import Shot, is_done, load_job, read_manifest
     from .tasks import safe_outputs
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..job import Material as MaterialSpec
+from ..job import MaterialSpec
 from ..threads import env_threads
 from .scene import Camera, Light, Material, MeshItem, Scene
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from farmcoat.errors import FarmcoatError
-from farmcoat.frames import MAX_FRAMES, format_frames, parse_frames
+from farmcoat.frameranges import MAX_FRAMES, format_frames, parse_frames
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,388 @@
+"""The job schema: one pydantic model per section of a job file, each named ``*Spec``.
+
+The models validate and hold what the file says; the domain types that compute with it keep the
+plain names (:class:`farmcoat.coat.Roots`, :class:`farmcoat.camera.Camera`, ...).
+"""
+
+
+import difflib
+import hashlib
+from pathlib import Path
+from typing import Annotated, Literal, Optional, Union
+
+import numpy as np
+from pydantic import AfterValidator, BeforeValidator, Field, PrivateAttr, model_validator
+
+from ..errors import FarmcoatError
+from ..frameranges import parse_frames
+from ..keys import KeyCurve
+from .lines import where_in_file
+from .tracks import KeyVec3, keyframable, value_at
+from .vocabulary import (
+    Colour,
+    Count,
+    Direction,
+    Index,
+    InputFile,
+    Int,
+    Mode,
+    Name,
+    NonNegative,
+    OutputDir,
+    Positive,
+    Radiance,
+    SequencePattern,
+    Spec,
+    TemplateRef,
+    Unit,
+    Vec3,
+    format_number,
+    frame_range_text,
+    increasing,
+    invalid,
+    model_paths,
+    number,
+    brief,
+)
+
+
+class BodySpec(Spec):
+    """The base mesh (the rest pose) and how it moves: a glTF ``animation`` or a mesh ``sequence``."""
+
+    mesh: InputFile
+    animation: Optional[Annotated[str, Field(min_length=1)]] = None
+    sequence: Optional[SequencePattern] = None
+    rest_frame: Optional[Int] = None
+
+    @model_validator(mode="after")
+    def _one_motion(self):
+        if self.animation is not None and self.sequence is not None:
+            raise invalid("give animation or sequence, not both", "sequence")
+        return self
+
+
+class RegionSpec(Spec):
+    """A subset of vertices: ``indices``, or those within ``radius`` of the point ``near``."""
+
+    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = None
+    near: Optional[Vec3] = None
+    radius: Optional[Positive] = None
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if (self.indices is None) == (self.near is None):
+            raise invalid("give either indices or near with radius")
+        if (self.near is None) != (self.radius is None):
+            raise invalid("near and radius go together")
+        return self
+
+
+ROOT_SELECTORS = ("every", "indices", "mask_file", "spacing", "count")
+
+
+class RootsSpec(Spec):
+    """Where feathers grow: every vertex (no selector), or one selector, optionally within a region."""
+
+    every: Optional[Count] = None
+    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = None
+    mask_file: Optional[InputFile] = None
+    spacing: Optional[Positive] = None
+    count: Optional[Count] = None
+    region: Optional[RegionSpec] = None
+
+    @model_validator(mode="after")
+    def _one_selector(self):
+        given = [name for name in ROOT_SELECTORS if getattr(self, name) is not None]
+        if len(given) > 1:
+            raise invalid(f"give one of {', '.join(ROOT_SELECTORS)} (got {' and '.join(given)})", given[1])
+        return self
+
+    @property
+    def mode(self) -> str:
+        """``all`` or the name of the selector given."""
+        return next((name for name in ROOT_SELECTORS if getattr(self, name) is not None), "all")
+
+
+def _roots(value):
+    if value is None or value == "all":
+        return {}
+    if isinstance(value, str):
+        selectors = ", ".join(ROOT_SELECTORS)
+        raise invalid(f"must be 'all' or a mapping with one of {selectors} (got {brief(value)})")
+    return value
+
+
+class FieldSpec(Spec):
+    """The field parameters of FIELD.md; all but ``neighbours`` may be keyframed. ``n2`` is a distance
+    in mesh units."""
+
+    n1: keyframable() = 0.5
+    n2: keyframable(gt=0)
+    k1: keyframable(ge=0) = 8.0
+    k2: keyframable(ge=0) = 8.0
+    b: keyframable(ge=0) = 0.01
+    neighbours: Count = 10
+
+    def at(self, frame) -> dict:
+        """The parameters at ``frame`` as keyword arguments of ``VectorField``."""
+        values = {name: value_at(getattr(self, name), frame) for name in ("n1", "n2", "k1", "k2", "b")}
+        return {**values, "neighbours": self.neighbours}
+
+
+class KeyFrameSpec(Spec):
+    frame: Int
+    direction: Direction
+    length: Positive
+
+
+class KeySpec(Spec):
+    """A key vector curve at one vertex (``vertex``, or the rest vertex nearest ``near``)."""
+
+    vertex: Optional[Index] = None
+    near: Optional[Vec3] = None
+    space: Literal["surface", "world"] = "surface"
+    interpolation: Mode = "smooth"
+    curve: Annotated[list[KeyFrameSpec], Field(min_length=1), AfterValidator(increasing)]
+
+    @model_validator(mode="after")
+    def _one_place(self):
+        if (self.vertex is None) == (self.near is None):
+            raise invalid("give exactly one of vertex or near")
+        return self
+
+    def curve_of(self, label: str) -> KeyCurve:
+        """This key as a :class:`KeyCurve` whose errors start with ``label``."""
+        return KeyCurve(vertex=self.vertex, near=self.near, space=self.space, interpolation=self.interpolation,
+                        frames=[k.frame for k in self.curve], directions=[k.direction for k in self.curve],
+                        lengths=[k.length for k in self.curve], label=label)
+
+
+class KeysFileSpec(Spec):
+    """A file of key vectors alone (for ``farmcoat coat``): ``keys:`` as in a job's coat."""
+
+    keys: Annotated[list[KeySpec], Field(min_length=1)]
+
+
+class CoatSpec(Spec):
+    name: Name
+    template: TemplateRef
+    roots: Annotated[RootsSpec, BeforeValidator(_roots)] = RootsSpec()
+    scale: keyframable(gt=0) = 1.0
+    orientation: Literal["heat", "diffusion"] = "heat"
+    field: FieldSpec
+    deform: Literal["field", "rigid"] = "field"
+    keys: Annotated[list[KeySpec], Field(min_length=1)]
+
+    def scale_at(self, frame) -> float:
+        return value_at(self.scale, frame)
+
+
+class CameraSpec(Spec):
+    """A look-at camera; ``fov`` is the horizontal field of view in degrees."""
+
+    origin: KeyVec3
+    target: KeyVec3
+    up: Direction = (0.0, 1.0, 0.0)
+    fov: keyframable(gt=0, lt=180) = 40.0
+
+    def at(self, frame) -> dict:
+        """``origin``, ``target``, ``up`` (arrays) and ``fov`` at ``frame`` (keywords of scene.Camera)."""
+        return {
+            "origin": value_at(self.origin, frame),
+            "target": value_at(self.target, frame),
+            "up": np.asarray(self.up, dtype=np.float64),
+            "fov": value_at(self.fov, frame),
+        }
+
+
+class ConstantLightSpec(Spec):
+    type: Literal["constant"]
+    radiance: Radiance = (1.0, 1.0, 1.0)
+
+
+class DirectionalLightSpec(Spec):
+    type: Literal["directional"]
+    direction: Direction
+    irradiance: Radiance = (3.0, 3.0, 3.0)
+
+
+class EnvmapLightSpec(Spec):
+    type: Literal["envmap"]
+    filename: InputFile
+    scale: Positive = 1.0
+
+
+class AreaLightSpec(Spec):
+    type: Literal["area"]
+    position: Vec3
+    target: Vec3 = (0.0, 0.0, 0.0)
+    size: Positive = 1.0
+    radiance: Radiance = (10.0, 10.0, 10.0)
+
+    @model_validator(mode="after")
+    def _aimed(self):
+        if self.position == self.target:
+            raise invalid("position and target are the same point, so the light faces nowhere", "target")
+        return self
+
+
+LightSpec = Annotated[Union[ConstantLightSpec, DirectionalLightSpec, EnvmapLightSpec, AreaLightSpec], Field(discriminator="type")]
+
+
+class MaterialSpec(Spec):
+    """``variation`` jitters the colour per feather (seeded by the job seed)."""
+
+    type: Literal["principled", "diffuse", "roughplastic"] = "diffuse"
+    colour: Colour = (0.5, 0.5, 0.5)
+    roughness: Unit = 0.5
+    variation: Unit = 0.0
+
+
+def _unique(items):
+    seen = set()
+    for i, item in enumerate(items):
+        if item in seen:
+            raise invalid(f"{item!r} is listed twice", i)
+        seen.add(item)
+    return items
+
+
+class RenderSpec(Spec):
+    renderer: Literal["mitsuba", "povray"] = "mitsuba"
+    variant: Literal["auto", "llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb"] = "auto"
+    width: Count = 320
+    height: Count = 240
+    spp: Count = 16
+    integrator: Literal["path", "direct", "volpath"] = "path"
+    max_depth: Count = 6
+    half: bool = True
+    aovs: Annotated[list[Literal["depth", "normal", "feather_id"]], AfterValidator(_unique)] = []
+    visible_only: bool = False
+    visible_margin: NonNegative = 0.1
+    camera: CameraSpec
+    lights: Annotated[list[LightSpec], Field(min_length=1)] = [ConstantLightSpec(type="constant")]
+    body_material: MaterialSpec = MaterialSpec()
+    coat_materials: dict[str, MaterialSpec] = {}
+    png: bool = False
+
+
+class CheckSpec(Spec):
+    """Golden-image thresholds: a frame warns when more than ``warnpercent`` % of pixels differ by
+    more than ``warn``, fails when more than ``failpercent`` % differ by more than ``fail``, fails
+    outright when any pixel differs by more than ``hardfail``, and fails when the HDR-FLIP mean
+    exceeds ``flip``."""
+
+    fail: NonNegative = 0.02
+    failpercent: number(ge=0, le=100) = 1.0
+    hardfail: NonNegative = 0.5
+    warn: NonNegative = 0.01
+    warnpercent: number(ge=0, le=100) = 0.1
+    flip: NonNegative = 0.01
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.warn <= self.fail <= self.hardfail:
+            got = ", ".join(format_number(x) for x in (self.warn, self.fail, self.hardfail))
+            raise invalid(f"need warn <= fail <= hardfail (got {got})")
+        return self
+
+
+class Job(Spec):
+    """A validated job. Load one with :func:`load_job`."""
+
+    name: Name
+    frames: Annotated[str, BeforeValidator(frame_range_text)] = "1"
+    fps: Positive = 24.0
+    output: OutputDir
+    seed: Index = 0
+    body: BodySpec
+    coats: Annotated[list[CoatSpec], Field(min_length=1)]
+    render: Optional[RenderSpec] = None
+    check: CheckSpec = CheckSpec()
+
+    _path: Optional[Path] = PrivateAttr(None)
+    _shown: str = PrivateAttr("job")
+    _lines: dict = PrivateAttr(default_factory=dict)
+    _source: str = PrivateAttr("")
+    _overrides: dict = PrivateAttr(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        names = [coat.name for coat in self.coats]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                first = names.index(name)
+                raise invalid(f"coat name {name!r} is used twice (also coats[{first}])", "coats", i, "name")
+        if self.render is not None:
+            for name in self.render.coat_materials:
+                if name not in names:
+                    close = difflib.get_close_matches(name, names, n=1)
+                    hint = f"did you mean '{close[0]}'?" if close else "coats: " + ", ".join(names)
+                    raise invalid(f"no coat is named {name!r} ({hint})", "render", "coat_materials", name)
+            self._check_camera()
+        return self
+
+    def _check_camera(self):
+        frames = np.asarray(self.frame_list(), dtype=np.float64)
+        cam = self.render.camera.at(frames)
+        view = cam["target"] - cam["origin"]
+        length = np.linalg.norm(view, axis=1)
+        side = np.linalg.norm(np.cross(view, cam["up"]), axis=1)
+        for problem, bad in (
+            ("origin and target are the same point", length <= 0),
+            ("up is parallel to the view direction", side <= 1e-9 * length * np.linalg.norm(cam["up"])),
+        ):
+            if bad.any():
+                raise invalid(f"{problem} at frame {int(frames[np.argmax(bad)])}", "render", "camera")
+
+    # -- where things are ------------------------------------------------------------------------
+
+    @property
+    def path(self) -> Optional[Path]:
+        """The job file (absolute), or None for a job not loaded from a file."""
+        return self._path
+
+    @property
+    def overrides(self) -> dict:
+        """The ``--set`` overrides applied on top of the file (dotted key -> value)."""
+        return dict(self._overrides)
+
+    @property
+    def source_text(self) -> str:
+        """The job file's text as loaded."""
+        return self._source
+
+    @property
+    def source_hash(self) -> str:
+        """sha256 of :attr:`source_text`."""
+        return hashlib.sha256(self._source.encode("utf-8")).hexdigest()
+
+    def where(self, *path) -> str:
+        """``job.yaml:LINE: dotted.path`` for a field path such as ``("coats", 0, "keys", 1, "vertex")``
+        (the line of the deepest part of the path that is written in the file)."""
+        return where_in_file(self._shown, self._lines, tuple(path))
+
+    def error(self, message: str, *path) -> FarmcoatError:
+        """A :class:`FarmcoatError` for a problem at a field path: ``raise job.error("...", "coats", 0)``."""
+        return FarmcoatError(f"{self.where(*path)}: {message}")
+
+    # -- derived values --------------------------------------------------------------------------
+
+    def frame_list(self) -> list[int]:
+        """The job's frames, sorted and unique."""
+        return parse_frames(self.frames)
+
+    def key_curves(self, coat_index: int) -> list[KeyCurve]:
+        """The key curves of one coat, labelled with their place in the job file."""
+        keys = self.coats[coat_index].keys
+        return [key.curve_of(self.where("coats", coat_index, "keys", i)) for i, key in enumerate(keys)]
+
+    def input_files(self) -> list[Path]:
+        """Every file the job reads (mesh, templates, masks, environment maps, and the sequence files of
+        its frames that exist), sorted."""
+        files = {p for p in model_paths(self) if p not in (self.output, self.body.sequence)}
+        if self.body.sequence is not None:
+            frames = self.frame_list() + ([self.body.rest_frame] if self.body.rest_frame is not None else [])
+            pattern = str(self.body.sequence)
+            files |= {p for p in (Path(pattern.format(frame=f)) for f in frames) if p.is_file()}
+        return sorted(files)

@@ -1,0 +1,229 @@
+"""The vocabulary of the job schema: validated numbers, vectors, names, paths and the base model.
+
+Problems are raised as ``PydanticCustomError("farmcoat", message, {"at": path})`` (:func:`invalid`):
+``at`` is the part of the path below the validated value (a keyframe inside a curve, a key of a
+mapping), so the error can point at the exact YAML line.
+"""
+
+
+import difflib
+import os
+import re
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, PlainValidator, ValidationInfo, model_validator
+from pydantic_core import PydanticCustomError
+
+from ..errors import FarmcoatError
+from ..frameranges import parse_frames
+
+
+def invalid(message: str, *at) -> PydanticCustomError:
+    return PydanticCustomError("farmcoat", message, {"at": at})
+
+
+def brief(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def format_number(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _not_bool(value):
+    # pydantic would read true as 1; a boolean where a number belongs is a mistake.
+    if isinstance(value, bool):
+        raise invalid(f"must be a number (got {str(value).lower()})")
+    return value
+
+
+def limits(gt=None, ge=None, lt=None, le=None):
+    """A function giving the problem with a number (or None) for the given bounds."""
+    tests = [
+        (gt, ">", lambda x, b: x > b),
+        (ge, ">=", lambda x, b: x >= b),
+        (lt, "<", lambda x, b: x < b),
+        (le, "<=", lambda x, b: x <= b),
+    ]
+
+    def problem(x):
+        for bound, sym, ok in tests:
+            if bound is not None and not ok(x, bound):
+                return f"must be {sym} {format_number(bound)} (got {format_number(x)})"
+        return None
+
+    return problem
+
+
+def _checked(problem):
+    def check(x):
+        found = problem(x)
+        if found:
+            raise invalid(found)
+        return x
+
+    return AfterValidator(check)
+
+
+def number(kind=float, **bounds):
+    return Annotated[kind, BeforeValidator(_not_bool), _checked(limits(**bounds))]
+
+
+Real = number()
+Int = number(int)
+Positive = number(gt=0)
+NonNegative = number(ge=0)
+Unit = number(ge=0, le=1)
+Index = number(int, ge=0)
+Count = number(int, ge=1)
+
+
+def _three(value):
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise invalid(f"must be a list of 3 numbers (got {brief(value)})")
+    return value
+
+
+def _nonzero(v):
+    if not any(v):
+        raise invalid("must not be the zero vector")
+    return v
+
+
+def _components(lo, hi=None):
+    def check(v):
+        if any(c < lo or (hi is not None and c > hi) for c in v):
+            span = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise invalid(f"every component must be {span} (got {list(v)})")
+        return v
+
+    return AfterValidator(check)
+
+
+Vec3 = Annotated[tuple[Real, Real, Real], BeforeValidator(_three)]
+Direction = Annotated[Vec3, AfterValidator(_nonzero)]
+Colour = Annotated[Vec3, _components(0, 1)]
+Radiance = Annotated[Vec3, _components(0)]
+
+
+def _name(value: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", value) or set(value) == {"."}:
+        raise invalid(f"must use only letters, digits, '_', '.' and '-' (got {brief(value)})")
+    return value
+
+
+Name = Annotated[str, AfterValidator(_name)]
+
+
+def _resolve(value, info: ValidationInfo) -> Path:
+    if isinstance(value, bool) or not isinstance(value, (str, Path)) or not str(value).strip():
+        raise invalid(f"must be a file path (got {brief(value)})")
+    base = Path((info.context or {}).get("base", Path.cwd()))
+    return Path(os.path.normpath(base / Path(str(value)).expanduser()))
+
+
+def _input_file(value, info: ValidationInfo) -> Path:
+    path = _resolve(value, info)
+    if not path.exists():
+        raise invalid(f"file not found: {path}")
+    if not path.is_file():
+        raise invalid(f"not a file: {path}")
+    if not os.access(path, os.R_OK):
+        raise invalid(f"file is not readable: {path}")
+    return path
+
+
+def _output_dir(value, info: ValidationInfo) -> Path:
+    path = _resolve(value, info)
+    parent = next(p for p in [path, *path.parents] if p.exists())
+    if not parent.is_dir():
+        raise invalid(f"exists and is not a directory: {parent}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise invalid(f"cannot write under {parent}")
+    return path
+
+
+def _template(value, info: ValidationInfo):
+    if isinstance(value, str) and value.startswith("builtin:"):
+        if not re.fullmatch(r"builtin:[a-z][a-z0-9_]*", value):
+            raise invalid(f"a built-in template is builtin:NAME with NAME in lower case (got {brief(value)})")
+        return value
+    return _input_file(value, info)
+
+
+def _sequence(value, info: ValidationInfo) -> Path:
+    path = _resolve(value, info)
+    try:
+        first, second = str(path).format(frame=1), str(path).format(frame=2)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise invalid(f"bad file pattern ({exc}): use {{frame}} or {{frame:04d}} for the frame number") from None
+    if first == second:
+        raise invalid("the pattern must contain {frame} (e.g. frames/body_{frame:04d}.ply)")
+    return path
+
+
+InputFile = Annotated[Path, PlainValidator(_input_file)]
+OutputDir = Annotated[Path, PlainValidator(_output_dir)]
+TemplateRef = Annotated[Union[str, Path], PlainValidator(_template)]
+SequencePattern = Annotated[Path, PlainValidator(_sequence)]
+
+
+def frame_range_text(value):
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    if not isinstance(value, str):
+        raise invalid(f"must be a frame range such as 1-48 or a frame number (got {brief(value)})")
+    try:
+        parse_frames(value)
+    except FarmcoatError as exc:
+        raise invalid(str(exc)) from None
+    return value.strip()
+
+
+def increasing(keys):
+    for i in range(1, len(keys)):
+        a, b = keys[i - 1].frame, keys[i].frame
+        if b <= a:
+            if b == a:
+                problem = f"is given twice (curve[{i - 1}] and curve[{i}])"
+            else:
+                problem = f"comes after frame {a} (curve[{i - 1}])"
+            raise invalid(f"frame {b} {problem}; keyframe frames must strictly increase", i, "frame")
+    return keys
+
+
+Mode = Literal["step", "linear", "smooth"]
+
+
+class Spec(BaseModel):
+    """Base of every job model: unknown keys are refused with a suggestion, numbers must be finite."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data):
+        if isinstance(data, dict):
+            fields = list(cls.model_fields)
+            for key in data:
+                if key not in cls.model_fields:
+                    close = difflib.get_close_matches(str(key), fields, n=1)
+                    hint = f"did you mean '{close[0]}'?" if close else "known keys: " + ", ".join(fields)
+                    raise invalid(f"unknown key {str(key)!r} ({hint})", key)
+        return data
+
+
+def model_paths(obj):
+    if isinstance(obj, BaseModel):
+        for name in type(obj).model_fields:
+            yield from model_paths(getattr(obj, name))
+    elif isinstance(obj, (list, tuple)):
+        for item in obj:
+            yield from model_paths(item)
+    elif isinstance(obj, dict):
+        for item in obj.values():
+            yield from model_paths(item)
+    elif isinstance(obj, Path):
+        yield obj
