@@ -1,6 +1,6 @@
 """The farm's own cost per frame (submit, deliver, claim, record), frame work excluded.
 
-A real worker process (Celery solo pool) runs with the pipeline's run_frame replaced by a no-op,
+A real worker process (Celery solo pool) runs with the runner's compute_frame replaced by a no-op,
 so what is timed is everything the farm adds to a frame: the message, its delivery, the claim and
 lease in the farm state, the manifest merge and the final record. Run on the embedded SQLite farm
 and on a redis-server started for the purpose (skipped when redis-server is not installed)::
@@ -29,11 +29,10 @@ from tests.conftest import RedisServer
 from tests.test_farm import make_job
 
 NOOP = """
-import farmcoat.pipeline as p
-def run_frame(job_path, frame, out_dir=None, write_coat=False, threads=None, overrides=None):
-    shot = p._shot_for(str(job_path), overrides)
+import farmcoat.runner as r
+def compute_frame(shot, frame, rundir, paths, write_coat=False, threads=None):
     return {"status": "done", "input_hash": shot.frame_hash(frame), "outputs": {}, "error": None, "seconds": 0.0}
-p.run_frame = run_frame
+r.compute_frame = compute_frame
 """
 
 

@@ -21,9 +21,15 @@ import trimesh
 
 from farmcoat.coat import Surface
 from farmcoat.job import load_job
-from farmcoat.pipeline import Shot, frame_coat, run_frame
+from farmcoat.pipeline import Shot, frame_coat
+from farmcoat.runner import execute_frame
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_frame(job_path, frame):
+    """One frame computed and rendered anew (never skipped as up to date); its record."""
+    return execute_frame(job_path, frame, force=True).record
 
 JOB = """name: owl
 frames: 1
@@ -66,7 +72,8 @@ def bare_render(job_path: Path) -> float:
     from farmcoat.render.variant import set_variant
 
     job = load_job(job_path)
-    scene = build_scene(job, frame_coat(Shot(job), 1))
+    shot = Shot(job)
+    scene = build_scene(job, frame_coat(shot, 1), shot.camera(1))
     set_variant(job.render.variant)
     import mitsuba as mi
 

@@ -23,25 +23,23 @@ refuses frames that did not render cleanly.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import shutil
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import flip_evaluator as flip
 import numpy as np
 
 from farmcoat import report
+from farmcoat.results import VERDICTS, CheckReport, FrameResult, Thresholds
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path, atomic_write_text, file_sha256
 from farmcoat.render.exr import read_exr
+from farmcoat.rundir import RunDir, exr_files
 
 COLOUR = ("R", "G", "B", "A")
-VERDICTS = ("pass", "warn", "fail")
 GOLDEN_META = "golden.json"
-MANIFEST = "manifest.json"
 
 # HDR-FLIP's exposure range (Andersson et al. 2021): start = log2(x_max / Y_max), stop =
 # log2(x_max / Y_median), Y the luminance of the reference, Y_median its upper-middle value floored
@@ -62,146 +60,6 @@ _X_MAX = _aces_x_max()
 # FLIP exits the whole process (C++ exit) when the reference's peak luminance is below
 # FLT_EPSILON, its start exposure then passing its stop; stay well clear of it.
 _FLIP_MIN_PEAK = 1e-6
-
-@dataclass(frozen=True)
-class Thresholds:
-    """Pass/warn/fail limits (idiff-style; differences are absolute, in linear pixel values).
-
-    The defaults of ``fail``, ``failpercent``, ``hardfail`` and ``warn`` are those of the job
-    schema's ``check:`` section (:class:`farmcoat.job.CheckSpec`), which also requires
-    ``warn <= fail <= hardfail``.
-
-    ``fail``: a pixel "fails" when its largest per-channel |new - golden| exceeds this.
-    ``failpercent``: the frame fails when more than this % of pixels fail.
-    ``hardfail``: the frame fails when any pixel differs by more than this (``inf``: off).
-    ``warn``, ``warnpercent``: the same, for a warning.
-    ``flip``: the frame fails when the HDR-FLIP mean exceeds this.
-    """
-
-    fail: float = 0.02
-    failpercent: float = 1.0
-    hardfail: float = 0.5
-    warn: float = 0.01
-    warnpercent: float = 0.1
-    flip: float = 0.01
-
-    def __post_init__(self):
-        _validate_thresholds(dataclasses.asdict(self), "thresholds")
-
-    @classmethod
-    def from_mapping(cls, values, where: str = "check", base: Thresholds | None = None) -> Thresholds:
-        """Thresholds from a mapping (a job's ``check:`` section, or command-line options).
-
-        Keys left out or set to ``None`` keep ``base``'s value (default: the defaults). ``where``
-        names the source in error messages, e.g. ``"job.yaml: check"`` or ``"command line"``.
-        """
-        base = base or cls()
-        if values is None:
-            return base
-        if not isinstance(values, dict):
-            raise FarmcoatError(f"{where}: must be a mapping of threshold names to numbers (got {values!r})")
-        merged = dataclasses.asdict(base)
-        unknown = sorted(set(map(str, values)) - set(merged))
-        if unknown:
-            raise FarmcoatError(f"{where}: {', '.join(unknown)}: unknown threshold (valid: {', '.join(merged)})")
-        merged.update({k: v for k, v in values.items() if v is not None})
-        _validate_thresholds(merged, where)
-        return cls(**merged)
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-def _validate_thresholds(values: dict, where: str) -> None:
-    """Raise a one-line FarmcoatError naming the first bad threshold in ``values``."""
-    for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-            raise FarmcoatError(f"{where}: {name}: must be a number (got {value!r})")
-        if value < 0:
-            raise FarmcoatError(f"{where}: {name}: must be >= 0 (got {value!r})")
-        if math.isinf(value) and name != "hardfail":
-            raise FarmcoatError(f"{where}: {name}: must be finite (got {value!r})")
-        if name.endswith("percent") and value > 100:
-            raise FarmcoatError(f"{where}: {name}: is a percentage, must be <= 100 (got {value!r})")
-        if name == "flip" and value > 1:
-            raise FarmcoatError(f"{where}: flip: FLIP errors lie in [0, 1] (got {value!r})")
-    if not values["warn"] <= values["fail"] <= values["hardfail"]:
-        got = ", ".join(f"{values[k]:g}" for k in ("warn", "fail", "hardfail"))
-        raise FarmcoatError(f"{where}: warn, fail, hardfail: need warn <= fail <= hardfail (got {got})")
-
-
-@dataclass
-class FrameResult:
-    """The comparison of one frame with its golden.
-
-    Metrics are ``None`` where they could not be computed (a missing file, a size mismatch).
-    ``messages`` explain a ``warn`` or ``fail`` verdict. ``error_map`` (the (H, W) FLIP map) and
-    ``images`` (report thumbnails, PNG bytes by role) are filled for the report only.
-    """
-
-    name: str
-    verdict: str = "pass"
-    messages: list[str] = field(default_factory=list)
-    flip: float | None = None
-    rmse: float | None = None
-    max_diff: float | None = None
-    percent_fail: float | None = None
-    percent_warn: float | None = None
-    nonfinite: int = 0
-    size: tuple[int, int] | None = None  # (width, height) of the new frame
-    error_map: np.ndarray | None = field(default=None, repr=False, compare=False)
-    images: dict = field(default_factory=dict, repr=False, compare=False)
-    heatmap: Path | None = None
-
-    @property
-    def measured(self) -> bool:
-        """Whether the pixel metrics could be computed."""
-        return self.max_diff is not None
-
-    def line(self) -> str:
-        """One human-readable line: verdict, name, metrics, reasons."""
-        parts = [f"{self.verdict.upper():4} {self.name}"]
-        if self.measured:
-            parts.append(
-                f"flip {self.flip:.4f}, rmse {self.rmse:.3g}, max {self.max_diff:.3g}, "
-                f"{self.percent_fail:.3g}% over fail"
-            )
-        text = ": ".join(parts)
-        return text + (" -- " + "; ".join(self.messages) if self.messages else "")
-
-
-@dataclass
-class CheckReport:
-    """The result of :func:`check_dirs`: frames worst first, and where the HTML report is."""
-
-    frames: list[FrameResult]
-    thresholds: Thresholds
-    out_dir: Path
-    golden_dir: Path
-    report_path: Path | None = None
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return {v: sum(f.verdict == v for f in self.frames) for v in VERDICTS}
-
-    @property
-    def passed(self) -> bool:
-        """True when no frame failed (warnings are allowed)."""
-        return all(f.verdict != "fail" for f in self.frames)
-
-    @property
-    def exit_code(self) -> int:
-        """0 when every frame passed or warned, 1 when any failed (bad input raises instead: 2)."""
-        return 0 if self.passed else 1
-
-    def summary(self) -> str:
-        c = self.counts
-        head = "PASS" if self.passed else "FAIL"
-        return f"{head}: {len(self.frames)} frames, {c['fail']} failed, {c['warn']} warned, {c['pass']} passed"
-
-    def lines(self) -> list[str]:
-        return [f.line() for f in self.frames]
-
 
 def _colour_channels(new: dict, golden: dict) -> list[str]:
     return [c for c in COLOUR if c in new and c in golden]
@@ -320,11 +178,6 @@ def _finish(result: FrameResult, problems: list[str], warnings: list[str]) -> Fr
     return result
 
 
-def _exrs(folder: Path) -> dict[str, Path]:
-    # Names starting with "." are atomic_path temporaries of a write still in progress.
-    return {p.name: p for p in sorted(folder.glob("*.exr")) if not p.name.startswith(".")}
-
-
 def _severity(result: FrameResult) -> tuple:
     """Sort key, worst first: failures, then warnings; structural failures before measured
     ones; then by FLIP mean and the share of failing pixels."""
@@ -337,28 +190,13 @@ def _severity(result: FrameResult) -> tuple:
     )
 
 
-def _read_manifest(out_dir: Path, required: bool) -> dict | None:
-    path = out_dir / MANIFEST
-    if not path.is_file():
-        if required:
-            raise FarmcoatError(f"{path}: file: not found (written by `farmcoat run`)")
-        return None
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FarmcoatError(f"{path}: file: not readable JSON ({exc})") from None
-    if not isinstance(data, dict) or not isinstance(data.get("frames", {}), dict):
-        raise FarmcoatError(f"{path}: frames: must be a mapping of frame number to status")
-    return data
-
-
 def thresholds_for(out_dir, overrides: dict | None = None) -> Thresholds:
     """The thresholds for checking a run: the job's ``check:`` section (copied into
     ``OUT/manifest.json`` as ``"check"``) if any, else the defaults, then ``overrides`` (e.g.
     command-line options; ``None`` values are ignored)."""
     out_dir = Path(out_dir)
-    manifest = _read_manifest(out_dir, required=False) or {}
-    base = Thresholds.from_mapping(manifest.get("check"), where=f"{out_dir / MANIFEST}: check")
+    manifest = RunDir(out_dir).read_manifest()
+    base = Thresholds.from_mapping(manifest.get("check"), where=f"{RunDir(out_dir).manifest_path}: check")
     return Thresholds.from_mapping(overrides, where="command line", base=base)
 
 
@@ -370,14 +208,14 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
     :class:`FarmcoatError` for bad input (missing folders, nothing to compare).
     """
     out_dir, golden_dir = Path(out_dir), Path(golden_dir)
-    frames_dir = out_dir / "frames"
+    frames_dir = RunDir(out_dir).frames_dir
     if not frames_dir.is_dir():
         raise FarmcoatError(f"{frames_dir}: folder: not found (expected the rendered frames of a run)")
     if not golden_dir.is_dir():
         raise FarmcoatError(f"{golden_dir}: folder: golden directory not found")
     th = thresholds if thresholds is not None else thresholds_for(out_dir)
     report_dir = Path(report_dir) if report_dir is not None else out_dir / "check"
-    new_files, golden_files = _exrs(frames_dir), _exrs(golden_dir)
+    new_files, golden_files = exr_files(frames_dir), exr_files(golden_dir)
     if not new_files and not golden_files:
         raise FarmcoatError(f"{frames_dir}: frames: no EXR frames here nor in {golden_dir}; nothing to check")
 
@@ -456,8 +294,9 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
     from the manifest (plus ``metadata``) and each golden's frame, job hash and SHA-256.
     """
     out_dir, golden_dir = Path(out_dir), Path(golden_dir)
-    manifest_path = out_dir / MANIFEST
-    manifest = _read_manifest(out_dir, required=True)
+    run = RunDir(out_dir)
+    manifest_path = run.manifest_path
+    manifest = run.read_manifest(required=True)
     entries = manifest.get("frames", {})
     if golden_dir.exists() and not golden_dir.is_dir():
         raise FarmcoatError(f"{golden_dir}: golden: exists and is not a folder")

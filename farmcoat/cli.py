@@ -155,9 +155,9 @@ def _frames(frames_text):
 @set_option
 def validate(job_file, frames_text, settings):
     """Check JOB_FILE completely (schema, files, vertices, frames, templates) without running it."""
-    from .pipeline import Shot, load_job
+    from .runner import prepare_shot
 
-    shot = Shot(load_job(job_file, _overrides(settings)), frames=_frames(frames_text))
+    shot = prepare_shot(job_file, _overrides(settings), _frames(frames_text))
     click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats)")
 
 
@@ -167,9 +167,10 @@ def validate(job_file, frames_text, settings):
 @set_option
 def info(job_file, frames_text, settings):
     """Print a job's frames, body and, per coat, its template and feather count."""
-    from .pipeline import Shot, describe, load_job
+    from .pipeline import describe
+    from .runner import prepare_shot
 
-    click.echo(describe(Shot(load_job(job_file, _overrides(settings)), frames=_frames(frames_text))))
+    click.echo(describe(prepare_shot(job_file, _overrides(settings), _frames(frames_text))))
 
 
 @main.command()
@@ -188,7 +189,7 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
     Frames whose outputs exist with the same inputs are skipped. Ctrl-C stops cleanly: finished
     frames are kept, no partial file is left.
     """
-    from .pipeline import run_job
+    from .local import run_job
 
     def progress(done, total, frame, eta):
         click.echo(f"\r[{done}/{total}] frame {frame} done, ETA {eta:5.1f} s ", nl=False, err=True)
@@ -209,9 +210,10 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
 @set_option
 def frame(job_file, frame, out_dir, write_coats, settings):
     """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...)."""
-    from .pipeline import run_single
+    from .runner import execute_frame
 
-    record = run_single(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=_overrides(settings))
+    record = execute_frame(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=_overrides(settings),
+                           force=True).record
     click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
     if record["status"] != "done":
         click.echo(f"farmcoat: error: {record['error']}", err=True)
@@ -242,8 +244,9 @@ def doctor():
 def preview(out_dir, png, sheet, columns, gif, fps):
     """Previews of a run's frames (OUT_DIR/frames/*.exr): PNGs, a contact sheet, an animated GIF."""
     from .render import preview as pv
+    from .rundir import RunDir
 
-    paths = pv.frame_paths(out_dir)
+    paths = RunDir(out_dir).done_exrs()
     if png:
         for path in paths:
             pv.write_png(path.with_suffix(".png"), pv.read_rgba(path))

@@ -19,16 +19,14 @@ import dataclasses
 import html
 import io
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from PIL import Image
 
 from farmcoat.fileio import atomic_write_text
 from farmcoat.render.preview import tonemap, write_png
+from farmcoat.results import CheckReport, FrameResult
 
-if TYPE_CHECKING:
-    from farmcoat.check import CheckReport, FrameResult
 
 THUMB_WIDTH = 480  # embedded images are at most this wide, so many-frame reports stay small
 NONFINITE_RGB = (255, 0, 255)  # NaN/Inf pixels are painted magenta in the new image

@@ -43,7 +43,7 @@ def assert_job_matches(job_path, golden_dir, out_dir=None, frames=None, workers:
     top of the job file (see :func:`farmcoat.job.load_job`). A frame that fails to render is an
     AssertionError naming it and its error."""
     from farmcoat.job import load_job
-    from farmcoat.pipeline import run_job
+    from farmcoat.local import run_job
 
     out = out_dir or load_job(job_path, overrides).output
     summary = run_job(job_path, frames=frames, workers=workers, out_dir=out, overrides=overrides)

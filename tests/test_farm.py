@@ -36,9 +36,11 @@ from farmcoat.farm import (
 )
 from farmcoat.farm import state as st
 from farmcoat.farm.reaper import reap
-from farmcoat.farm.tasks import parse_message, safe_outputs
+from farmcoat.farm.tasks import parse_message
 from farmcoat.job import load_job
-from farmcoat.pipeline import Shot, is_done, read_manifest
+from farmcoat.pipeline import Shot
+from farmcoat.rundir import RunDir
+from farmcoat.runner import is_up_to_date
 from farmcoat.render.exr import read_exr, read_exr_header
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,10 +201,10 @@ def check_frames(job_path: Path, frames, overrides=None, size=(48, 36)) -> dict:
     out = job.output
     names = sorted(p.name for p in (out / "frames").iterdir())
     assert names == [f"{job.name}.{f:04d}.exr" for f in frames]
-    manifest = read_manifest(out)["frames"]
+    manifest = RunDir(out).records()
     shot = Shot(job)
     for f in frames:
-        assert is_done(shot, f, manifest[str(f)], out), f"frame {f} not recorded as done"
+        assert is_up_to_date(shot, f, RunDir(out), manifest[str(f)]), f"frame {f} not recorded as done"
         path = out / "frames" / f"{job.name}.{f:04d}.exr"
         header = read_exr_header(path)
         assert header["attributes"]["frame"] == str(f)  # rendered into its own name
@@ -324,11 +326,11 @@ def test_failed_frame_retries_with_backoff_then_retry_failed(farm, tmp_path):
     job_path = make_job(tmp_path, frames="1-3")
     flag = tmp_path / "disk-is-full"
     flag.write_text("x")
-    faulty = (f"import pathlib\nimport farmcoat.pipeline as p\n_run = p.run_frame\n"
-              f"def run_frame(job, frame, *a, **k):\n"
+    faulty = (f"import pathlib\nimport farmcoat.runner as p\n_run = p.compute_frame\n"
+              f"def compute_frame(shot, frame, *a, **k):\n"
               f"    if frame == 2 and pathlib.Path({str(flag)!r}).exists():\n"
               f"        raise OSError('No space left on device')\n"
-              f"    return _run(job, frame, *a, **k)\np.run_frame = run_frame\n")
+              f"    return _run(shot, frame, *a, **k)\np.compute_frame = compute_frame\n")
     cancelled_job = make_job(tmp_path, name="dropped", frames="1-2")
     dropped = submit(cancelled_job, farm=farm.farm)
     assert cancel(dropped.job_id, farm=farm.farm) == [1, 2]
@@ -570,7 +572,7 @@ def test_output_escaping_through_a_link_is_rejected(tmp_path):
     job.output.mkdir(parents=True)
     (job.output / "frames").symlink_to(outside)
     with pytest.raises(FarmcoatError, match=r"output: frame 1's exr file .* outside the output directory"):
-        safe_outputs(job, 1, job.output)
+        RunDir(job.output).checked_frame_paths(job.name, 1, job.path)
     with pytest.raises(FarmcoatError, match="outside the output directory"):
         submit(job_path, farm=open_farm(None, tmp_path / "farm"))
     assert list(outside.iterdir()) == []
@@ -578,7 +580,7 @@ def test_output_escaping_through_a_link_is_rejected(tmp_path):
 
 def test_outputs_inside_are_accepted(tmp_path):
     job = load_job(make_job(tmp_path, frames="1"))
-    paths = safe_outputs(job, 1, job.output)
+    paths = RunDir(job.output).checked_frame_paths(job.name, 1, job.path)
     assert paths["exr"] == job.output / "frames" / "tiny.0001.exr"
 
 

@@ -22,10 +22,12 @@ import yaml
 
 from farmcoat.check import GOLDEN_META, Thresholds, check_dirs
 from farmcoat.job import load_job
-from farmcoat.pipeline import Shot, frame_coat, output_paths, run_job
+from farmcoat.local import run_job
+from farmcoat.pipeline import Shot, frame_coat
+from farmcoat.rundir import RunDir
 from farmcoat.render.frame import render_frame_coats
 from farmcoat.render.scene import Camera
-from farmcoat.render.visible import camera_basis, project
+from farmcoat.camera import camera_basis, project
 from farmcoat.testing import assert_frames_match, assert_job_matches
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,8 +133,9 @@ def demo_coats():
 
 
 def _render(job, coats_list, out: Path) -> Path:
+    shot = Shot(job)
     for coats in coats_list:
-        render_frame_coats(job, coats, output_paths(job, coats.frame, out))
+        render_frame_coats(job, coats, shot.camera(coats.frame), RunDir(out).frame_paths(job.name, coats.frame))
     return out
 
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from farmcoat.job import load_job
-from farmcoat.pipeline import Shot, frame_coat, run_job
+from farmcoat.local import run_job
+from farmcoat.pipeline import Shot, frame_coat
 
 ROOT = Path(__file__).resolve().parents[1]
 WING = ROOT / "scenes" / "wing" / "wing.glb"
@@ -205,8 +206,9 @@ def test_feather_ids_are_unique_across_coats(wing_job, tmp_path):
     job_path = tmp_path / "render.yaml"
     job_path.write_text(Path(wing_job).read_text() + "render:\n  camera: {origin: [1.5, 4, 3], target: [1.5, 0, -0.2]}\n")
     job = load_job(job_path)
-    coats = frame_coat(Shot(job), 5)
-    scene = build_scene(job, coats)
+    shot = Shot(job)
+    coats = frame_coat(shot, 5)
+    scene = build_scene(job, coats, shot.camera(5))
     n0, n1 = (g.placed for g in coats.grown)
     contour, flight = (np.unique(m.feather_id) for m in scene.meshes[1:])
     assert n0 == 120 and n1 > 0

@@ -10,8 +10,9 @@ from farmcoat.errors import FarmcoatError
 from farmcoat.render import povray
 from farmcoat.render.colours import feather_colours
 from farmcoat.render.exr import read_exr, read_exr_header, write_exr
+from farmcoat.render.renderers import PovRay, render_to_exr
 from farmcoat.render.scene import Camera, Light, Material, MeshItem, Scene
-from farmcoat.render.visible import project
+from farmcoat.camera import project
 
 W, H = 64, 48
 BLOB_CENTRES = np.array([[0.8, 0.5, 0.3], [-0.6, -0.3, -0.5], [0.1, 0.2, 0.0]])
@@ -53,7 +54,7 @@ def fake_povray(tmp_path, body):
 
 def test_blobs_land_where_the_pinhole_projection_says(tmp_path):
     scene = blob_scene()
-    rgba = povray.render(scene, tmp_path / "blobs.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     expected, depth = project(scene.camera, W, H, BLOB_CENTRES)
     assert (depth > 0).all()
     np.testing.assert_allclose(blob_centroids(rgba), expected, atol=0.5)
@@ -63,7 +64,7 @@ def test_blobs_land_where_the_pinhole_projection_says(tmp_path):
 
 def test_exr_written_with_transparent_background(tmp_path):
     path = tmp_path / "out" / "frame.exr"
-    rgba = povray.render(blob_scene(), path)["rgba"]
+    rgba = render_to_exr(PovRay(), blob_scene(), path)["rgba"]
     assert rgba.shape == (H, W, 4) and rgba.dtype == np.float32
     channels = read_exr(path)
     np.testing.assert_allclose(np.stack([channels[c] for c in "RGBA"], -1), rgba, atol=1e-3)
@@ -73,14 +74,14 @@ def test_exr_written_with_transparent_background(tmp_path):
 
 
 def test_render_is_deterministic_whatever_the_threads(tmp_path):
-    a = povray.render(blob_scene(spp=9), tmp_path / "a.exr", threads=1)["rgba"]
-    b = povray.render(blob_scene(spp=9), tmp_path / "b.exr", threads=4)["rgba"]
+    a = povray.render(blob_scene(spp=9), threads=1)["rgba"]
+    b = povray.render(blob_scene(spp=9), threads=4)["rgba"]
     np.testing.assert_array_equal(a, b)
 
 
 def test_spp_becomes_supersampling(tmp_path):
-    hard = povray.render(blob_scene(spp=1), tmp_path / "a.exr")["rgba"][..., 3]
-    smooth = povray.render(blob_scene(spp=9), tmp_path / "b.exr")["rgba"][..., 3]
+    hard = povray.render(blob_scene(spp=1))["rgba"][..., 3]
+    smooth = povray.render(blob_scene(spp=9))["rgba"][..., 3]
     assert set(np.unique(hard)) <= {0.0, 1.0}
     assert ((smooth > 0.05) & (smooth < 0.95)).sum() > 20  # edge pixels are partially covered
 
@@ -89,13 +90,13 @@ def test_directional_light_radiance_matches_lambert(tmp_path):
     # irradiance 3 at 30 degrees onto albedo 0.5: radiance 0.5 * 3 cos(30) / pi, as in Mitsuba.
     d = (math.sin(math.radians(30)), 0.0, -math.cos(math.radians(30)))
     scene = quad_scene(Material(colour=(0.5, 0.5, 0.5)), Light("directional", direction=d, irradiance=(3, 3, 3)))
-    rgba = povray.render(scene, tmp_path / "d.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     np.testing.assert_allclose(rgba[..., :3], 0.5 * 3 * math.cos(math.radians(30)) / math.pi, rtol=2e-3)
 
 
 def test_constant_light_is_albedo_times_radiance(tmp_path):
     scene = quad_scene(Material(colour=(0.2, 0.4, 0.8)), Light("constant", radiance=(0.5, 1.0, 1.5)))
-    rgba = povray.render(scene, tmp_path / "c.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     np.testing.assert_allclose(rgba[..., :3], np.broadcast_to([0.1, 0.4, 1.2], (24, 32, 3)), rtol=2e-3)
 
 
@@ -104,7 +105,7 @@ def test_area_light_falls_off_like_a_lambertian_square(tmp_path):
     scene = quad_scene(Material(colour=(0.5, 0.5, 0.5)),
                        Light("area", position=(0, 0, h), target=(0, 0, 0), size=s, radiance=(L, L, L)))
     scene.camera = Camera(origin=np.array([0.0, 0.0, 1.0]), target=np.zeros(3), fov=90.0)
-    rgba = povray.render(scene, tmp_path / "a.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     xs = np.array([0.0, 0.5])
     (px, py) = project(scene.camera, 32, 24, np.stack([xs, 0 * xs, 0 * xs], 1))[0].T.astype(int)
     d2 = h * h + xs * xs
@@ -113,7 +114,7 @@ def test_area_light_falls_off_like_a_lambertian_square(tmp_path):
     np.testing.assert_allclose(rgba[py, px, 0], expected, rtol=0.05)
     # One-sided: turned away, it lights nothing.
     scene.lights = [Light("area", position=(0, 0, h), target=(0, 0, 2 * h), size=s, radiance=(L, L, L))]
-    assert povray.render(scene, tmp_path / "b.exr")["rgba"][..., :3].max() == 0
+    assert povray.render(scene)["rgba"][..., :3].max() == 0
 
 
 def test_face_colours_and_feather_variation(tmp_path):
@@ -121,13 +122,13 @@ def test_face_colours_and_feather_variation(tmp_path):
     item = scene.meshes[0]
     # Face 0 is the lower-right triangle (below the diagonal y = x), face 1 the upper-left.
     item.face_colours = np.array([[0.9, 0.1, 0.1], [0.1, 0.1, 0.9]])
-    rgba = povray.render(scene, tmp_path / "f.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     np.testing.assert_allclose(rgba[20, 28, :3], [0.9, 0.1, 0.1], atol=2e-3)
     np.testing.assert_allclose(rgba[3, 3, :3], [0.1, 0.1, 0.9], atol=2e-3)
     item.face_colours = None
     item.material = Material(colour=(0.5, 0.5, 0.5), variation=0.8, seed=5)
     item.feather_id = np.array([7, 123])
-    rgba = povray.render(scene, tmp_path / "v.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     want = feather_colours(item.material, item.feather_id)
     np.testing.assert_allclose([rgba[20, 28, :3], rgba[3, 3, :3]], want, atol=2e-3)
 
@@ -143,7 +144,7 @@ def test_to_pov_camera_and_mesh2(tmp_path):
     assert f"vertex_vectors {{ {len(scene.meshes[0].vertices)}," in text
     assert f"face_indices {{ {len(scene.meshes[0].faces)}," in text
     assert "texture_list" not in text  # plain colours need no per-face textures
-    povray.render(scene, tmp_path / "x.exr")  # the unused vertex's zero normal is harmless
+    povray.render(scene)  # the unused vertex's zero normal is harmless
 
 
 def test_per_feather_texture_list_has_one_texture_per_feather():
@@ -157,7 +158,7 @@ def test_per_feather_texture_list_has_one_texture_per_feather():
 def test_missing_povray_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(FarmcoatError, match=r"povray not found on PATH: install Debian's povray \(apt-get"):
-        povray.render(blob_scene(), tmp_path / "x.exr")
+        povray.render(blob_scene())
     assert not (tmp_path / "x.exr").exists()
 
 
@@ -169,7 +170,7 @@ def test_named_povray_that_does_not_exist(tmp_path):
 def test_parse_error_reports_povray_line(tmp_path, monkeypatch):
     monkeypatch.setattr(povray, "to_pov", lambda scene: "#version 3.7;\nsphere { 0, 1 texture { pigmnt { rgb 1 } } }\n")
     with pytest.raises(FarmcoatError) as err:
-        povray.render(blob_scene(), tmp_path / "x.exr")
+        povray.render(blob_scene())
     message = str(err.value)
     assert "render failed (exit" in message and "Parse Error" in message and "pigmnt" in message
     assert "\n" not in message
@@ -179,7 +180,7 @@ def test_parse_error_reports_povray_line(tmp_path, monkeypatch):
 def test_timeout_is_respected(tmp_path):
     exe = fake_povray(tmp_path, "exec sleep 20")
     with pytest.raises(FarmcoatError, match="povray: timeout: render took longer than 0.5 s"):
-        povray.render(blob_scene(), tmp_path / "x.exr", povray=exe, timeout=0.5)
+        povray.render(blob_scene(), povray=exe, timeout=0.5)
     assert not (tmp_path / "x.exr").exists()
 
 
@@ -187,7 +188,7 @@ def test_zero_resolution_is_rejected_before_rendering(tmp_path):
     scene = blob_scene()
     scene.width = 0
     with pytest.raises(FarmcoatError, match="width: 0 must be an integer >= 1"):
-        povray.render(scene, tmp_path / "x.exr")
+        povray.render(scene)
     assert not (tmp_path / "x.exr").exists()
 
 
@@ -198,7 +199,7 @@ def test_envmap_becomes_its_mean_radiance(tmp_path):
     env[:16] = 4.0
     write_exr(tmp_path / "sky.exr", {"rgb": env}, half=False)
     scene = quad_scene(Material(colour=(0.5, 0.5, 0.5)), Light("envmap", filename=str(tmp_path / "sky.exr"), scale=2.0))
-    rgba = povray.render(scene, tmp_path / "e.exr")["rgba"]
+    rgba = povray.render(scene)["rgba"]
     np.testing.assert_allclose(rgba[..., :3], 0.5 * 2.0 * 4.0 * (1 - math.cos(math.pi / 4)) / 2, rtol=2e-3)
 
 
@@ -214,19 +215,19 @@ def test_aovs_warn_that_only_rgba_is_written(tmp_path):
     scene = blob_scene()
     scene.aovs = ("depth",)
     with pytest.warns(UserWarning, match="aovs"):
-        povray.render(scene, tmp_path / "x.exr")
+        render_to_exr(PovRay(), scene, tmp_path / "x.exr")
     assert set(read_exr(tmp_path / "x.exr")) == {"R", "G", "B", "A"}
 
 
 def test_framing_and_diffuse_shading_agree_with_mitsuba(tmp_path):
     mitsuba = pytest.importorskip("farmcoat.render.mitsuba")
     scene = blob_scene(spp=16)
-    pov = povray.render(scene, tmp_path / "p.exr")["rgba"]
+    pov = povray.render(scene)["rgba"]
     mi = mitsuba.render(scene)["rgba"]
     np.testing.assert_allclose(blob_centroids(pov), blob_centroids(mi), atol=0.25)
     np.testing.assert_allclose(pov[..., 3].sum(), mi[..., 3].sum(), rtol=0.03)  # same coverage
     # A diffuse plane under a directional light: same radiance in both renderers.
     plane = quad_scene(Material(colour=(0.5, 0.5, 0.5)),
                        Light("directional", direction=(0.5, 0.0, -1.0), irradiance=(3, 3, 3)))
-    np.testing.assert_allclose(povray.render(plane, tmp_path / "q.exr")["rgba"], mitsuba.render(plane)["rgba"],
+    np.testing.assert_allclose(povray.render(plane)["rgba"], mitsuba.render(plane)["rgba"],
                                rtol=3e-3)

@@ -6,10 +6,11 @@ import trimesh
 
 from farmcoat.errors import FarmcoatError
 from farmcoat.render import mitsuba as fm
+from farmcoat.render.renderers import Mitsuba, render_to_exr
 from farmcoat.render.colours import feather_colours
 from farmcoat.render.exr import read_exr, read_exr_header
 from farmcoat.render.scene import Camera, Light, Material, MeshItem, Scene
-from farmcoat.render.visible import project
+from farmcoat.camera import project
 
 W, H = 64, 48
 RED = Material("diffuse", (0.9, 0.05, 0.05))
@@ -191,7 +192,7 @@ def test_empty_mesh_is_skipped():
 
 def test_render_to_exr(tmp_path, sphere_scene):
     path = tmp_path / "frame.exr"
-    layers = fm.render_to_exr(sphere_scene, path, metadata={"job": "test"})
+    layers = render_to_exr(Mitsuba(), sphere_scene, path, metadata={"job": "test"})
     ch = read_exr(path)
     assert {"R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "feather_id"} <= set(ch)
     np.testing.assert_allclose(ch["R"], layers["rgba"][:, :, 0], rtol=1e-3, atol=1e-3)

@@ -67,8 +67,8 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
     ``overrides``: ``--set`` values (see :func:`farmcoat.job.load_job`), applied by every worker.
     """
     from ..frameranges import parse_frames
-    from ..pipeline import Shot, is_done, load_job, read_manifest
-    from .tasks import safe_outputs
+    from ..rundir import RunDir
+    from ..runner import is_up_to_date, prepare_shot
 
     if isinstance(priority, bool) or not isinstance(priority, int) or priority not in PRIORITIES:
         raise FarmcoatError(f"--priority: must be an integer from 0 to 9, 9 first (got {priority!r})")
@@ -87,13 +87,14 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
         json.dumps(overrides, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise FarmcoatError(f"--set: values must be plain numbers, text, lists or mappings ({exc})") from None
-    job = load_job(job_path, overrides)
-    shot = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames)
+    shot = prepare_shot(job_path, overrides, parse_frames(frames) if isinstance(frames, str) else frames)
+    job = shot.job
     out = Path(os.path.abspath(out_dir or job.output))
+    rundir = RunDir(out)
     for frame in shot.frames:
-        safe_outputs(job, frame, out)
-    manifest = read_manifest(out).get("frames", {})
-    up_to_date = {f for f in shot.frames if is_done(shot, f, manifest.get(str(f)), out)}
+        rundir.checked_frame_paths(job.name, frame, job.path)
+    manifest = rundir.records()
+    up_to_date = {f for f in shot.frames if is_up_to_date(shot, f, rundir, manifest.get(str(f)))}
 
     farm = farm or open_farm(broker, farm_dir)
     jid = job_id_for(job.name, job.path, out, overrides)
@@ -249,13 +250,13 @@ def retry(job_id: str, failed_only: bool = True, farm: Farm | None = None, broke
 
 def logs(job_id: str, frame: int, farm: Farm | None = None, broker=None, farm_dir=None) -> str:
     """The text of OUT/logs/NAME.####.log of one frame of a job."""
-    from .tasks import frame_paths
+    from ..rundir import RunDir
 
     farm = farm or open_farm(broker, farm_dir)
     job = farm.store.job(job_id)
     if frame not in job["frames"]:
         raise FarmcoatError(f"job {job_id}: no frame {frame} (frames {job['frames'][0]}..{job['frames'][-1]})")
-    path = frame_paths(job, frame)["log"]
+    path = RunDir(job["out_dir"]).frame_paths(job["name"], frame)["log"]
     if not path.is_file():
         rec = farm.store.frames(job_id).get(frame, {})
         raise FarmcoatError(f"{path}: no log yet for frame {frame} (state {rec.get('state', 'unknown')})")

@@ -5,10 +5,9 @@ job file, output directory and settings come from the farm's state, never from t
 message cannot point a worker at other files. A malformed message or an unknown job is rejected
 with one clear log line and the worker goes on.
 
-Per frame: claim it (skip when another worker holds it, or it is done or cancelled); skip the work
-when its outputs exist with the same input hash; otherwise render with
-:func:`farmcoat.pipeline.run_frame` (atomic writes), merge the record into the manifest under a file
-lock and record the result. While frames are held, a heartbeat thread renews their leases and a
+Per frame: claim it (skip when another worker holds it, or it is done or cancelled), then hand it to
+the frame runner (:func:`farmcoat.runner.execute_frame`: skip when up to date, else compute with
+atomic writes and merge the record into the manifest) and record the result in the farm state. While frames are held, a heartbeat thread renews their leases and a
 reaper thread puts back other workers' expired frames.
 """
 
@@ -21,13 +20,13 @@ import threading
 import time
 import traceback
 import uuid
-from pathlib import Path
 
 from celery.exceptions import InvalidTaskError, Reject
 from celery.worker.request import Request as CeleryRequest
 
 from ..errors import FarmcoatError
-from ..fileio import atomic_write_text, file_lock
+from ..fileio import atomic_write_text
+from ..rundir import RunDir
 from . import state
 from .reaper import reap
 
@@ -79,37 +78,6 @@ class Request(CeleryRequest):
             raise InvalidTaskError(f"malformed message (the body must be [args, kwargs, options]): {exc}") from None
         if not isinstance(self._args, (list, tuple)) or not isinstance(self._kwargs, dict):
             raise InvalidTaskError("malformed message (args must be a list and kwargs a mapping)")
-
-
-# -- output safety and the manifest ------------------------------------------------------------------
-def safe_outputs(job, frame: int, out: Path) -> dict:
-    """The frame's output paths, each checked to resolve inside the output directory (so neither
-    a job's names nor a symbolic link under the output directory can send a write elsewhere)."""
-    from ..pipeline import output_paths
-
-    root = Path(out).resolve()
-    paths = output_paths(job, frame, Path(out))
-    for kind, path in paths.items():
-        real = path.resolve()
-        if not real.is_relative_to(root):
-            raise FarmcoatError(f"{job.path}: output: frame {frame}'s {kind} file {path} resolves to {real}, "
-                                f"outside the output directory {root}")
-    return paths
-
-
-def frame_paths(job: dict, frame: int) -> dict:
-    """The output paths of a frame of a farm job record (names as :func:`farmcoat.pipeline.output_paths`)."""
-    from types import SimpleNamespace
-
-    from ..pipeline import output_paths
-
-    return output_paths(SimpleNamespace(name=job["name"], output=job["out_dir"]), frame)
-
-
-def _stale_temps(paths: dict) -> list[Path]:
-    """Temporary files a killed earlier attempt at this frame left (see fileio.atomic_path)."""
-    return [tmp for path in paths.values() if path.parent.is_dir()
-            for tmp in path.parent.glob(f".{path.name}.*.tmp*")]
 
 
 # -- the worker's runtime ------------------------------------------------------------------------------
@@ -201,26 +169,18 @@ def run_task(request, args, kwargs) -> dict:
 
 def _run_frame(runtime, job: dict, frame: int, token: str) -> str:
     """Render (or skip) one claimed frame and record the outcome; returns the frame's new state."""
-    from .. import pipeline
+    from .. import runner
 
-    store, job_id, out = runtime.farm.store, job["id"], Path(job["out_dir"])
+    store, job_id = runtime.farm.store, job["id"]
     started = time.time()
     paths, skipped, retry = None, False, False
     try:
-        shot = pipeline.shot_for(job["job_file"], job["overrides"])
-        paths = safe_outputs(shot.job, frame, out)
-        with file_lock(out / ".manifest.lock"):
-            previous = pipeline.read_manifest(out).get("frames", {}).get(str(frame))
-        if pipeline.is_done(shot, frame, previous, out):
-            status, error, skipped = "done", None, True
-        else:
-            for tmp in _stale_temps(paths):
-                tmp.unlink(missing_ok=True)
-            record = pipeline.run_frame(job["job_file"], frame, out, write_coat=job["write_coats"],
-                                        overrides=job["overrides"])
-            pipeline.update_manifest(shot, out, {frame: record})
-            # A failed record is bad input (the job, its files): the same inputs fail again, no retry.
-            status, error = record["status"], record.get("error")
+        paths = RunDir(job["out_dir"]).checked_frame_paths(job["name"], frame, job["job_file"])
+        outcome = runner.execute_frame(job["job_file"], frame, job["out_dir"], write_coat=job["write_coats"],
+                                       overrides=job["overrides"], checked=True)
+        skipped = outcome.skipped
+        # A failed record is bad input (the job, its files): the same inputs fail again, no retry.
+        status, error = ("done", None) if skipped else (outcome.record["status"], outcome.record.get("error"))
     except FarmcoatError as exc:
         status, error = "failed", str(exc)
         _write_log(paths, job, frame, runtime.name, error)

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..job import MaterialSpec
 from ..threads import env_threads
+from .renderers import render_to_exr, renderer_of
 from .scene import Camera, Light, Material, MeshItem, Scene
 
 #: A coat without a material of its own: warm brown, each feather a little different.
@@ -25,9 +26,10 @@ def _light(spec) -> Light:
     return Light(kind=kind, **values)
 
 
-def build_scene(job, coats) -> Scene:
-    """The scene of one frame: the body, each coat as one mesh with per-face feather ids, unique
-    across the frame's coats (as in :meth:`farmcoat.coat.Coat.concatenate`) for the feather_id AOV."""
+def build_scene(job, coats, camera: Camera) -> Scene:
+    """The scene of one frame seen by ``camera``: the body, each coat as one mesh with per-face
+    feather ids, unique across the frame's coats (as in :meth:`farmcoat.coat.Coat.concatenate`) for
+    the feather_id AOV."""
     render = job.render
     meshes = [MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed))]
     offset = 0
@@ -38,39 +40,23 @@ def build_scene(job, coats) -> Scene:
         meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material,
                                feather_id=coat.feather_id + offset))
         offset += coat.id_count
-    camera = Camera(**render.camera.at(coats.frame))
     return Scene(meshes=meshes, camera=camera, lights=[_light(light) for light in render.lights],
                  width=render.width, height=render.height, spp=render.spp, seed=job.seed + coats.frame,
                  integrator=render.integrator, max_depth=render.max_depth, aovs=tuple(render.aovs))
 
 
-def _threads(threads):
-    return threads if threads is not None else env_threads()
-
-
-def render_frame_coats(job, coats, paths: dict, threads=None, metadata=None) -> dict:
+def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, metadata=None) -> dict:
     """Render a frame with the job's renderer to ``paths["exr"]`` (and a PNG preview on request).
 
     Returns what the manifest records of the render (renderer, variant).
     """
     render = job.render
-    scene = build_scene(job, coats)
+    renderer = renderer_of(render)
     meta = {"job": job.name, "frame": str(coats.frame), **(metadata or {})}
-    if render.renderer == "povray":
-        from . import povray
-
-        layers = povray.render(scene, paths["exr"], half=render.half, threads=_threads(threads), metadata=meta)
-        info = {"renderer": "povray", "variant": "povray"}
-    else:
-        from . import mitsuba
-        from .variant import set_variant
-
-        variant = set_variant(render.variant)
-        layers = mitsuba.render_to_exr(scene, paths["exr"], variant=render.variant, half=render.half,
-                                       threads=_threads(threads), metadata=meta)
-        info = {"renderer": "mitsuba", "variant": variant}
+    layers = render_to_exr(renderer, build_scene(job, coats, camera), paths["exr"], half=render.half,
+                           threads=threads if threads is not None else env_threads(), metadata=meta)
     if render.png:
         from .preview import tonemap, write_png
 
         write_png(paths["png"], tonemap(np.asarray(layers["rgba"])))
-    return info
+    return renderer.record()

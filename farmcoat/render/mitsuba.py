@@ -39,9 +39,8 @@ from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import vertex_normals
 from farmcoat.render import variant as _variant
 from farmcoat.render.colours import face_colours
-from farmcoat.render.exr import write_exr
 from farmcoat.render.validate import validate_scene
-from farmcoat.render.visible import camera_basis
+from farmcoat.camera import camera_basis
 
 # Per-face attribute of every mesh: feather id + 1 (0: no feather, -1: an area light's shape).
 # Mitsuba wants the face_ prefix.
@@ -259,13 +258,4 @@ def render(scene, variant: str = "auto", threads: int | None = None) -> dict[str
     layers = {"rgba": rgba}
     if scene.aovs:
         layers.update(_data_pass(mi, mscene, scene))
-    return layers
-
-
-def render_to_exr(scene, path, variant: str = "auto", half: bool = True, threads: int | None = None,
-                  metadata: dict | None = None) -> dict[str, np.ndarray]:
-    """:func:`render` and write the layers to ``path`` (atomically); returns the layers."""
-    layers = render(scene, variant=variant, threads=threads)
-    meta = {"renderer": "mitsuba", "variant": _mi().variant(), "spp": str(scene.spp), "seed": str(scene.seed)}
-    write_exr(path, layers, half=half, metadata={**meta, **(metadata or {})})
     return layers

@@ -31,7 +31,7 @@ import numpy as np
 from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import vertex_normals
 from farmcoat.render.colours import face_colours
-from farmcoat.render.exr import read_exr, write_exr
+from farmcoat.render.exr import read_exr
 from farmcoat.render.validate import validate_scene
 
 _AREA_SAMPLES = 5  # area_light grid per side; no jitter, so renders are deterministic
@@ -212,14 +212,13 @@ def _antialias(spp: int) -> list[str]:
     return ["-A"] if n == 1 else ["+A0.0", "+AM1", f"+R{n}", "-J"]
 
 
-def render(scene, path_exr, povray: str | None = None, timeout: float = 600, half: bool = True,
-           threads: int | None = None, metadata: dict | None = None) -> dict[str, np.ndarray]:
-    """Render ``scene`` with POV-Ray into the EXR ``path_exr`` (written atomically).
+def render(scene, povray: str | None = None, timeout: float = 600,
+           threads: int | None = None) -> dict[str, np.ndarray]:
+    """Render ``scene`` with POV-Ray: ``{"rgba": (H, W, 4) float32}`` (premultiplied alpha).
 
     Runs ``povray`` headless (``-D``) in a private temporary directory, with POV-Ray's own EXR
     output and alpha; ``spp`` becomes a fixed supersampling grid (see :func:`_antialias`), so the
-    pixels do not depend on ``threads`` (None: all cores). ``metadata`` joins the EXR header.
-    Returns ``{"rgba": (H, W, 4) float32}`` (premultiplied alpha, like the EXR).
+    pixels do not depend on ``threads`` (None: all cores).
     """
     exe = find_povray(povray)
     text = to_pov(scene)
@@ -239,7 +238,4 @@ def render(scene, path_exr, povray: str | None = None, timeout: float = 600, hal
             error = _error_line(proc.stderr + proc.stdout)
             raise FarmcoatError(f"povray: render failed (exit {proc.returncode}): {error}")
         channels = read_exr(out)
-    rgba = np.stack([channels[c] for c in "RGBA"], axis=-1).astype(np.float32)
-    meta = {"renderer": "povray", "spp": str(scene.spp)}
-    write_exr(path_exr, {"rgba": rgba}, half=half, metadata={**meta, **(metadata or {})})
-    return {"rgba": rgba}
+    return {"rgba": np.stack([channels[c] for c in "RGBA"], axis=-1).astype(np.float32)}

@@ -8,8 +8,6 @@ piecewise sRGB curve (IEC 61966-2-1), not a 2.2 power. Everything is written ato
 from __future__ import annotations
 
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -17,6 +15,7 @@ from PIL import Image, ImageDraw, ImageFont
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path
 from farmcoat.render.exr import read_exr
+from farmcoat.rundir import frame_label
 
 MID_GREY = 0.18
 _PAD = 4
@@ -74,12 +73,6 @@ def write_png(path, image) -> None:
         Image.fromarray(image).save(tmp, format="PNG")
 
 
-def frame_label(path) -> str:
-    """The frame number in an EXR name (the last run of digits: ``frame_0012.exr`` -> ``12``), else the stem."""
-    digits = re.findall(r"(?:(?<=\.)-)?\d+", Path(path).stem)
-    return str(int(digits[-1])) if digits else Path(path).stem
-
-
 def contact_sheet(images: list, labels: list, columns: int | None = None) -> np.ndarray:
     """(H2,W2,3) uint8 grid of (H,W,3) uint8 ``images``, each with its label centred beneath.
 
@@ -132,26 +125,3 @@ def write_gif(path, exr_paths, fps: float = 24) -> None:
     with atomic_path(path) as tmp:
         frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
                        duration=round(1000.0 / fps), loop=0)
-
-
-def frame_paths(out_dir) -> list[Path]:
-    """The EXR frames of a run in frame order: those its manifest records as done, or, without a
-    manifest, every ``OUT/frames/*.exr``."""
-    from ..pipeline import read_manifest
-
-    out = Path(out_dir)
-    frames = out / "frames"
-    records = read_manifest(out).get("frames", {})
-    if records:
-        paths = [out / r["outputs"]["exr"] for r in records.values()
-                 if r.get("status") == "done" and "exr" in r.get("outputs", {})]
-    else:
-        paths = [p for p in frames.glob("*.exr") if not p.name.startswith(".")]
-    if not paths:
-        raise FarmcoatError(f"{frames}: no EXR frames to preview")
-
-    def key(p):
-        label = frame_label(p)
-        return (0, int(label), p.name) if label.lstrip("-").isdigit() else (1, 0, p.name)
-
-    return sorted(paths, key=key)

@@ -14,17 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-@dataclass
-class Camera:
-    """A pinhole camera looking from ``origin`` at ``target`` with ``up`` roughly up."""
-
-    origin: np.ndarray
-    target: np.ndarray
-    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
-    fov: float = 40.0
-    near: float = 1e-3
-    far: float = 1e4
+from farmcoat.camera import Camera
 
 
 @dataclass

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from farmcoat.camera import finite_vector, validate_camera
 from farmcoat.errors import FarmcoatError
 
 AOVS = ("depth", "normal", "feather_id")
@@ -19,15 +20,8 @@ MATERIALS = ("principled", "diffuse", "roughplastic")
 MAX_FEATHER_ID = 2**24 - 2  # ids (+1) are carried as float32, exact up to 2**24
 
 
-def _vector(value, where: str) -> np.ndarray:
-    v = np.asarray(value, dtype=np.float64)
-    if v.shape != (3,) or not np.isfinite(v).all():
-        raise FarmcoatError(f"{where}: {value!r} is not three finite numbers")
-    return v
-
-
 def _colour(value, where: str, upper: float | None = None) -> None:
-    c = _vector(value, where)
+    c = finite_vector(value, where)
     if (c < 0).any() or (upper is not None and (c > upper).any()):
         bound = f"in [0, {upper:g}]" if upper is not None else ">= 0"
         raise FarmcoatError(f"{where}: {tuple(c.tolist())} must be {bound}")
@@ -36,25 +30,6 @@ def _colour(value, where: str, upper: float | None = None) -> None:
 def _positive_int(value, where: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise FarmcoatError(f"{where}: {value!r} must be an integer >= 1")
-
-
-def validate_camera(camera, source: str = "scene") -> None:
-    """Origin != target, up neither zero nor parallel to the view direction, 0 < fov < 180."""
-    origin = _vector(camera.origin, f"{source}: camera.origin")
-    target = _vector(camera.target, f"{source}: camera.target")
-    up = _vector(camera.up, f"{source}: camera.up")
-    forward = target - origin
-    if not np.linalg.norm(forward) > 0:
-        raise FarmcoatError(f"{source}: camera.target: equals camera.origin, so there is no view direction")
-    if not np.linalg.norm(up) > 0:
-        raise FarmcoatError(f"{source}: camera.up: is the zero vector")
-    sine = np.linalg.norm(np.cross(forward, up)) / (np.linalg.norm(forward) * np.linalg.norm(up))
-    if not sine > 1e-6:
-        raise FarmcoatError(f"{source}: camera.up: is parallel to the view direction (origin -> target)")
-    if not 0 < float(camera.fov) < 180:
-        raise FarmcoatError(f"{source}: camera.fov: {camera.fov!r} must be between 0 and 180 degrees")
-    if not 0 < float(camera.near) < float(camera.far):
-        raise FarmcoatError(f"{source}: camera.near: {camera.near!r} must be > 0 and < camera.far ({camera.far!r})")
 
 
 def validate_light(light, where: str) -> None:
@@ -69,12 +44,12 @@ def validate_light(light, where: str) -> None:
             raise FarmcoatError(f"{where}.scale: {light.scale!r} must be >= 0")
     elif light.kind == "directional":
         _colour(light.irradiance, f"{where}.irradiance")
-        if not np.linalg.norm(_vector(light.direction, f"{where}.direction")) > 0:
+        if not np.linalg.norm(finite_vector(light.direction, f"{where}.direction")) > 0:
             raise FarmcoatError(f"{where}.direction: is the zero vector")
     else:
         _colour(light.radiance, f"{where}.radiance")
-        p = _vector(light.position, f"{where}.position")
-        if not np.linalg.norm(_vector(light.target, f"{where}.target") - p) > 0:
+        p = finite_vector(light.position, f"{where}.position")
+        if not np.linalg.norm(finite_vector(light.target, f"{where}.target") - p) > 0:
             raise FarmcoatError(f"{where}.target: equals the light position, so the light faces nowhere")
         if not float(light.size) > 0:
             raise FarmcoatError(f"{where}.size: {light.size!r} must be > 0")

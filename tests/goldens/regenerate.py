@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 from farmcoat.check import GOLDEN_META, bless, check_dirs
 from farmcoat.errors import FarmcoatError
-from farmcoat.pipeline import run_job
+from farmcoat.local import run_job
 from tests.test_goldens import GOLDEN, GOLDENS, JOBS, overrides
 
 

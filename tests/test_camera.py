@@ -5,7 +5,7 @@ import pytest
 
 from farmcoat.errors import FarmcoatError
 from farmcoat.render.scene import Camera
-from farmcoat.render.visible import project, spheres_in_frustum
+from farmcoat.camera import project, spheres_in_frustum
 
 W, H = 64, 48
 

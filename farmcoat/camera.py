@@ -1,4 +1,4 @@
-"""Pinhole projection and view-frustum culling, in the camera convention both renderers share.
+"""The camera: a pinhole looking from ``origin`` at ``target``, its projection and view-frustum culling.
 
 The convention is Mitsuba 3's perspective sensor with a look-at transform and ``fov_axis="x"``:
 the camera looks from ``origin`` towards ``target``; image right is ``forward x up`` (right-handed
@@ -10,11 +10,50 @@ Depth is the distance along the viewing axis (Mitsuba clips at planes ``z = near
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from farmcoat.errors import FarmcoatError
-from farmcoat.render.validate import validate_camera
 
+
+@dataclass
+class Camera:
+    """A pinhole camera looking from ``origin`` at ``target`` with ``up`` roughly up."""
+
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    fov: float = 40.0
+    near: float = 1e-3
+    far: float = 1e4
+
+
+def finite_vector(value, where: str) -> np.ndarray:
+    """``value`` as a (3,) float array; one-line error naming ``where`` unless it is three finite numbers."""
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise FarmcoatError(f"{where}: {value!r} is not three finite numbers")
+    return v
+
+
+def validate_camera(camera, source: str = "scene") -> None:
+    """Origin != target, up neither zero nor parallel to the view direction, 0 < fov < 180."""
+    origin = finite_vector(camera.origin, f"{source}: camera.origin")
+    target = finite_vector(camera.target, f"{source}: camera.target")
+    up = finite_vector(camera.up, f"{source}: camera.up")
+    forward = target - origin
+    if not np.linalg.norm(forward) > 0:
+        raise FarmcoatError(f"{source}: camera.target: equals camera.origin, so there is no view direction")
+    if not np.linalg.norm(up) > 0:
+        raise FarmcoatError(f"{source}: camera.up: is the zero vector")
+    sine = np.linalg.norm(np.cross(forward, up)) / (np.linalg.norm(forward) * np.linalg.norm(up))
+    if not sine > 1e-6:
+        raise FarmcoatError(f"{source}: camera.up: is parallel to the view direction (origin -> target)")
+    if not 0 < float(camera.fov) < 180:
+        raise FarmcoatError(f"{source}: camera.fov: {camera.fov!r} must be between 0 and 180 degrees")
+    if not 0 < float(camera.near) < float(camera.far):
+        raise FarmcoatError(f"{source}: camera.near: {camera.near!r} must be > 0 and < camera.far ({camera.far!r})")
 
 def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return unit ``(right, up, forward)`` world vectors of a valid ``camera`` (see the module docstring)."""

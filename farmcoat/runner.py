@@ -1,0 +1,179 @@
+"""The frame runner: the one way a frame is computed into a run directory, whoever launches it.
+
+:func:`execute_frame` loads the shot (once per process), skips the frame when its outputs are up to
+date, computes and renders it with atomic writes, and merges its record into the manifest. The local
+pool (:mod:`farmcoat.local`), ``farmcoat frame`` (SLURM, Deadline, OpenCue tasks) and the Celery task
+(:mod:`farmcoat.farm.tasks`) all call it; they differ only in which process they are.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ._version import __version__
+from .errors import FarmcoatError
+from .fileio import atomic_write_text
+from .job import load_job
+from .pipeline import Shot, frame_coat
+from .rundir import RunDir
+
+_SHOTS: dict[tuple[str, str], tuple[Shot, tuple[Any, ...], tuple[Path, ...]]] = {}
+
+
+def _stamp(files: tuple[Path, ...]) -> tuple[Any, ...]:
+    return tuple((p.stat().st_mtime_ns, p.stat().st_size) if p.exists() else None for p in files)
+
+
+def check_renderer(shot: Shot) -> None:
+    """Refuse, before any frame starts, a job whose renderer cannot run here (no povray, say)."""
+    if shot.job.render is None:
+        return
+    from .render.renderers import renderer_of
+
+    try:
+        renderer_of(shot.job.render).check_available()
+    except FarmcoatError as exc:
+        raise shot.job.error(str(exc), "render", "renderer") from None
+
+
+def prepare_shot(job_path: str | Path, overrides: dict[str, Any] | None = None,
+                 frames: list[int] | None = None) -> Shot:
+    """Load and check a job for a run of ``frames`` (default: the job's): the shot, every check
+    done, its renderer present."""
+    shot = Shot(load_job(job_path, overrides), frames=frames)
+    check_renderer(shot)
+    return shot
+
+
+def shot_for(job_path: str | Path, overrides: dict[str, Any] | None = None) -> Shot:
+    """A per-process cache: a worker builds the shot once and reuses it for all its frames, and
+    builds it again when the job file or one of its input files has changed since (a farm worker
+    outlives one version of a job)."""
+    key = (str(Path(job_path).resolve()), json.dumps(overrides or {}, sort_keys=True))
+    cached = _SHOTS.get(key)
+    if cached is None or cached[1] != _stamp(cached[2]):
+        _SHOTS.clear()
+        shot = prepare_shot(key[0], overrides)
+        files = (Path(key[0]), *shot.job.input_files())
+        _SHOTS[key] = cached = (shot, _stamp(files), files)
+    return cached[0]
+
+
+# -- the manifest's job-level fields -------------------------------------------------------------------
+@functools.lru_cache(maxsize=1)
+def _versions() -> dict[str, str | None]:
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for dist in ("numpy", "scipy", "trimesh", "potpourri3d", "mitsuba", "drjit"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def manifest_header(shot: Shot) -> dict[str, Any]:
+    """What the manifest records of the job as a whole: hash, versions, check thresholds, render settings."""
+    job = shot.job
+    header: dict[str, Any] = {"job": job.name, "job_file": str(job.path), "overrides": job.overrides,
+                              "job_hash": shot.hash, "farmcoat": __version__, "versions": _versions(),
+                              "check": job.check.model_dump()}
+    if job.render is not None:
+        header.update(renderer=job.render.renderer, spp=job.render.spp, seed=job.seed,
+                      width=job.render.width, height=job.render.height)
+    return header
+
+
+def record_shot(shot: Shot, rundir: RunDir, records: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Merge ``records`` into the manifest with the shot's header; records of another version of the
+    job (another input hash) describe files this run replaces, and are dropped."""
+    return rundir.merge(manifest_header(shot), records or {},
+                        keep=lambda f, r: r.get("input_hash") == shot.frame_hash(f))
+
+
+def is_up_to_date(shot: Shot, frame: int, rundir: RunDir, record: dict[str, Any] | None) -> bool:
+    """Whether ``record`` says frame ``frame`` of this shot is done, with its outputs present."""
+    return rundir.is_done(record, shot.frame_hash(frame))
+
+
+# -- one frame -----------------------------------------------------------------------------------------
+def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path], write_coat: bool = False,
+                  threads: int | None = None) -> dict[str, Any]:
+    """Compute (and render, when the job has a ``render:`` section) one frame into ``paths``; return
+    its record: status, outputs (relative to the run directory), feather counts, timings and the
+    frame's input hash. Bad input is recorded as a failed frame, not raised."""
+    started = time.perf_counter()
+    job = shot.job
+    lines = [f"farmcoat {__version__}: job {job.name} frame {frame} (pid {os.getpid()})"]
+    record: dict[str, Any] = {"status": "done", "input_hash": shot.frame_hash(frame), "outputs": {}, "error": None}
+    try:
+        t0 = time.perf_counter()
+        coats = frame_coat(shot, frame)
+        record["coat_seconds"] = round(time.perf_counter() - t0, 4)
+        record["feathers"] = coats.counts
+        lines.append(f"coat: {coats.counts} in {record['coat_seconds']} s")
+        if write_coat or job.render is None:
+            coats.coat().save(paths["coat"])
+            record["outputs"]["coat"] = rundir.relative(paths["coat"])
+        if job.render is not None:
+            from .render.frame import render_frame_coats
+
+            t0 = time.perf_counter()
+            info = render_frame_coats(job, coats, shot.camera(frame), paths, threads=threads,
+                                      metadata={"job_hash": shot.hash})
+            record["render_seconds"] = round(time.perf_counter() - t0, 4)
+            record.update(info)
+            record["outputs"]["exr"] = rundir.relative(paths["exr"])
+            if job.render.png:
+                record["outputs"]["png"] = rundir.relative(paths["png"])
+            lines.append(f"render: {info} in {record['render_seconds']} s")
+    except FarmcoatError as exc:
+        record.update(status="failed", error=str(exc))
+        lines.append(f"failed: {exc}")
+    record["seconds"] = round(time.perf_counter() - started, 4)
+    record["outputs"]["log"] = rundir.relative(paths["log"])
+    atomic_write_text(paths["log"], "\n".join(lines) + "\n")
+    return record
+
+
+@dataclass
+class FrameOutcome:
+    """What :func:`execute_frame` did with a frame: its record, and whether it was up to date already."""
+
+    frame: int
+    record: dict[str, Any]
+    skipped: bool = False
+
+
+def execute_frame(job_path: str | Path, frame: int, out_dir: str | Path | None = None, write_coat: bool = False,
+                  threads: int | None = None, overrides: dict[str, Any] | None = None, force: bool = False,
+                  checked: bool = False) -> FrameOutcome:
+    """Compute frame ``frame`` of the job at ``job_path`` into its run directory and record it.
+
+    Skips the work when the frame's outputs are up to date (unless ``force``). ``checked``: every
+    output path must resolve inside the run directory (the farm's rule). Temporaries of an earlier,
+    killed attempt are removed first. ``overrides``: ``--set`` values (see :func:`farmcoat.job.load_job`).
+    """
+    shot = shot_for(job_path, overrides)
+    shot.check_frames([frame])
+    rundir = RunDir(out_dir or shot.job.output)
+    if checked:
+        paths = rundir.checked_frame_paths(shot.job.name, frame, shot.job.path)
+    else:
+        paths = rundir.frame_paths(shot.job.name, frame)
+    if not force:
+        previous = rundir.record(frame)
+        if is_up_to_date(shot, frame, rundir, previous):
+            return FrameOutcome(frame, dict(previous or {}), skipped=True)
+    for tmp in rundir.stale_temps(paths):
+        tmp.unlink(missing_ok=True)
+    record = compute_frame(shot, frame, rundir, paths, write_coat=write_coat, threads=threads)
+    record_shot(shot, rundir, {frame: record})
+    return FrameOutcome(frame, record)
