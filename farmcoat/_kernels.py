@@ -5,7 +5,7 @@ Every query point is handled on its own, start to finish, so its result does not
 points or on the number of threads: it is bit-identical for any thread count. The kernels write into
 arrays allocated by the caller (numpy), so nothing large is allocated in compiled code.
 
-The grid (:class:`Body`) sorts the body's vertices by cell; the vertices of a run of cells along z are
+The grid (:class:`FieldGrid`) sorts the body's vertices by cell; the vertices of a run of cells along z are
 contiguous, so a search scans whole z-rows at once. A point searches square shells of cells around its
 own cell, nearest shell first, skipping rows that cannot hold a better vertex, and stops when the K-th
 best distance is below the distance from the point to the outside of the shells searched (less a small
@@ -55,7 +55,7 @@ _SLACK = 1e-9
 _SQUARED = 1.0 + 1e-12
 
 
-class Body(NamedTuple):
+class FieldGrid(NamedTuple):
     """What the kernels know of the field.
 
     The body's vertices are bucketed in cubic cells of side ``h`` from ``origin`` (``dims`` cells):
@@ -86,7 +86,7 @@ def _whole(k: float) -> int:
     return int(k) if float(k).is_integer() and k < 2**62 else -1
 
 
-def build_body(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> Body:
+def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
     """The grid and constants for the kernels. The cell side is about the typical distance to the
     K-th nearest vertex, so that most searches end after the first shell (27 cells)."""
     lo, hi = V.min(axis=0), V.max(axis=0)
@@ -105,7 +105,7 @@ def build_body(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> Body:
     start = np.zeros(int(dims.prod()) + 1, dtype=np.int64)
     np.cumsum(np.bincount(ids, minlength=int(dims.prod())), out=start[1:])
     NTU = np.ascontiguousarray(np.concatenate([N, T, U], axis=1)[order])
-    return Body(lo.copy(), float(h), dims, start, order, rank, np.ascontiguousarray(V[order]), NTU,
+    return FieldGrid(lo.copy(), float(h), dims, start, order, rank, np.ascontiguousarray(V[order]), NTU,
                 float(np.abs(V).max() + extent.max()), int(K),
                 np.array([n1, n2, k1, k2, b, eps], dtype=np.float64), _whole(k1), _whole(k2))
 
@@ -188,8 +188,8 @@ def _cell(x, lo, h):
 
 
 @njit(**_INLINE)
-def _slack(body, p0, p1, p2):
-    return _SLACK * (body.scale + max(abs(p0), abs(p1), abs(p2)))
+def _slack(grid, p0, p1, p2):
+    return _SLACK * (grid.scale + max(abs(p0), abs(p1), abs(p2)))
 
 
 @njit(**_INLINE)
@@ -199,14 +199,14 @@ def _gap(x, lo, hi):
 
 
 @njit(**_INLINE)
-def _box(p0, p1, p2, radius, body, bd, bo, bq):
+def _box(p0, p1, p2, radius, grid, bd, bo, bq):
     """The K nearest of p into (bd, bo, bq) when they are known to lie within ``radius`` of p:
     one pass over the cells of the box around that sphere, skipping rows beyond the K-th best."""
-    K, h, origin, start, V, order = body.K, body.h, body.origin, body.start, body.V, body.order
-    ny, nz = body.dims[1], body.dims[2]
-    slack = _slack(body, p0, p1, p2)
+    K, h, origin, start, V, order = grid.K, grid.h, grid.origin, grid.start, grid.V, grid.order
+    ny, nz = grid.dims[1], grid.dims[2]
+    slack = _slack(grid, p0, p1, p2)
     wide = radius + slack
-    x0, x1 = max(_cell(p0 - wide, origin[0], h), 0), min(_cell(p0 + wide, origin[0], h), body.dims[0] - 1)
+    x0, x1 = max(_cell(p0 - wide, origin[0], h), 0), min(_cell(p0 + wide, origin[0], h), grid.dims[0] - 1)
     y0, y1 = max(_cell(p1 - wide, origin[1], h), 0), min(_cell(p1 + wide, origin[1], h), ny - 1)
     z0, z1 = max(_cell(p2 - wide, origin[2], h), 0), min(_cell(p2 + wide, origin[2], h), nz - 1)
     count, limit = 0, _limit(radius)
@@ -222,16 +222,16 @@ def _box(p0, p1, p2, radius, body, bd, bo, bq):
 
 
 @njit(**_OPTS)
-def _knn(p0, p1, p2, body, bd, bo, bq, radius):
+def _knn(p0, p1, p2, grid, bd, bo, bq, radius):
     """The K nearest vertices of p into (bd, bo, bq), sorted by (distance, index). ``radius`` is
     known to hold them (np.inf if nothing is known): when it spans few cells one box is scanned."""
-    K, h, origin, start, V, order = body.K, body.h, body.origin, body.start, body.V, body.order
+    K, h, origin, start, V, order = grid.K, grid.h, grid.origin, grid.start, grid.V, grid.order
     if radius <= _BOX * h:
-        _box(p0, p1, p2, radius, body, bd, bo, bq)
+        _box(p0, p1, p2, radius, grid, bd, bo, bq)
         return
-    nx, ny, nz = body.dims[0], body.dims[1], body.dims[2]
+    nx, ny, nz = grid.dims[0], grid.dims[1], grid.dims[2]
     cx, cy, cz = _cell(p0, origin[0], h), _cell(p1, origin[1], h), _cell(p2, origin[2], h)
-    slack = _slack(body, p0, p1, p2)
+    slack = _slack(grid, p0, p1, p2)
     count, limit = 0, _limit(radius)
     # The first shell that meets the grid.
     r = max(0, -cx, cx - (nx - 1), -cy, cy - (ny - 1), -cz, cz - (nz - 1))
@@ -271,10 +271,10 @@ def _knn(p0, p1, p2, body, bd, bo, bq, radius):
 
 
 @njit(**_INLINE)
-def _all(p0, p1, p2, body, bd, bo, bq):
+def _all(p0, p1, p2, grid, bd, bo, bq):
     """K == N: every vertex, in index order (one cell, so positions are indices); returns the slot
     of the nearest, the first in (distance, index) order."""
-    V = body.V
+    V = grid.V
     near = 0
     for q in range(V.shape[0]):
         dx = p0 - V[q, 0]
@@ -305,17 +305,17 @@ def _power(x, k, ik):
 
 
 @njit(**_INLINE)
-def _sums(p0, p1, p2, near, bd, bq, body):
+def _sums(p0, p1, p2, near, bd, bq, grid):
     """F and G at p over slots 0..K-1, times one common factor ``dmin^kc`` (kc the larger exponent
     when dmin < 1, else the smaller: the largest weight of the point), so no weight exceeds 1."""
-    V, NTU, params, ik1, ik2 = body.V, body.NTU, body.params, body.ik1, body.ik2
+    V, NTU, params, ik1, ik2 = grid.V, grid.NTU, grid.params, grid.ik1, grid.ik2
     n1, n2, k1, k2, b, eps = params[0], params[1], params[2], params[3], params[4], params[5]
     dmin = max(bd[near], eps)
     kc = max(k1, k2) if dmin < 1.0 else min(k1, k2)
     c1 = 1.0 if kc == k1 else dmin ** (kc - k1)
     c2 = 1.0 if kc == k2 else dmin ** (kc - k2)
     sa0 = sa1 = sa2 = st0 = st1 = st2 = su0 = su1 = su2 = 0.0
-    for i in range(body.K):
+    for i in range(grid.K):
         q = bq[i]
         ratio = dmin / max(bd[i], eps)
         w1 = c1 * _power(ratio, k1, ik1)
@@ -381,25 +381,25 @@ def _width(G0, G1, G2, f0, f1, f2, q, NTU):
 
 
 @njit(**_OPTS)
-def _point(p0, p1, p2, body, bd, bo, bq, radius, mode, out):
+def _point(p0, p1, p2, grid, bd, bo, bq, radius, mode, out):
     """Everything about one point p, by ``mode``: EVALUATE writes F, G into out (6 numbers),
     FRAMES the rows g, f, n (9), DIRECTIONS f (3); (bd, bo, bq) receive its K nearest, known to lie
     within ``radius`` (see _knn)."""
-    if body.K == body.V.shape[0]:
-        near = _all(p0, p1, p2, body, bd, bo, bq)
+    if grid.K == grid.V.shape[0]:
+        near = _all(p0, p1, p2, grid, bd, bo, bq)
     else:
-        _knn(p0, p1, p2, body, bd, bo, bq, radius)
+        _knn(p0, p1, p2, grid, bd, bo, bq, radius)
         near = 0
-    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, body)
+    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, grid)
     if mode == EVALUATE:
         out[0], out[1], out[2], out[3], out[4], out[5] = F0, F1, F2, G0, G1, G2
         return
     q = bq[near]
-    f0, f1, f2 = _direction(F0, F1, F2, q, body.NTU)
+    f0, f1, f2 = _direction(F0, F1, F2, q, grid.NTU)
     if mode == DIRECTIONS:
         out[0], out[1], out[2] = f0, f1, f2
         return
-    g0, g1, g2 = _width(G0, G1, G2, f0, f1, f2, q, body.NTU)
+    g0, g1, g2 = _width(G0, G1, G2, f0, f1, f2, q, grid.NTU)
     out[0], out[1], out[2] = g0, g1, g2
     out[3], out[4], out[5] = f0, f1, f2
     out[6], out[7], out[8] = g1 * f2 - g2 * f1, g2 * f0 - g0 * f2, g0 * f1 - g1 * f0
@@ -412,32 +412,32 @@ def _scratch(K):
 
 
 @njit(parallel=True, **_OPTS)
-def field_kernel(P, mode, out, body):
+def field_kernel(P, mode, out, grid):
     """``_point`` for every point of P (M,3), into the rows of out (M, WIDTH[mode])."""
     M = P.shape[0]
     for block in prange((M + POINTS_PER_BLOCK - 1) // POINTS_PER_BLOCK):
-        bd, bo, bq = _scratch(body.K)
+        bd, bo, bq = _scratch(grid.K)
         first = block * POINTS_PER_BLOCK
         for m in range(first, min(M, first + POINTS_PER_BLOCK)):
-            _point(P[m, 0], P[m, 1], P[m, 2], body, bd, bo, bq, np.inf, mode, out[m])
+            _point(P[m, 0], P[m, 1], P[m, 2], grid, bd, bo, bq, np.inf, mode, out[m])
 
 
 @njit(**_OPTS)
-def _nearest(p0, p1, p2, body, bd, bo, bq, index, dist):
+def _nearest(p0, p1, p2, grid, bd, bo, bq, index, dist):
     """The K nearest of one point into its rows of ``index`` and ``dist`` (_knn inlined once)."""
-    _knn(p0, p1, p2, body, bd, bo, bq, np.inf)
+    _knn(p0, p1, p2, grid, bd, bo, bq, np.inf)
     index[:] = bo
     dist[:] = bd
 
 
 @njit(parallel=True, **_OPTS)
-def nearest_kernel(P, index, dist, body):
+def nearest_kernel(P, index, dist, grid):
     """The K (< N) nearest vertices of each point of P, sorted by (distance, index)."""
     M = P.shape[0]
     for block in prange((M + POINTS_PER_BLOCK - 1) // POINTS_PER_BLOCK):
-        bd, bo, bq = _scratch(body.K)
+        bd, bo, bq = _scratch(grid.K)
         for m in range(block * POINTS_PER_BLOCK, min(M, (block + 1) * POINTS_PER_BLOCK)):
-            _nearest(P[m, 0], P[m, 1], P[m, 2], body, bd, bo, bq, index[m], dist[m])
+            _nearest(P[m, 0], P[m, 1], P[m, 2], grid, bd, bo, bq, index[m], dist[m])
 
 
 @njit(**_INLINE)
@@ -453,13 +453,13 @@ def _radius(p0, p1, p2, V, near):
 
 
 @njit(**_OPTS)
-def _feather(out, w, sm, base, layers, body, bd, bo, bq, B, known):
+def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known):
     """Algorithm 2 for one feather into ``out`` (J,3): root at grid position ``w``, scale ``sm``.
     ``B`` holds the frames of a layer's parents and ``known`` the K nearest (grid positions) of each
     template vertex evaluated so far: a point's search starts from those of its ``source``, one
     template edge away, whose farthest bounds its own K nearest (so one small box holds them)."""
     t_base, parents, parent_ptr, vertices, vertex_ptr, pair_ptr, pair_parent, pair_slot, offset, source = layers
-    V, NTU = body.V, body.NTU
+    V, NTU = grid.V, grid.NTU
     # The root frame has rows U, T, N: the base vertex is v + s * t_base @ R.
     for d in range(3):
         out[base, d] = V[w, d] + sm * ((t_base[0] * NTU[w, 6 + d] + t_base[1] * NTU[w, 3 + d]) + t_base[2] * NTU[w, d])
@@ -468,8 +468,8 @@ def _feather(out, w, sm, base, layers, body, bd, bo, bq, B, known):
         for i in range(first, parent_ptr[L + 1]):
             j = parents[i]
             p0, p1, p2 = out[j, 0], out[j, 1], out[j, 2]
-            radius = np.inf if source[j] < 0 or body.K == V.shape[0] else _radius(p0, p1, p2, V, known[source[j]])
-            _point(p0, p1, p2, body, bd, bo, bq, radius, FRAMES, B[i - first])
+            radius = np.inf if source[j] < 0 or grid.K == V.shape[0] else _radius(p0, p1, p2, V, known[source[j]])
+            _point(p0, p1, p2, grid, bd, bo, bq, radius, FRAMES, B[i - first])
             known[j] = bq
         for v in range(vertex_ptr[L], vertex_ptr[L + 1]):
             a0 = a1 = a2 = 0.0
@@ -485,7 +485,7 @@ def _feather(out, w, sm, base, layers, body, bd, bo, bq, B, known):
 
 
 @njit(parallel=True, **_OPTS)
-def deform_kernel(out, roots, s, base, layers, body):
+def deform_kernel(out, roots, s, base, layers, grid):
     """FIELD.md's Algorithm 2 for every feather: ``out`` (M,J,3) gets the feathers at ``roots`` with
     scales ``s``. ``layers`` is the template as flat tables: its base vertex ``t_base`` (template
     vertex ``base``); per layer ``L`` its parents ``parents[parent_ptr[L]:parent_ptr[L+1]]`` and
@@ -499,8 +499,8 @@ def deform_kernel(out, roots, s, base, layers, body):
         widest = max(widest, parent_ptr[L + 1] - parent_ptr[L])
     M = roots.shape[0]
     for block in prange((M + FEATHERS_PER_BLOCK - 1) // FEATHERS_PER_BLOCK):
-        bd, bo, bq = _scratch(body.K)
+        bd, bo, bq = _scratch(grid.K)
         B = np.empty((widest, 9))
-        known = np.empty((out.shape[1], body.K), dtype=np.int64)
+        known = np.empty((out.shape[1], grid.K), dtype=np.int64)
         for m in range(block * FEATHERS_PER_BLOCK, min(M, (block + 1) * FEATHERS_PER_BLOCK)):
-            _feather(out[m], body.rank[roots[m]], s[m], base, layers, body, bd, bo, bq, B, known)
+            _feather(out[m], grid.rank[roots[m]], s[m], base, layers, grid, bd, bo, bq, B, known)

@@ -255,8 +255,8 @@ def _layer_tables(template: Template) -> tuple:
 
 def deform(field: VectorField, template: Template, roots, scale) -> np.ndarray:
     """Feathers (M,J,3) deformed layer by layer along the field's frames (Algorithm 2); each
-    feather runs start to finish in compiled code (``VectorField._deform``)."""
+    feather runs start to finish in compiled code (``VectorField.deform_into``)."""
     roots, s = _roots_and_scales(field, roots, scale)
     P = np.empty((len(roots), len(template.vertices), 3))
-    field._deform(P, roots, s, template.base, _layer_tables(template))
+    field.deform_into(P, roots, s, template.base, _layer_tables(template))
     return P

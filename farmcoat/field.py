@@ -69,7 +69,7 @@ class VectorField:
         if not self.eps > 0:
             raise FarmcoatError("field: the vertices are all at one point (bounding box diagonal 0)")
         self.K = min(self.neighbours, len(self.V))
-        self._body = _compiled().build_body(self.V, self.N, self.T, self.U, self.K,
+        self._grid = _compiled().build_grid(self.V, self.N, self.T, self.U, self.K,
                                             self.n1, self.n2, self.k1, self.k2, self.b, self.eps)
 
     def _points(self, P) -> np.ndarray:
@@ -84,7 +84,7 @@ class VectorField:
         kernels = _compiled()
         out = np.empty((len(P), kernels.WIDTH[mode]))
         with kernels.threads():
-            kernels.field_kernel(P, mode, out, self._body)
+            kernels.field_kernel(P, mode, out, self._grid)
         return out
 
     # -- neighbours ---------------------------------------------------------------------------
@@ -99,7 +99,7 @@ class VectorField:
         index = np.empty((len(P), self.K), dtype=np.int64)
         dist = np.empty((len(P), self.K))
         with _compiled().threads():
-            _compiled().nearest_kernel(P, index, dist, self._body)
+            _compiled().nearest_kernel(P, index, dist, self._grid)
         return index, dist
 
     def _all_sorted(self, P) -> tuple[np.ndarray, np.ndarray]:
@@ -130,11 +130,12 @@ class VectorField:
         """Unit length directions f = F/|F| (M,3) at points ``P``."""
         return self._run(P, _compiled().DIRECTIONS)
 
-    def _deform(self, out, roots, s, base, layers) -> None:
-        """FIELD.md's Algorithm 2 into ``out`` (M,J,3) in one compiled pass; ``feather.deform``
-        validates the arguments and flattens the template's layers."""
+    def deform_into(self, out, roots, s, base, layers) -> None:
+        """FIELD.md's Algorithm 2 into ``out`` (M,J,3) in one compiled pass, for roots ``roots`` with
+        scales ``s``; :func:`farmcoat.feather.deform` validates the arguments and flattens the
+        template's layers into ``base`` and ``layers``."""
         with _compiled().threads():
-            _compiled().deform_kernel(out, roots, s, base, layers, self._body)
+            _compiled().deform_kernel(out, roots, s, base, layers, self._grid)
 
     # -- field lines (Algorithm 1) --------------------------------------------------------------
     def trace(self, starts, step, count, method="euler") -> np.ndarray:

@@ -163,7 +163,7 @@ def test_grid_stays_small_for_a_sparse_body():
     rng = np.random.default_rng(6)
     V = np.concatenate([rng.random((100, 3)) * 1e-3, [[1e4, 1e4, 1e4]]])
     field = fc.VectorField(V, np.tile([0, 0, 1.0], (101, 1)), np.tile([1.0, 0, 0], (101, 1)), 0.5, 1, 8, 8, 0.01)
-    assert field._body.start.size <= 16 * len(V) + 65
+    assert field._grid.start.size <= 16 * len(V) + 65
 
 
 # -- the frame's fallbacks -----------------------------------------------------------------------------
