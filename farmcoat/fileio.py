@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import os
+import stat
 import tempfile
 from pathlib import Path
+
+from .errors import FarmcoatError
+
+#: Flags for opening a lock file: create it if missing, never follow a symbolic link in its
+#: place, never block (a FIFO put there would otherwise hang the open), no inheritance.
+_LOCK_FLAGS = os.O_CREAT | os.O_WRONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
 
 
 @contextlib.contextmanager
@@ -21,12 +29,16 @@ def atomic_path(path, suffix: str | None = None):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     ext = suffix if suffix is not None else "".join(path.suffixes[-1:])
+    # mkstemp creates a new file (O_CREAT | O_EXCL, and O_NOFOLLOW): never one a symbolic link
+    # points at. It makes the file private (0600); outputs get the usual permissions of the
+    # umask, set on the descriptor so that nothing put in the temporary's place is changed.
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{ext}", dir=path.parent)
-    os.close(fd)
-    # mkstemp makes the file private (0600); outputs get the usual permissions of the umask.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
+    finally:
+        os.close(fd)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -62,9 +74,32 @@ def file_lock(path):
     read, merge and rewrite one file take turns instead of dropping each other's changes."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
+    fd = _open_lock(path)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+def _open_lock(path: Path) -> int:
+    """A descriptor of the lock file ``path`` (created 0644 if missing), refusing in one line a
+    symbolic link, FIFO, directory or anything else that is not a regular file in its place, so
+    that a planted link cannot make farmcoat create or touch a file elsewhere."""
+    try:
+        fd = os.open(path, _LOCK_FLAGS, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or path.is_symlink():
+            raise FarmcoatError(f"{path}: lock: is a symbolic link; refusing to follow it "
+                                f"(remove it, farmcoat creates the lock itself)") from None
+        if exc.errno == errno.ENXIO:
+            raise FarmcoatError(f"{path}: lock: is a FIFO, not a regular file (remove it)") from None
+        raise FarmcoatError(f"{path}: lock: cannot open ({exc.strerror or exc})") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise FarmcoatError(f"{path}: lock: is not a regular file (remove it)")
+    return fd

@@ -13,6 +13,28 @@ import numpy as np
 
 from .errors import FarmcoatError
 
+#: The largest coordinate magnitude accepted anywhere (vertices, key points): squared distances
+#: of coordinates up to this stay finite in float64 (1e150 ** 2 = 1e300 < 1.8e308).
+MAX_COORDINATE = 1e150
+
+
+def coordinate_problem(points, what: str = "vertices") -> str | None:
+    """Why ``points`` (any shape of float coordinates) cannot be used, or None: NaN/infinite
+    values, or a magnitude over :data:`MAX_COORDINATE` (squared distances would overflow)."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.size == 0:
+        return None
+    rows = P.reshape(len(P), -1) if P.ndim > 1 else P.reshape(-1, 1)
+    bad = ~np.isfinite(rows).all(axis=1)
+    if bad.any():
+        return f"{int(bad.sum())} {what} are NaN or infinite (first: {int(np.argmax(bad))})"
+    huge = (np.abs(rows) > MAX_COORDINATE).any(axis=1)
+    if huge.any():
+        first = int(np.argmax(huge))
+        return (f"{int(huge.sum())} {what} have a coordinate beyond +-{MAX_COORDINATE:g} (first: {first}, "
+                f"{float(np.abs(rows[first]).max()):.3g}), where squared distances overflow")
+    return None
+
 
 @dataclass(frozen=True)
 class Weld:
@@ -89,7 +111,8 @@ def referenced(faces, count: int) -> np.ndarray:
 def check_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
     """Validate a triangle mesh for the coat; return ``(V, F)`` as float64 / int64 arrays.
 
-    Rejects (with one line naming ``name``): non-finite vertices, no faces, faces that are not
+    Rejects (with one line naming ``name``): non-finite vertices or coordinates beyond
+    :data:`MAX_COORDINATE`, no faces, faces that are not
     triangles or index out of range, degenerate faces (a repeated vertex or zero area) and
     non-manifold edges (shared by more than two faces). Duplicate and isolated vertices are allowed.
     """
@@ -104,6 +127,9 @@ def check_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndar
     if bad.any():
         raise FarmcoatError(
             f"{name}: {int(bad.sum())} vertices are NaN or infinite (first: vertex {int(np.argmax(bad))})")
+    problem = coordinate_problem(V)
+    if problem:
+        raise FarmcoatError(f"{name}: {problem}")
     if F.size == 0:
         raise FarmcoatError(f"{name}: the mesh has no faces")
     if F.ndim != 2 or F.shape[1] != 3:

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
+from .geometry import MAX_COORDINATE, coordinate_problem
 
 MODES = ("step", "linear", "smooth")
 SPACES = ("surface", "world")
@@ -113,7 +114,15 @@ class KeyCurve:
         if (self.vertex is None) == (self.near is None):
             raise FarmcoatError(f"{self.label}: give exactly one of vertex or near")
         if self.near is not None:
-            self.near = np.asarray(self.near, dtype=np.float64).reshape(3)
+            try:
+                self.near = np.asarray(self.near, dtype=np.float64).reshape(3)
+            except (TypeError, ValueError):
+                raise FarmcoatError(f"{self.label}: near must be a point [x, y, z]") from None
+            if not np.isfinite(self.near).all():
+                raise FarmcoatError(f"{self.label}: near {self.near.tolist()} must be finite")
+            if np.abs(self.near).max() > MAX_COORDINATE:
+                raise FarmcoatError(f"{self.label}: near {self.near.tolist()} has a coordinate beyond "
+                                    f"+-{MAX_COORDINATE:g}, where squared distances overflow")
         if self.space not in SPACES:
             raise FarmcoatError(f"{self.label}: space must be one of {', '.join(SPACES)}")
         if self.interpolation not in MODES:
@@ -139,6 +148,11 @@ def resolve_key_vertices(curves, rest_vertices) -> np.ndarray:
     V = np.asarray(rest_vertices, dtype=np.float64)
     out = np.empty(len(curves), dtype=np.int64)
     tree = None
+    by_point = [c for c in curves if c.vertex is None]
+    if by_point:
+        problem = coordinate_problem(V, "mesh vertices")
+        if problem:
+            raise FarmcoatError(f"{by_point[0].label}: cannot find the vertex near a point: {problem}")
     for i, curve in enumerate(curves):
         if curve.vertex is not None:
             if not 0 <= curve.vertex < len(V):

@@ -24,6 +24,7 @@ import functools
 import json
 import struct
 import urllib.parse
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,11 +35,143 @@ import scipy.sparse
 from farmcoat.animation.body import Body
 from farmcoat.animation.transforms import slerp, trs_matrix
 from farmcoat.errors import FarmcoatError
+from farmcoat.geometry import coordinate_problem
 
 _DTYPE = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+_INDEX_TYPES = (5121, 5123, 5125)  # unsigned byte, short, int: the component types of indices
+#: The most components (count x width) an accessor may hold: 2**26 values, 512 MiB as float64.
+MAX_ACCESSOR_VALUES = 1 << 26
+# Exceptions a malformed document can still raise deep inside pygltflib or numpy; they become
+# one line naming the file (the targeted checks below name the field where they can).
+_MALFORMED = (ValueError, TypeError, IndexError, KeyError, AttributeError, struct.error, OverflowError,
+              ZeroDivisionError, RecursionError, MemoryError, UnicodeError)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _int(value, where: str, *, minimum: int = 0, maximum: int | None = None, default=None):
+    """``value`` as an int in ``minimum..maximum`` (None: ``default``, if one is given)."""
+    if value is None and default is not None:
+        return default
+    if not _is_int(value):
+        raise FarmcoatError(f"{where}: must be an integer (got {value!r:.60})")
+    value = int(value)
+    if value < minimum or (maximum is not None and value > maximum):
+        top = "" if maximum is None else f"..{maximum}"
+        raise FarmcoatError(f"{where}: {value} is out of range {minimum}{top}")
+    return value
+
+
+def _index(value, items, where: str) -> int:
+    """``value`` as an index into ``items`` (a list from the document)."""
+    count = len(items or [])
+    if not _is_int(value) or not 0 <= int(value) < count:
+        raise FarmcoatError(f"{where}: {value!r:.60} does not exist (there are {count})")
+    return int(value)
+
+
+def _numbers(value, length: int, where: str, default):
+    """A list of ``length`` finite numbers (None: ``default``)."""
+    if value is None:
+        return list(default)
+    if not isinstance(value, (list, tuple)) or len(value) != length or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise FarmcoatError(f"{where}: must be a list of {length} numbers (got {value!r:.80})")
+    if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
+        raise FarmcoatError(f"{where}: numbers must be finite (got {value!r:.80})")
+    if np.abs(np.asarray(value, dtype=np.float64)).max(initial=0) > 1e150:
+        raise FarmcoatError(f"{where}: numbers beyond +-1e150 (got {value!r:.80})")
+    return list(value)
+
+
+def _uri_file(gltf_path: Path, uri, where: str) -> Path:
+    """The file a relative glTF ``uri`` names, confined to the glTF's folder.
+
+    Refused in one line: anything but a string, control characters, a scheme (``file:``,
+    ``http:``...), an absolute path, a backslash, a ``..`` segment (also percent-encoded), and a
+    path whose resolved target (following symlinks) lies outside the glTF's folder.
+    """
+    if not isinstance(uri, str) or not uri:
+        raise FarmcoatError(f"{where}: must be a non-empty string (got {uri!r:.60})")
+    text = urllib.parse.unquote(uri)
+    if any(ord(c) < 32 or ord(c) == 127 for c in uri + text):
+        raise FarmcoatError(f"{where}: {uri!r:.80} contains control characters")
+    if urllib.parse.urlsplit(uri).scheme or ":" in text.split("/", 1)[0]:
+        raise FarmcoatError(f"{where}: {uri!r:.80} is not a relative file path or a data: URI "
+                            "(schemes such as file: or http: are not read)")
+    if text.startswith("/") or "\\" in text:
+        raise FarmcoatError(f"{where}: {uri!r:.80} is an absolute path; buffers must lie beside the glTF")
+    if ".." in text.split("/"):
+        raise FarmcoatError(f"{where}: {uri!r:.80} leaves the glTF's folder (a .. segment)")
+    base = gltf_path.parent.resolve()
+    file = gltf_path.parent / text
+    try:
+        target = file.resolve()
+    except (OSError, RuntimeError) as exc:
+        raise FarmcoatError(f"{where}: {uri!r:.80} cannot be resolved ({exc})") from None
+    if not target.is_relative_to(base):
+        raise FarmcoatError(f"{where}: {uri!r:.80} resolves to {target}, outside the glTF's folder {base} "
+                            "(a symbolic link escapes it)")
+    return target
+
+
+def _parse(path: Path):
+    """pygltflib's document of ``path``, or a one-line FarmcoatError."""
+    if not path.is_file():
+        raise FarmcoatError(f"{path}: glTF: file not found")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pygltflib warns about versions and then fails or not
+            gltf = pygltflib.GLTF2().load(str(path))
+    except Exception as exc:  # pygltflib raises many types for malformed files
+        raise FarmcoatError(f"{path}: glTF: cannot parse ({type(exc).__name__}: {_first_line(exc)})") from None
+    if gltf is None:
+        raise FarmcoatError(f"{path}: glTF: no JSON chunk")
+    for field in ("buffers", "bufferViews", "accessors", "nodes", "meshes", "skins", "animations", "scenes",
+                  "images"):
+        if not isinstance(getattr(gltf, field, None) or [], list):
+            raise FarmcoatError(f"{path}: {field}: must be a list")
+    return gltf
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0][:200] if lines else ""
+
+
+def _external_files(path: Path, gltf) -> list[Path]:
+    """The external buffer files of a parsed document (confined), checking image URIs too."""
+    files = []
+    for i, buffer in enumerate(gltf.buffers or []):
+        uri = getattr(buffer, "uri", None)
+        if uri is None or (isinstance(uri, str) and uri.startswith("data:")):
+            continue
+        file = _uri_file(path, uri, f"{path}: buffers[{i}].uri")
+        if file not in files:
+            files.append(file)
+    for i, image in enumerate(gltf.images or []):
+        uri = getattr(image, "uri", None)
+        if uri is None or (isinstance(uri, str) and uri.startswith("data:")):
+            continue
+        _uri_file(path, uri, f"{path}: images[{i}].uri")
+    return files
+
+
+def gltf_input_files(path) -> list[Path]:
+    """The external files (resolved paths, in order, no repeats) that loading the glTF ``path``
+    reads besides itself: its non-embedded buffers (a ``.glb``'s own binary chunk and ``data:``
+    URIs are inside the file). Images are not read by farmcoat and are not listed, but their
+    URIs are checked like the buffers'. A job's input hash should cover these files too.
+
+    Raises a one-line :class:`FarmcoatError` for an unreadable file or a URI that leaves the
+    glTF's folder (see :func:`_uri_file`)."""
+    path = Path(path)
+    return _external_files(path, _parse(path))
 
 
 def _attribute(attributes, name):
@@ -106,19 +239,17 @@ class GltfScene:
 
     def __init__(self, path):
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FarmcoatError(f"{self.path}: glTF: file not found")
-        try:
-            self.gltf = pygltflib.GLTF2().load(str(self.path))
-        except Exception as exc:  # pygltflib raises many types for malformed files
-            raise FarmcoatError(f"{self.path}: glTF: cannot parse ({type(exc).__name__}: {exc})") from None
-        if self.gltf is None:
-            raise FarmcoatError(f"{self.path}: glTF: no JSON chunk")
-        self._buffers = [self._buffer(i, b) for i, b in enumerate(self.gltf.buffers)]
+        self.gltf = _parse(self.path)
+        self.input_files = _external_files(self.path, self.gltf)
+        self._buffers = [self._buffer(i, b) for i, b in enumerate(self.gltf.buffers or [])]
         self._hierarchy()
         built = [self._part(n) for n in self.scene_nodes if self.gltf.nodes[n].mesh is not None]
         if not built:
             raise FarmcoatError(f"{self.path}: meshes: the scene has no mesh node")
+        for part, _ in built:
+            problem = coordinate_problem(part.positions, "POSITION values")
+            if problem:
+                raise FarmcoatError(f"{self.path}: nodes[{part.node}]: {problem}")
         self.parts = [part for part, _ in built]
         offsets = np.cumsum([0] + [len(p.positions) for p in self.parts])
         self.faces = np.concatenate([faces + o for (_, faces), o in zip(built, offsets)])
@@ -130,37 +261,57 @@ class GltfScene:
 
     def _buffer(self, index: int, buffer) -> bytes:
         where = f"{self.path}: buffers[{index}]"
+        length = _int(buffer.byteLength, f"{where}.byteLength", minimum=0)
         if buffer.uri is None:
             blob = self.gltf.binary_blob()
             if blob is None:
                 raise FarmcoatError(f"{where}: no uri and no GLB binary chunk")
-            return bytes(blob)
-        if buffer.uri.startswith("data:"):
+            data = bytes(blob)
+        elif isinstance(buffer.uri, str) and buffer.uri.startswith("data:"):
             header, _, payload = buffer.uri.partition(",")
             try:
                 if not header.endswith(";base64"):
                     raise ValueError
-                return base64.b64decode(payload, validate=True)
+                data = base64.b64decode(payload, validate=True)
             except ValueError:
-                raise FarmcoatError(f"{where}: uri: not a base64 data URI") from None
-        file = self.path.parent / urllib.parse.unquote(buffer.uri)
-        if not file.is_file():
-            raise FarmcoatError(f"{where}: uri: buffer file {file} not found")
-        return file.read_bytes()
+                raise FarmcoatError(f"{where}.uri: not a base64 data URI") from None
+        else:
+            file = _uri_file(self.path, buffer.uri, f"{where}.uri")
+            if not file.is_file():
+                raise FarmcoatError(f"{where}.uri: buffer file {file} not found")
+            try:
+                data = file.read_bytes()
+            except OSError as exc:
+                raise FarmcoatError(f"{where}.uri: cannot read {file} ({exc.strerror or exc})") from None
+        if len(data) < length:
+            raise FarmcoatError(f"{where}.byteLength: {length} bytes, but the buffer holds only {len(data)}")
+        return data[:length] if length else data
 
     def _view(self, view_index, byte_offset, dtype: np.dtype, count: int, width: int, where: str):
         """``(count, width)`` elements of ``dtype`` read from a bufferView (respecting its stride)."""
-        try:
-            view = self.gltf.bufferViews[view_index]
-            data = self._buffers[view.buffer]
-        except (IndexError, TypeError):
-            raise FarmcoatError(f"{where}: bufferView {view_index} does not exist") from None
+        view_index = _index(view_index, self.gltf.bufferViews, f"{where}.bufferView")
+        view = self.gltf.bufferViews[view_index]
+        vw = f"{self.path}: bufferViews[{view_index}]"
+        data = self._buffers[_index(view.buffer, self._buffers, f"{vw}.buffer")]
+        view_offset = _int(view.byteOffset, f"{vw}.byteOffset", default=0)
+        view_length = _int(view.byteLength, f"{vw}.byteLength")
+        if view_offset + view_length > len(data):
+            raise FarmcoatError(f"{vw}.byteLength: bytes {view_offset}..{view_offset + view_length} lie past the "
+                                f"end of buffer {view.buffer} ({len(data)} bytes)")
         element = dtype.itemsize * width
-        stride = view.byteStride or element
-        start = (view.byteOffset or 0) + (byte_offset or 0)
+        stride = _int(view.byteStride, f"{vw}.byteStride", minimum=4, maximum=252, default=0) or element
+        if view.byteStride is not None and (stride % 4 or stride < element):
+            raise FarmcoatError(f"{vw}.byteStride: {stride} is not a multiple of 4 at least the element size "
+                                f"{element} of the accessor that reads it")
+        byte_offset = _int(byte_offset, f"{where}.byteOffset", default=0)
+        if byte_offset % dtype.itemsize:
+            raise FarmcoatError(f"{where}.byteOffset: {byte_offset} is not a multiple of the component size "
+                                f"{dtype.itemsize}")
+        start = view_offset + byte_offset
         need = stride * (count - 1) + element if count else 0
-        if (byte_offset or 0) + need > view.byteLength or start + need > len(data):
-            raise FarmcoatError(f"{where}: reads past the end of bufferView {view_index}")
+        if byte_offset + need > view_length or start + need > len(data):
+            raise FarmcoatError(f"{where}: reads past the end of bufferView {view_index} ({count} elements of "
+                                f"{element} bytes from byte {byte_offset}; the view has {view_length} bytes)")
         if count == 0:
             return np.zeros((0, width), dtype)
         return np.ndarray((count, width), dtype, data, start, (stride, dtype.itemsize)).copy()
@@ -169,29 +320,44 @@ class GltfScene:
         """Accessor ``index`` as ``(count, width)`` (``(count, 4, 4)`` for MAT4): float64 for float
         or normalized components, int64 otherwise; sparse substitutions applied."""
         where = f"{self.path}: accessors[{index}]"
-        try:
-            acc = self.gltf.accessors[index]
-        except (IndexError, TypeError):
-            raise FarmcoatError(f"{where}: does not exist") from None
-        if acc.componentType not in _DTYPE or acc.type not in _WIDTH:
-            raise FarmcoatError(f"{where}: unsupported componentType {acc.componentType} / type {acc.type}")
+        if not _is_int(index) or not 0 <= int(index) < len(self.gltf.accessors or []):
+            raise FarmcoatError(f"{where}: does not exist (there are {len(self.gltf.accessors or [])} accessors)")
+        acc = self.gltf.accessors[index]
+        if not _is_int(acc.componentType) or acc.componentType not in _DTYPE:
+            raise FarmcoatError(f"{where}.componentType: unsupported {acc.componentType!r:.40} "
+                                f"(valid: {', '.join(map(str, _DTYPE))})")
+        if not isinstance(acc.type, str) or acc.type not in _WIDTH:
+            raise FarmcoatError(f"{where}.type: unsupported {acc.type!r:.40} (valid: {', '.join(_WIDTH)})")
         dtype, width = np.dtype(_DTYPE[acc.componentType]), _WIDTH[acc.type]
+        count = _int(acc.count, f"{where}.count")
+        if count * width > MAX_ACCESSOR_VALUES:
+            raise FarmcoatError(f"{where}.count: {count} x {width} values is over the limit of "
+                                f"{MAX_ACCESSOR_VALUES}")
         if acc.bufferView is None:
-            raw = np.zeros((acc.count, width), dtype)
+            raw = np.zeros((count, width), dtype)
         else:
-            raw = self._view(acc.bufferView, acc.byteOffset, dtype, acc.count, width, where)
-        if acc.sparse is not None and acc.sparse.count:
+            raw = self._view(acc.bufferView, acc.byteOffset, dtype, count, width, where)
+        if acc.sparse is not None:
             sp = acc.sparse
+            sw = f"{where}.sparse"
+            sparse_count = _int(sp.count, f"{sw}.count", minimum=1, maximum=count)
+            if sp.indices is None or sp.values is None:
+                raise FarmcoatError(f"{sw}: needs indices and values")
+            if not _is_int(sp.indices.componentType) or sp.indices.componentType not in _INDEX_TYPES:
+                raise FarmcoatError(f"{sw}.indices.componentType: {sp.indices.componentType!r:.40} is not an "
+                                    f"unsigned integer type ({', '.join(map(str, _INDEX_TYPES))})")
             rows = self._view(
                 sp.indices.bufferView, sp.indices.byteOffset, np.dtype(_DTYPE[sp.indices.componentType]),
-                sp.count, 1, where + ".sparse.indices",
-            ).ravel()
-            if rows.max() >= acc.count:
-                raise FarmcoatError(f"{where}: sparse index {rows.max()} >= count {acc.count}")
-            raw[rows] = self._view(sp.values.bufferView, sp.values.byteOffset, dtype, sp.count, width,
-                                   where + ".sparse.values")
+                sparse_count, 1, sw + ".indices",
+            ).ravel().astype(np.int64)
+            if rows.max() >= count:
+                raise FarmcoatError(f"{sw}.indices: index {rows.max()} >= count {count}")
+            raw[rows] = self._view(sp.values.bufferView, sp.values.byteOffset, dtype, sparse_count, width,
+                                   sw + ".values")
         if acc.componentType == 5126:
             out = raw.astype(np.float64)
+            if not np.isfinite(out).all():
+                raise FarmcoatError(f"{where}: holds NaN or infinite values")
         elif acc.normalized:
             out = np.maximum(raw / _NORM[acc.componentType], -1.0)
         else:
@@ -202,19 +368,34 @@ class GltfScene:
 
     def _hierarchy(self) -> None:
         """Parents, all nodes parent-first, the scene's nodes, every node's rest local transform."""
-        nodes = self.gltf.nodes
+        nodes = self.gltf.nodes or []
         self.parent = np.full(len(nodes), -1)
         for i, node in enumerate(nodes):
+            nw = f"{self.path}: nodes[{i}]"
+            if not isinstance(node.children or [], list):
+                raise FarmcoatError(f"{nw}.children: must be a list of node indices")
             for c in node.children or []:
-                if not 0 <= c < len(nodes) or self.parent[c] != -1 or c == i:
-                    raise FarmcoatError(f"{self.path}: nodes[{i}].children: bad or shared child {c}")
+                if not _is_int(c) or not 0 <= c < len(nodes) or self.parent[c] != -1 or c == i:
+                    raise FarmcoatError(f"{nw}.children: bad or shared child {c!r:.40}")
                 self.parent[c] = i
+            if node.mesh is not None:
+                _index(node.mesh, self.gltf.meshes, f"{nw}.mesh")
+            if node.skin is not None:
+                _index(node.skin, self.gltf.skins, f"{nw}.skin")
+            node.translation = _numbers(node.translation, 3, f"{nw}.translation", [0.0, 0.0, 0.0])
+            node.rotation = _numbers(node.rotation, 4, f"{nw}.rotation", [0.0, 0.0, 0.0, 1.0])
+            node.scale = _numbers(node.scale, 3, f"{nw}.scale", [1.0, 1.0, 1.0])
+            if node.matrix is not None:
+                node.matrix = _numbers(node.matrix, 16, f"{nw}.matrix", None)
+            if not np.linalg.norm(node.rotation) > 0:
+                raise FarmcoatError(f"{nw}.rotation: the quaternion {node.rotation} is zero")
         self.order = self._descendants([i for i in range(len(nodes)) if self.parent[i] == -1])
         if len(self.order) != len(nodes):
             raise FarmcoatError(f"{self.path}: nodes: the hierarchy has a cycle")
         if self.gltf.scenes:
-            scene = self.gltf.scenes[self.gltf.scene or 0]
-            if any(not 0 <= r < len(nodes) for r in scene.nodes or []):
+            scene = self.gltf.scenes[_index(self.gltf.scene or 0, self.gltf.scenes, f"{self.path}: scene")]
+            if not isinstance(scene.nodes or [], list) or any(
+                    not _is_int(r) or not 0 <= r < len(nodes) for r in scene.nodes or []):
                 raise FarmcoatError(f"{self.path}: scenes[{self.gltf.scene or 0}].nodes: bad node index")
             self.scene_nodes = self._descendants(list(scene.nodes or []))
         else:
@@ -238,11 +419,8 @@ class GltfScene:
         """The mesh of node ``n`` as a part, and its triangles."""
         node = self.gltf.nodes[n]
         where = f"{self.path}: nodes[{n}]"
-        try:
-            mesh = self.gltf.meshes[node.mesh]
-        except IndexError:
-            raise FarmcoatError(f"{where}.mesh: mesh {node.mesh} does not exist") from None
-        if not mesh.primitives:
+        mesh = self.gltf.meshes[_index(node.mesh, self.gltf.meshes, f"{where}.mesh")]
+        if not mesh.primitives or not isinstance(mesh.primitives, list):
             raise FarmcoatError(f"{self.path}: meshes[{node.mesh}].primitives: empty")
         positions, faces, deltas, joints, weights, offset = [], [], [], [], [], 0
         n_targets = None
@@ -253,9 +431,17 @@ class GltfScene:
             if _attribute(prim.attributes, "POSITION") is None:
                 raise FarmcoatError(f"{pw}.attributes: no POSITION")
             pos = self.accessor(_attribute(prim.attributes, "POSITION"))
+            if pos.ndim != 2 or pos.shape[1] != 3:
+                raise FarmcoatError(f"{pw}.attributes.POSITION: accessor {_attribute(prim.attributes, 'POSITION')} "
+                                    "is not VEC3")
             if prim.indices is None:
                 tri = np.arange(len(pos))
             else:
+                acc = self.gltf.accessors[prim.indices] if _is_int(prim.indices) and \
+                    0 <= prim.indices < len(self.gltf.accessors or []) else None
+                if acc is not None and (acc.componentType not in _INDEX_TYPES or acc.type != "SCALAR"):
+                    raise FarmcoatError(f"{pw}.indices: accessor {prim.indices} is not SCALAR unsigned integers "
+                                        f"(componentType {acc.componentType!r:.20}, type {acc.type!r:.20})")
                 tri = self.accessor(prim.indices).ravel()
             if len(tri) % 3 or (len(tri) and (tri.min() < 0 or tri.max() >= len(pos))):
                 raise FarmcoatError(f"{pw}.indices: not a whole number of triangles of valid vertices")
@@ -350,14 +536,13 @@ class GltfScene:
             node, path = channel.target.node, channel.target.path
             if node is None or path not in ("translation", "rotation", "scale", "weights"):
                 continue  # extensions (KHR_animation_pointer...) animate things a body does not have
-            if not 0 <= node < len(self.gltf.nodes):
-                raise FarmcoatError(f"{where}.target.node: node {node} does not exist")
+            if not _is_int(node) or not 0 <= node < len(self.gltf.nodes):
+                raise FarmcoatError(f"{where}.target.node: node {node!r:.40} does not exist")
             if node in self.matrix_nodes and path != "weights":
                 raise FarmcoatError(f"{where}.target: node {node} has a matrix, which cannot be animated")
-            try:
-                sampler = anim.samplers[channel.sampler]
-            except (IndexError, TypeError):
-                raise FarmcoatError(f"{where}.sampler: sampler {channel.sampler} does not exist") from None
+            if not _is_int(channel.sampler) or not 0 <= channel.sampler < len(anim.samplers or []):
+                raise FarmcoatError(f"{where}.sampler: sampler {channel.sampler!r:.40} does not exist")
+            sampler = anim.samplers[channel.sampler]
             interpolation = sampler.interpolation or "LINEAR"
             if interpolation not in ("LINEAR", "STEP", "CUBICSPLINE"):
                 raise FarmcoatError(f"{where}: interpolation {interpolation!r} is not LINEAR, STEP or CUBICSPLINE")
@@ -370,10 +555,17 @@ class GltfScene:
                 raise FarmcoatError(f"{where}.target: 'weights' channel on node {node}, whose mesh has no "
                                     "morph targets")
             per_key = 3 * width if interpolation == "CUBICSPLINE" else width
+            if not np.isfinite(values).all():
+                raise FarmcoatError(f"{where}: sampler output holds NaN or infinite values")
+            if np.abs(values).max(initial=0) > 1e150:
+                raise FarmcoatError(f"{where}: sampler output holds values beyond +-1e150")
             if values.size != len(times) * per_key:
                 raise FarmcoatError(f"{where}: sampler output has {values.size} values, expected "
                                     f"{len(times)} keys x {per_key}")
             shape = (len(times), 3, width) if interpolation == "CUBICSPLINE" else (len(times), width)
+            if path == "rotation" and not np.all(np.linalg.norm(values.reshape(shape), axis=-1)[
+                    (slice(None), 1) if interpolation == "CUBICSPLINE" else (slice(None),)] > 0):
+                raise FarmcoatError(f"{where}: sampler output has a zero rotation quaternion")
             out.append((node, path, _Sampler(times, values.reshape(shape), interpolation, path == "rotation")))
         return out
 
@@ -447,6 +639,36 @@ class GltfScene:
 
 
 def load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: float = 24.0) -> Body:
+    """A body from a .glb/.gltf file (see :func:`_load_gltf`); a malformed document that gets
+    past the targeted checks still gives one line naming the file, never another exception."""
+    try:
+        body = _load_gltf(path, animation=animation, rest_frame=rest_frame, fps=fps)
+    except FarmcoatError:
+        raise
+    except _MALFORMED as exc:
+        raise FarmcoatError(f"{path}: glTF: malformed document ({type(exc).__name__}: {_first_line(exc)})") from None
+    problem = coordinate_problem(body.rest_vertices, "rest vertices")
+    if problem:
+        raise FarmcoatError(f"{path}: glTF: {problem}")
+    sampler = body._sampler
+    if sampler is not None:
+        def checked(frame, sampler=sampler):
+            try:
+                vertices = sampler(frame)
+            except FarmcoatError:
+                raise
+            except _MALFORMED as exc:
+                raise FarmcoatError(f"{path}: frame {frame:g}: cannot pose ({type(exc).__name__}: "
+                                    f"{_first_line(exc)})") from None
+            problem = coordinate_problem(vertices, "posed vertices")
+            if problem:
+                raise FarmcoatError(f"{path}: frame {frame:g}: {problem}")
+            return vertices
+        body._sampler = checked
+    return body
+
+
+def _load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: float = 24.0) -> Body:
     """A body from a .glb/.gltf file.
 
     ``animation`` names the animation to play (default: the first, if any; without animations

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import trimesh
 
 from farmcoat.animation.body import Body
 from farmcoat.errors import FarmcoatError
+from farmcoat.geometry import coordinate_problem
 
 
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
@@ -24,17 +26,29 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     if not path.is_file():
         raise FarmcoatError(f"{path}: mesh: file not found")
     try:
-        mesh = trimesh.load(str(path), process=False, force="mesh", maintain_order=True)
-        if path.suffix.lower() == ".stl":
-            mesh.merge_vertices()
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # trimesh and numpy warn about what is refused below
+            mesh = trimesh.load(str(path), process=False, force="mesh", maintain_order=True)
+            if path.suffix.lower() == ".stl":
+                mesh.merge_vertices()
+            faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+            vertices = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+    except (UnicodeError, ModuleNotFoundError):  # trimesh guesses a text encoding, and fails
+        raise FarmcoatError(f"{path}: mesh: cannot read (not valid text for a {path.suffix or 'mesh'} "
+                            "file: binary data or an unknown encoding)") from None
     except Exception as exc:  # trimesh raises many types for malformed files
-        raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {exc})") from None
-    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        message = " ".join(str(exc).split())[:200]
+        raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {message})") from None
     if len(faces) == 0:
         raise FarmcoatError(f"{path}: mesh: has no faces")
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise FarmcoatError(f"{path}: mesh: face indices must lie in 0..{len(vertices) - 1} (it has {len(vertices)} vertices), found "
+                            f"{faces.min()}..{faces.max()}")
     if not np.isfinite(vertices).all():
         raise FarmcoatError(f"{path}: mesh: vertex positions contain NaN or infinity")
+    problem = coordinate_problem(vertices)
+    if problem:
+        raise FarmcoatError(f"{path}: mesh: {problem}")
     return vertices, faces
 
 

@@ -10,10 +10,11 @@ sees it. The password is never shown: everything printed or logged goes through 
 from __future__ import annotations
 
 import os
+import re
 import ssl
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+from urllib.parse import parse_qsl, unquote, urlencode, urlsplit, urlunsplit
 
 from ..errors import FarmcoatError
 
@@ -26,23 +27,80 @@ _TLS_PARAMS = ("ssl_cert_reqs", "ssl_ca_certs", "ssl_certfile", "ssl_keyfile")
 _CERT_REQS = {"required": ssl.CERT_REQUIRED, "optional": ssl.CERT_OPTIONAL, "none": ssl.CERT_NONE}
 
 
-def redact(url: str) -> str:
-    """``url`` with any password replaced by ``***`` (in the user part or a ``password=`` query)."""
+# scheme://USERINFO@rest, USERINFO running to the last "@" (a password may hold "@", "/", "?", "#").
+_USERINFO = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*://)(?P<userinfo>.*)@(?P<rest>[^@]*)", re.DOTALL)
+# A password= query parameter: its value runs to the end (an unencoded "&" or "#" may be part of it).
+_QUERY_PASSWORD = re.compile(r"(?i)([?&;]password=).*", re.DOTALL)
+
+
+def _by_pattern(url: str) -> str:
+    """``url`` with the password of its user part and any ``password=`` query value replaced by
+    ``***``, found by pattern (no parsing): whatever follows ``user:`` up to the last ``@``."""
+    url = _QUERY_PASSWORD.sub(lambda m: m.group(1) + "***", url)
+    match = _USERINFO.fullmatch(url)
+    if match:
+        user, sep, _ = match["userinfo"].partition(":")
+        userinfo = f"{user}:***" if sep else match["userinfo"]
+        url = f"{match['scheme']}{userinfo}@{match['rest']}"
+    return url
+
+
+def secrets(url: str) -> list[str]:
+    """Every text that may be the password of ``url`` (as written and percent-decoded; by
+    pattern and by parse), longest first, for scrubbing it out of error messages."""
     url = str(url)
+    found = set()
+    query = _QUERY_PASSWORD.search(url)
+    if query:
+        found.add(query.group(0).partition("=")[2])
+    match = _USERINFO.fullmatch(_QUERY_PASSWORD.sub("", url))
+    if match and ":" in match["userinfo"]:
+        found.add(match["userinfo"].partition(":")[2])
     try:
         parts = urlsplit(url)
+        if parts.password:
+            found.add(parts.password)
+        found.update(v for k, v in parse_qsl(parts.query, keep_blank_values=True) if k.lower() == "password")
+    except ValueError:
+        pass
+    found |= {unquote(f) for f in found}
+    return sorted((f for f in found if f), key=len, reverse=True)
+
+
+def redact(url: str) -> str:
+    """``url`` with any password replaced by ``***`` (in the user part or a ``password=`` query).
+
+    The password is found by pattern first (everything between ``user:`` after ``://`` and the
+    last ``@``; the user name is kept), so characters that confuse a URL parser (``/``, ``?``,
+    ``#``, ``@`` in a generated password) never leave part of it visible; the parsed URL is
+    checked as well, and any text that may be the password is finally masked wherever it
+    appears."""
+    url = str(url)
+    shown = _by_pattern(url)
+    try:
+        parts = urlsplit(shown)
         query = parse_qsl(parts.query, keep_blank_values=True)
-        secret_query = any(k.lower() == "password" for k, _ in query)
-        if parts.password is None and not secret_query:
-            return url
-        netloc = parts.netloc
-        if parts.password is not None:
-            netloc = f"{parts.username or ''}:***@{netloc.rpartition('@')[2]}"
-        query = [(k, "***" if k.lower() == "password" else v) for k, v in query]
-        return urlunsplit((parts.scheme, netloc, parts.path, urlencode(query, safe="*/"), parts.fragment))
+        if parts.password not in (None, "***") or any(k.lower() == "password" and v != "***" for k, v in query):
+            netloc = parts.netloc
+            if parts.password is not None:
+                netloc = f"{parts.username or ''}:***@{netloc.rpartition('@')[2]}"
+            query = [(k, "***" if k.lower() == "password" else v) for k, v in query]
+            shown = urlunsplit((parts.scheme, netloc, parts.path, urlencode(query, safe="*/"), parts.fragment))
     except ValueError:
         # Unparsable: show only the scheme, never the rest (it may hold the password).
         return url.split("://", 1)[0] + "://***"
+    for secret in secrets(url):
+        if secret != "***":
+            shown = shown.replace(secret, "***")
+    return shown
+
+
+def _splits(url: str) -> bool:
+    try:
+        urlsplit(url)
+        return True
+    except ValueError:
+        return False
 
 
 def farm_dir(path=None) -> Path:
@@ -67,9 +125,12 @@ class FarmConfig:
         return redact(self.broker)
 
     def scrub(self, text: str) -> str:
-        """``text`` (an error message, say) with the broker's password, if any, replaced by ``***``."""
-        password = urlsplit(self.broker).password
-        return str(text).replace(password, "***") if password else str(text)
+        """``text`` (an error message, say) with the broker's password, if any, replaced by ``***``
+        (the password as the URL holds it and percent-decoded, found by pattern and by parse)."""
+        text = str(text)
+        for secret in secrets(self.broker):
+            text = text.replace(secret, "***")
+        return text
 
     @property
     def state_url(self) -> str:
@@ -98,19 +159,34 @@ def farm_config(broker: str | None = None, farm_dir_path=None) -> FarmConfig:
         root.mkdir(parents=True, exist_ok=True)
         return FarmConfig(root, f"sqla+sqlite:///{root / 'broker.sqlite'}", f"db+sqlite:///{root / 'results.sqlite'}",
                           "sqlite")
+    hint = ""
+    if "@" in url and not (_splits(url) and "@" in urlsplit(url).netloc):
+        # The parser did not see the "@" that ends the user part: the password holds / ? or #.
+        hint = " (a password holding / ? # or @ must be percent-encoded, e.g. / as %2F)"
     try:
         parts = urlsplit(url)
         _ = parts.port  # raises ValueError for a port that is not a number
     except ValueError as exc:
-        raise FarmcoatError(f"{where}: {redact(url)}: not a valid URL ({exc})") from None
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        for secret in secrets(url):
+            reason = reason.replace(secret, "***")
+        if any(c in reason for c in "'\"") and hint:
+            reason = "bad port or host"  # the parser quotes a piece of the netloc: maybe of the password
+        raise FarmcoatError(f"{where}: {redact(url)}: not a valid URL ({reason}){hint}") from None
+    if parts.fragment or "@" in parts.path + parts.query.partition("password=")[0]:
+        raise FarmcoatError(f"{where}: {redact(url)}: not a valid Redis URL ('#' or '@' after the host)"
+                            f"{hint or ' (a password holding / ? # or @ must be percent-encoded, e.g. / as %2F)'}")
     if parts.scheme not in ("redis", "rediss"):
         raise FarmcoatError(f"{where}: {redact(url)}: unsupported broker (use redis://HOST:6379/0, "
                             f"rediss:// for TLS, or leave it out for the embedded SQLite farm)")
     if not parts.hostname:
-        raise FarmcoatError(f"{where}: {redact(url)}: no host (expected redis://HOST:PORT/DB)")
+        raise FarmcoatError(f"{where}: {redact(url)}: no host (expected redis://HOST:PORT/DB){hint}")
     db = parts.path.strip("/") or "0"
     if not db.isdigit():
-        raise FarmcoatError(f"{where}: {redact(url)}: the database must be a number (got '{db}')")
+        shown_db = db if not hint else "not a number"
+        for secret in secrets(url):
+            shown_db = shown_db.replace(secret, "***")
+        raise FarmcoatError(f"{where}: {redact(url)}: the database must be a number (got '{shown_db}'){hint}")
     query = dict(parse_qsl(parts.query))
     tls = None
     if parts.scheme == "rediss":

@@ -11,14 +11,38 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import shlex
 from pathlib import Path
 
+from ..errors import FarmcoatError
 from ..fileio import atomic_write_text
 from ..frameranges import format_frames, parse_frames
 
 #: The largest array index SLURM accepts with its default MaxArraySize (1001).
 SLURM_MAX_INDEX = 1000
+
+# C0 controls (newline, CR, NUL, escape...), DEL and the C1 controls: never written into a script.
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+_OPTION = re.compile(r"[A-Za-z][A-Za-z0-9-]*")
+
+
+def _plain(value, where: str) -> str:
+    """``str(value)``, refused in one line if it holds a control character (a newline would end
+    the ``#SBATCH`` line or the command and start a new one)."""
+    text = str(value)
+    bad = _CONTROL.search(text)
+    if bad:
+        raise FarmcoatError(f"{where}: {text!r:.120} contains the control character {bad.group()!r}; it cannot be "
+                            "written into a script")
+    return text
+
+
+def _sbatch_value(value, where: str) -> str:
+    """An ``#SBATCH`` option value, quoted for sbatch's reader of these lines: it groups words in
+    single or double quotes like a shell but takes a backslash as an escape even inside quotes,
+    so backslashes are doubled before shell quoting (bash never reads these comment lines)."""
+    return shlex.quote(_plain(value, where).replace("\\", "\\\\"))
 
 
 def _single_range(frames: list[int]) -> str | None:
@@ -46,20 +70,32 @@ def slurm_script(job_path, frames=None, out_dir=None, write_coats: bool = False,
 
     job = load_job(job_path, overrides)
     frames = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames).frames
+    job_file = _plain(job.path, f"{job_path}: job file path")
+    name = _plain(job.name, job.where("name"))
     out = Path(os.path.abspath(out_dir or job.output))
+    _plain(out, "--out" if out_dir is not None else job.where("output"))
     direct = _single_range(frames)
     array = direct or f"0-{len(frames) - 1}"
-    options = {"job-name": f"farmcoat-{job.name}", "array": array,
-               "output": str(out / "logs" / f"slurm-{job.name}-%A_%a.out"), **(sbatch or {})}
-    command = ["frame", shlex.quote(str(job.path)), "--frame", '"$FRAME"']
+    options = {"job-name": f"farmcoat-{name}", "array": array,
+               "output": str(out / "logs" / f"slurm-{name}-%A_%a.out")}
+    for key, value in (sbatch or {}).items():
+        key = _plain(key, "--sbatch")
+        if not _OPTION.fullmatch(key):
+            raise FarmcoatError(f"--sbatch {key!r:.60}: not an sbatch option name (letters, digits and '-', "
+                                "e.g. partition or time)")
+        options[key] = value
+    options = {k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else f"{job.where('output')}")
+               for k, v in options.items()}
+    command = ["frame", shlex.quote(job_file), "--frame", '"$FRAME"']
     if out_dir is not None:
         command += ["--out", shlex.quote(str(out))]
     if write_coats:
         command.append("--coats")
     for key, value in (overrides or {}).items():
-        command += ["--set", shlex.quote(f"{key}={json.dumps(value)}")]
+        setting = _plain(f"{key}={json.dumps(value)}", f"--set {key}")
+        command += ["--set", shlex.quote(setting)]
     lines = ["#!/bin/bash",
-             f"# farmcoat: job {job.name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
+             f"# farmcoat: job {name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
              "# Submit with: sbatch THIS_FILE (scenes and outputs on a filesystem every node shares).",
              *[f"#SBATCH --{k}={v}" for k, v in options.items()],
              "set -euo pipefail"]
