@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from farmcoat.farm import open_farm, submit
 from tests.conftest import RedisServer
-from tests.test_farm import make_job
+from tests.farm.helpers import make_job
 
 NOOP = """
 import farmcoat.runner as r

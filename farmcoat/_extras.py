@@ -13,7 +13,7 @@ from .errors import FarmcoatError
 
 #: extra -> what it is for
 EXTRAS = {
-    "cli": "job files and the command line",
+    "jobs": "job files, glTF animation and the command line",
     "render": "rendering (Mitsuba 3, EXR files, HDR-FLIP golden checks)",
     "farm": "the render farm (Celery, Redis, SQLAlchemy)",
 }

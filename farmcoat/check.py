@@ -28,8 +28,12 @@ import math
 import shutil
 from pathlib import Path
 
-import flip_evaluator as flip
 import numpy as np
+
+from farmcoat._extras import require
+
+require("flip_evaluator", "render")
+import flip_evaluator as flip  # noqa: E402 (after the extra's check)
 
 from farmcoat import report
 from farmcoat.results import VERDICTS, CheckReport, FrameResult, Thresholds

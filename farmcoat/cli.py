@@ -9,7 +9,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import click
+try:
+    import click
+except ImportError:  # the core library installs without the command line's extra
+    sys.exit("farmcoat: error: click is not installed: the command line needs it; "
+             "install farmcoat[jobs] (pip install 'farmcoat[jobs]')")
 
 from ._version import __version__
 from .errors import FarmcoatError

@@ -130,3 +130,27 @@ def blob():
     N = fc.vertex_normals(V, m.faces)
     T, s = fc.orientation_field(V, m.faces, [0, 40], [[0, 0, -1.0], [1.0, 0.2, 0.0]])
     return V, np.asarray(m.faces), N, T, s * 0.3
+
+
+# -- markers -------------------------------------------------------------------------------------------
+#: modules whose every test renders whole jobs or starts worker processes
+SLOW_MODULES = {"test_goldens.py", "test_examples.py", "test_workers.py"}
+#: single tests that render, spawn processes or walk whole animations
+SLOW_TESTS = {"test_frames_are_the_same_in_any_order_and_process", "test_wing_fold_does_not_pop",
+              "test_run_writes_manifest_and_skips_done_frames", "test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files",
+              "test_slurm_task_renders_its_frame"}
+REDIS_FIXTURES = {"redis_server", "redis_tls_server", "redis_farm"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark tests by what they need, so `-m "not slow"` is the quick loop and `-m "not redis"` runs
+    without a redis-server."""
+    for item in items:
+        module = item.path.name
+        if module in SLOW_MODULES or item.originalname in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if REDIS_FIXTURES & set(item.fixturenames) or "redis" in (params.get("farm"), params.get("store")):
+            item.add_marker(pytest.mark.redis)
+        if module == "test_povray.py" or "povray" in item.name:
+            item.add_marker(pytest.mark.povray)

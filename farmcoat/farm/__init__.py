@@ -13,9 +13,14 @@ Brokers (see :mod:`.brokers`): embedded SQLite in the farm directory by default,
 machines. State and recovery: :mod:`.state`, :mod:`.reaper`. The task: :mod:`.tasks`.
 """
 
-from .brokers import FarmConfig, farm_config, redact
-from .export import export_slurm, slurm_script
-from .submit import (
+from .._extras import require
+
+for _module in ("celery", "kombu", "sqlalchemy", "redis"):
+    require(_module, "farm")
+
+from .brokers import FarmConfig, farm_config, redact  # noqa: E402 (after the extra's check)
+from .export import export_slurm, slurm_script  # noqa: E402
+from .submit import (  # noqa: E402
            JobStatus,
            Submitted,
            cancel,

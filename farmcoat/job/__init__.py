@@ -20,8 +20,8 @@ from __future__ import annotations
 
 from .._extras import require
 
-require("yaml", "cli")
-require("pydantic", "cli")
+require("yaml", "jobs")
+require("pydantic", "jobs")
 
 from .hashing import job_hash  # noqa: E402 (after the extra's check)
 from .loader import load_job, load_keys_file, read_mask  # noqa: E402
