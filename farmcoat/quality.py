@@ -1,0 +1,85 @@
+"""Coat quality of a job's frames: :mod:`farmcoat.measure` applied to the frames of a shot, and the
+job's ``quality:`` thresholds.
+
+Frames stay independent: a frame's pops compare it with the frame before, which is computed here
+from the job alone (never taken from another process's state).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .measure import FrameQuality, frame_tips, measure_frame
+from .pipeline import Shot, frame_coat
+
+#: the quality: thresholds and the figure of a frame's record each one bounds
+LIMITS = {"max_pairs": "pairs", "max_inside_percent": "inside_percent", "max_pop": "pop",
+          "max_bald_percent": "bald_percent"}
+
+
+def previous_frame(shot: Shot, frame: int) -> int | None:
+    """The frame before ``frame`` when it lies in the animation (a static body has every frame)."""
+    span = shot.body.frame_range
+    before = frame - 1
+    return before if span is None or span[0] <= before <= span[1] else None
+
+
+def measure_shot(shot: Shot, frames: list[int], **options: Any) -> list[FrameQuality]:
+    """The quality of each of ``frames`` (in that order); pops against the frame before each,
+    computed too when it is not among ``frames``. ``options`` go to :func:`farmcoat.measure.measure_frame`."""
+    before = {f: previous_frame(shot, f) for f in frames}
+    extra = sorted({b for b in before.values() if b is not None and b not in frames})
+    if extra:
+        shot.check_frames(extra)
+    tips: dict[int, dict[int, Any]] = {}
+    results: dict[int, FrameQuality] = {}
+    for f in sorted(set(frames) | set(extra)):
+        coats = frame_coat(shot, f)
+        if f in frames:
+            b = before[f]
+            q = measure_frame(coats, tips.get(b) if b is not None else None, **options)
+            tips[f], results[f] = q.tips, q
+        else:
+            tips[f] = frame_tips(coats)
+    return [results[f] for f in frames]
+
+
+def measure_job(job_path: str | Path, frames: list[int] | None = None, overrides: dict[str, Any] | None = None,
+                deform: str | None = None, full_coat: bool = True, **options: Any) -> list[FrameQuality]:
+    """Measure frames of a job (default: the job's frames).
+
+    ``overrides`` are ``--set`` values; ``deform`` (``field``, ``rigid``, ``levels``) sets every coat's
+    mode; ``full_coat`` drops the job's render section (no camera culling: every placed feather is
+    measured, and no renderer need be installed). ``options`` go to :func:`farmcoat.measure.measure_frame`.
+    """
+    from .job import load_job
+
+    ov = dict(overrides or {})
+    if full_coat:
+        ov.setdefault("render", None)
+    job = load_job(job_path, ov)
+    if deform is not None:
+        ov.update({f"coats.{i}.deform": deform for i in range(len(job.coats))})
+        job = load_job(job_path, ov)
+    wanted = [int(f) for f in (job.frame_list() if frames is None else frames)]
+    return measure_shot(Shot(job, frames=wanted), wanted, **options)
+
+
+def frame_figures(q: FrameQuality) -> dict[str, Any]:
+    """What a frame's record keeps of its quality: the figures the thresholds bound, and per coat."""
+    coats = [c.as_dict() for c in q.coats]
+    inside = max((c["inside_percent"] for c in coats), default=0.0)
+    pop = max((c["pops"]["max"] for c in coats if "pops" in c), default=None)
+    return {"pairs": q.pairs, "inside_percent": inside, "pop": pop, "bald_percent": round(100.0 * q.bald, 3),
+            **q.as_dict()}
+
+
+def problems(figures: dict[str, Any], limits: dict[str, Any]) -> list[str]:
+    """Each threshold of ``limits`` (a job's ``quality:`` section as a mapping) that ``figures`` exceed."""
+    found = []
+    for limit, figure in LIMITS.items():
+        bound, value = limits.get(limit), figures.get(figure)
+        if bound is not None and value is not None and value > bound:
+            found.append(f"{figure.replace('_', ' ')} {value:g} > {limit} {bound:g}")
+    return found
