@@ -40,6 +40,7 @@ from farmcoat.results import VERDICTS, CheckReport, FrameResult, Thresholds
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path, atomic_write_text, file_sha256
 from farmcoat.render.exr import read_exr
+from farmcoat.measure import quality_problems
 from farmcoat.rundir import RunDir, exr_files
 
 COLOUR = ("R", "G", "B", "A")
@@ -182,6 +183,19 @@ def _finish(result: FrameResult, problems: list[str], warnings: list[str]) -> Fr
     return result
 
 
+def _check_quality(result: FrameResult, manifest: dict, figures: dict | None) -> None:
+    """Fail a frame whose coat-quality figures exceed the job's ``quality:`` thresholds (as recorded
+    in the manifest), so a coat regression is caught even when the image would pass."""
+    if figures is None:
+        return
+    result.quality = figures
+    limits = manifest.get("quality") or {}
+    found = [f"coat quality: {p}" for p in quality_problems(figures, limits)] if isinstance(limits, dict) else []
+    if found:
+        earlier = result.messages if result.verdict == "fail" else []
+        result.verdict, result.messages = "fail", [*earlier, *found]
+
+
 def _severity(result: FrameResult) -> tuple:
     """Sort key, worst first: failures, then warnings; structural failures before measured
     ones; then by FLIP mean and the share of failing pixels."""
@@ -223,6 +237,9 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
     if not new_files and not golden_files:
         raise FarmcoatError(f"{frames_dir}: frames: no EXR frames here nor in {golden_dir}; nothing to check")
 
+    manifest = RunDir(out_dir).read_manifest()
+    measured = {Path(r["outputs"]["exr"]).name: r["quality"] for r in manifest.get("frames", {}).values()
+                if isinstance(r, dict) and "exr" in r.get("outputs", {}) and isinstance(r.get("quality"), dict)}
     results = []
     for name in sorted(set(new_files) | set(golden_files)):
         new, new_problem = _load(new_files.get(name))
@@ -233,6 +250,7 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
             new_problem = f"new frame {frames_dir / name} is missing (its golden exists)"
         problems = [p for p in (new_problem, golden_problem) if p]
         result = _finish(FrameResult(name=name), problems, []) if problems else compare_images(new, golden, th, name)
+        _check_quality(result, manifest, measured.get(name))
         results.append(report.attach_images(result, new, golden, report_dir))
     results.sort(key=_severity)
     checked = CheckReport(frames=results, thresholds=th, out_dir=out_dir, golden_dir=golden_dir)

@@ -180,6 +180,33 @@ def info(job_file, frames_text, settings):
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
+@set_option
+@click.option("--deform", type=click.Choice(["field", "rigid", "levels"]), default=None,
+              help="Measure every coat in this deform mode instead of the job's.")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write every figure as JSON.")
+def measure(job_file, frames_text, settings, deform, json_path):
+    """Measure coat quality with exact tests: intersecting feather pairs, vertices inside the body,
+    penetration depth, bald fraction and pops, per frame and coat (the full coat: no camera culling).
+
+    Exit 1 when a frame exceeds the job's quality: thresholds.
+    """
+    import json
+
+    from .fileio import atomic_write_text
+    from .quality import assess_job
+
+    frames = assess_job(job_file, _frames(frames_text), _overrides(settings), deform=deform)
+    for f in frames:
+        click.echo(f["summary"] + (f" -- FAIL: {'; '.join(f['problems'])}" if f["problems"] else ""))
+    if json_path is not None:
+        atomic_write_text(json_path, json.dumps({"job": str(job_file), "frames": frames}, indent=2) + "\n")
+    sys.exit(1 if any(f["problems"] for f in frames) else 0)
+
+
+@main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@frames_option
 @click.option("-j", "--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Frames computed at once, each in its own spawned process.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,

@@ -37,7 +37,7 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -631,3 +631,19 @@ def measure_frame(frame_coats, previous=None, pop_threshold: float = POP_THRESHO
     return FrameQuality(int(frame_coats.frame), coats, cross, int(len(pairs)),
                         100.0 * in_pair / total if total else 0.0, bald, float(bound), boundary, nonmanifold,
                         time.perf_counter() - started, tips)
+
+
+# -- thresholds ---------------------------------------------------------------------------------------------
+#: the thresholds of a job's quality: section and the frame figure each one bounds
+LIMITS = {"max_pairs": "pairs", "max_inside_percent": "inside_percent", "max_pop": "pop",
+          "max_bald_percent": "bald_percent"}
+
+
+def quality_problems(figures: dict[str, Any], limits: dict[str, Any]) -> list[str]:
+    """Each threshold of ``limits`` (a job's ``quality:`` section as a mapping) that ``figures`` exceed."""
+    found = []
+    for limit, figure in LIMITS.items():
+        bound, value = limits.get(limit), figures.get(figure)
+        if bound is not None and value is not None and value > bound:
+            found.append(f"{figure.replace('_', ' ')} {value:g} > {limit} {bound:g}")
+    return found

@@ -10,12 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .measure import FrameQuality, frame_tips, measure_frame
+from .measure import FrameQuality, frame_tips, measure_frame, quality_problems
 from .pipeline import Shot, frame_coat
-
-#: the quality: thresholds and the figure of a frame's record each one bounds
-LIMITS = {"max_pairs": "pairs", "max_inside_percent": "inside_percent", "max_pop": "pop",
-          "max_bald_percent": "bald_percent"}
 
 
 def previous_frame(shot: Shot, frame: int) -> int | None:
@@ -45,6 +41,19 @@ def measure_shot(shot: Shot, frames: list[int], **options: Any) -> list[FrameQua
     return [results[f] for f in frames]
 
 
+def measure_frame_coats(shot: Shot, frame: int, coats: Any) -> dict[str, Any]:
+    """The quality figures of a frame's computed ``coats`` (a :class:`~farmcoat.pipeline.FrameCoats`)
+    for its record: pops against the frame before, computed here from the job alone."""
+    spec = shot.job.quality
+    threshold = spec.pop_threshold if spec is not None else 0.1
+    before = previous_frame(shot, frame)
+    previous = None
+    if before is not None:
+        shot.check_frames([before])
+        previous = frame_tips(frame_coat(shot, before))
+    return assessed(measure_frame(coats, previous, pop_threshold=threshold), spec)
+
+
 def measure_job(job_path: str | Path, frames: list[int] | None = None, overrides: dict[str, Any] | None = None,
                 deform: str | None = None, full_coat: bool = True, **options: Any) -> list[FrameQuality]:
     """Measure frames of a job (default: the job's frames).
@@ -72,14 +81,23 @@ def frame_figures(q: FrameQuality) -> dict[str, Any]:
     inside = max((c["inside_percent"] for c in coats), default=0.0)
     pop = max((c["pops"]["max"] for c in coats if "pops" in c), default=None)
     return {"pairs": q.pairs, "inside_percent": inside, "pop": pop, "bald_percent": round(100.0 * q.bald, 3),
-            **q.as_dict()}
+            **q.as_dict(), "summary": q.summary()}
 
 
-def problems(figures: dict[str, Any], limits: dict[str, Any]) -> list[str]:
-    """Each threshold of ``limits`` (a job's ``quality:`` section as a mapping) that ``figures`` exceed."""
-    found = []
-    for limit, figure in LIMITS.items():
-        bound, value = limits.get(limit), figures.get(figure)
-        if bound is not None and value is not None and value > bound:
-            found.append(f"{figure.replace('_', ' ')} {value:g} > {limit} {bound:g}")
-    return found
+def assessed(q: FrameQuality, spec: Any) -> dict[str, Any]:
+    """:func:`frame_figures` of ``q`` with ``problems``: the thresholds of ``spec`` (a job's
+    :class:`~farmcoat.job.QualitySpec`, or None) that the frame exceeds."""
+    figures = frame_figures(q)
+    figures["problems"] = quality_problems(figures, spec.model_dump() if spec is not None else {})
+    return figures
+
+
+def assess_job(job_path: str | Path, frames: list[int] | None = None, overrides: dict[str, Any] | None = None,
+               deform: str | None = None) -> list[dict[str, Any]]:
+    """Measure frames of a job (:func:`measure_job`) and hold each to the job's ``quality:``
+    thresholds: per frame its figures, a one-line ``summary`` and its ``problems``."""
+    from .job import load_job
+
+    spec = load_job(job_path, overrides).quality
+    options = {"pop_threshold": spec.pop_threshold} if spec is not None else {}
+    return [assessed(q, spec) for q in measure_job(job_path, frames, overrides, deform=deform, **options)]

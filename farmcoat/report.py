@@ -140,6 +140,7 @@ def _frame_section(index: int, f: FrameResult) -> str:
         f'<section id="frame-{index}"><h2>{_badge(f.verdict)}{esc(f.name)}{size}</h2>'
         + (f'<ul class="msg">{msgs}</ul>' if msgs else "")
         + f"<table><tr>{_METRIC_HEADS}</tr><tr>{_metrics_cells(f)}</tr></table>"
+        + (f'<p class="quality">coat quality: {esc(f.quality["summary"])}</p>' if f.quality else "")
         + '<div class="row">'
         + _figure(f.images.get("golden"), "golden")
         + _figure(f.images.get("new"), "new")

@@ -107,6 +107,7 @@ class FrameResult:
     error_map: np.ndarray | None = field(default=None, repr=False, compare=False)
     images: dict = field(default_factory=dict, repr=False, compare=False)
     heatmap: Path | None = None
+    quality: dict | None = None  # the frame's coat-quality figures from the manifest, when measured
 
     @property
     def measured(self) -> bool:

@@ -85,6 +85,8 @@ def manifest_header(shot: Shot) -> dict[str, Any]:
     header: dict[str, Any] = {"job": job.name, "job_file": str(job.path), "overrides": job.overrides,
                               "job_hash": shot.hash, "farmcoat": __version__, "versions": _versions(),
                               "check": job.check.model_dump()}
+    if job.quality is not None:
+        header["quality"] = job.quality.model_dump()
     if job.render is not None:
         header.update(renderer=job.render.renderer, spp=job.render.spp, seed=job.seed,
                       width=job.render.width, height=job.render.height)
@@ -119,6 +121,13 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
         record["coat_seconds"] = round(time.perf_counter() - t0, 4)
         record["feathers"] = coats.counts
         lines.append(f"coat: {coats.counts} in {record['coat_seconds']} s")
+        if job.quality is not None:
+            from .quality import measure_frame_coats
+
+            t0 = time.perf_counter()
+            record["quality"] = measure_frame_coats(shot, frame, coats)
+            record["quality_seconds"] = round(time.perf_counter() - t0, 4)
+            lines.append(f"quality: {record['quality']['summary']} in {record['quality_seconds']} s")
         if write_coat or job.render is None:
             coats.coat().save(paths["coat"])
             record["outputs"]["coat"] = rundir.relative(paths["coat"])

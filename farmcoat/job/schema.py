@@ -287,6 +287,22 @@ class CheckSpec(Spec):
         return self
 
 
+Percent = number(ge=0, le=100)
+
+
+class QualitySpec(Spec):
+    """Coat quality, measured on every frame with exact tests (:mod:`farmcoat.measure`) and recorded
+    in the manifest; ``farmcoat check`` fails a frame whose figures exceed a threshold given here
+    (one left out is not checked). ``pop_threshold`` (feather lengths) is where a tip's motion in
+    its root frame between frames counts as a pop."""
+
+    max_pairs: Optional[Index] = None
+    max_inside_percent: Optional[Percent] = None
+    max_pop: Optional[NonNegative] = None
+    max_bald_percent: Optional[Percent] = None
+    pop_threshold: Positive = 0.1
+
+
 class Job(Spec):
     """A validated job. Load one with :func:`load_job`."""
 
@@ -299,6 +315,7 @@ class Job(Spec):
     coats: Annotated[list[CoatSpec], Field(min_length=1)]
     render: Optional[RenderSpec] = None
     check: CheckSpec = CheckSpec()
+    quality: Optional[QualitySpec] = None
 
     _path: Optional[Path] = PrivateAttr(None)
     _shown: str = PrivateAttr("job")
