@@ -12,7 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from farmcoat.errors import FarmcoatError
 
@@ -29,7 +32,7 @@ class Camera:
     far: float = 1e4
 
 
-def finite_vector(value, where: str) -> np.ndarray:
+def finite_vector(value: ArrayLike, where: str) -> NDArray[np.float64]:
     """``value`` as a (3,) float array; one-line error naming ``where`` unless it is three finite numbers."""
     v = np.asarray(value, dtype=np.float64)
     if v.shape != (3,) or not np.isfinite(v).all():
@@ -37,7 +40,7 @@ def finite_vector(value, where: str) -> np.ndarray:
     return v
 
 
-def validate_camera(camera, source: str = "scene") -> None:
+def validate_camera(camera: Any, source: str = "scene") -> None:
     """Origin != target, up neither zero nor parallel to the view direction, 0 < fov < 180."""
     origin = finite_vector(camera.origin, f"{source}: camera.origin")
     target = finite_vector(camera.target, f"{source}: camera.target")
@@ -55,7 +58,7 @@ def validate_camera(camera, source: str = "scene") -> None:
     if not 0 < float(camera.near) < float(camera.far):
         raise FarmcoatError(f"{source}: camera.near: {camera.near!r} must be > 0 and < camera.far ({camera.far!r})")
 
-def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def camera_basis(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Return unit ``(right, up, forward)`` world vectors of a valid ``camera`` (see the module docstring)."""
     validate_camera(camera)
     forward = np.asarray(camera.target, dtype=np.float64) - np.asarray(camera.origin, dtype=np.float64)
@@ -65,20 +68,20 @@ def camera_basis(camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return right, np.cross(right, forward), forward
 
 
-def _camera_space(camera, points) -> np.ndarray:
+def _camera_space(camera: Camera, points: ArrayLike) -> NDArray[np.float64]:
     """(M,3) world points -> (M,3) camera coordinates (right, up, forward)."""
     right, up, forward = camera_basis(camera)
     d = np.asarray(points, dtype=np.float64).reshape(-1, 3) - np.asarray(camera.origin, dtype=np.float64)
     return d @ np.stack([right, up, forward], axis=1)
 
 
-def _tangents(camera, width: int, height: int) -> tuple[float, float]:
+def _tangents(camera: Camera, width: int, height: int) -> tuple[float, float]:
     """Tangents of the horizontal and vertical half field of view."""
     tx = np.tan(np.radians(camera.fov) / 2.0)
     return tx, tx * height / width
 
 
-def project(camera, width: int, height: int, points) -> tuple[np.ndarray, np.ndarray]:
+def project(camera: Camera, width: int, height: int, points: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Project (M,3) world points to (M,2) continuous pixel coordinates ``(x, y)`` and (M,) depth.
 
     Pixel coordinates are only meaningful where depth > 0 (in front of the camera); a point at depth
@@ -93,7 +96,8 @@ def project(camera, width: int, height: int, points) -> tuple[np.ndarray, np.nda
     return xy, c[:, 2]
 
 
-def spheres_in_frustum(camera, width: int, height: int, centres, radii, margin: float = 0.0) -> np.ndarray:
+def spheres_in_frustum(camera: Camera, width: int, height: int, centres: ArrayLike, radii: ArrayLike,
+                       margin: float = 0.0) -> NDArray[np.bool_]:
     """(M,) bool: True where a sphere meets the view frustum.
 
     The frustum is bounded by the planes ``z = camera.near`` and ``z = camera.far`` and by four side
@@ -115,4 +119,4 @@ def spheres_in_frustum(camera, width: int, height: int, centres, radii, margin: 
     inside = (np.abs(x) - tx * z) <= r * np.hypot(1.0, tx)
     inside &= (np.abs(y) - ty * z) <= r * np.hypot(1.0, ty)
     inside &= (z >= camera.near - r) & (z <= camera.far + r)
-    return inside
+    return np.asarray(inside, dtype=bool)

@@ -17,7 +17,7 @@ from .errors import FarmcoatError
 from .feather import Template, deform, rigid
 from .field import VectorField
 from .fileio import atomic_path
-from .geometry import _area_weighted_normals, check_mesh, referenced, weld
+from .geometry import area_weighted_normals, check_mesh, referenced, weld
 from .orient import orientation_field
 
 
@@ -42,7 +42,7 @@ class Surface:
         self.faces = renum[w.faces]
         self.index = renum[w.index]
         self.original = w.first[used]
-        self.normals = _area_weighted_normals(self.vertices, self.faces)
+        self.normals = area_weighted_normals(self.vertices, self.faces)
         self.rest_vertices = self.vertices
 
     def surface_indices(self, body_indices, what: str = "vertex") -> np.ndarray:
@@ -68,7 +68,7 @@ class Surface:
         if V.shape != (self.body_count, 3):
             raise FarmcoatError(f"{self.name}: expected {self.body_count} vertices, got {V.shape[0]}")
         out.vertices = V[self.original]
-        out.normals = _area_weighted_normals(out.vertices, out.faces)
+        out.normals = area_weighted_normals(out.vertices, out.faces)
         return out
 
 

@@ -9,13 +9,17 @@ the thread count. ``FARMCOAT_THREADS`` limits the threads (for worker processes 
 
 from __future__ import annotations
 
+from types import ModuleType
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import FarmcoatError
 from .geometry import bounding_diagonal
 
 
-def _compiled():
+def _compiled() -> ModuleType:
     """The compiled kernels; numba takes ~0.4 s to import, so it loads with the first field rather
     than with ``import farmcoat``."""
     from . import _kernels
@@ -23,7 +27,8 @@ def _compiled():
     return _kernels
 
 
-def _check_parameters(n1, n2, k1, k2, b, neighbours) -> tuple:
+def _check_parameters(n1: float, n2: float, k1: float, k2: float, b: float,
+                      neighbours: int) -> tuple[float, float, float, float, float, int]:
     values = {"n1": n1, "n2": n2, "k1": k1, "k2": k2, "b": b}
     for name, value in values.items():
         try:
@@ -50,7 +55,8 @@ class VectorField:
     ``neighbours`` (K) the number of nearest vertices summed (``K >= len(V)`` sums all of them).
     """
 
-    def __init__(self, V, N, T, n1, n2, k1, k2, b, neighbours=10):
+    def __init__(self, V: ArrayLike, N: ArrayLike, T: ArrayLike, n1: float, n2: float, k1: float, k2: float,
+                 b: float, neighbours: int = 10) -> None:
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.N = np.ascontiguousarray(N, dtype=np.float64)
         self.T = np.ascontiguousarray(T, dtype=np.float64)
@@ -72,37 +78,37 @@ class VectorField:
         self._grid = _compiled().build_grid(self.V, self.N, self.T, self.U, self.K,
                                             self.n1, self.n2, self.k1, self.k2, self.b, self.eps)
 
-    def _points(self, P) -> np.ndarray:
-        P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
-        if not np.isfinite(P).all():
-            raise FarmcoatError(f"field: {(~np.isfinite(P).all(axis=1)).sum()} query points are NaN or infinite")
-        return P
+    def _points(self, P: ArrayLike) -> NDArray[np.float64]:
+        Q = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        if not np.isfinite(Q).all():
+            raise FarmcoatError(f"field: {(~np.isfinite(Q).all(axis=1)).sum()} query points are NaN or infinite")
+        return Q
 
-    def _run(self, P, mode) -> np.ndarray:
+    def _run(self, P: ArrayLike, mode: int) -> NDArray[np.float64]:
         """The kernel's rows (M, width) for ``mode`` at points ``P``."""
-        P = self._points(P)
+        Q = self._points(P)
         kernels = _compiled()
-        out = np.empty((len(P), kernels.WIDTH[mode]))
+        out = np.empty((len(Q), kernels.WIDTH[mode]))
         with kernels.threads():
-            kernels.field_kernel(P, mode, out, self._grid)
+            kernels.field_kernel(Q, mode, out, self._grid)
         return out
 
     # -- neighbours ---------------------------------------------------------------------------
-    def nearest(self, P) -> tuple[np.ndarray, np.ndarray]:
+    def nearest(self, P: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """The K nearest vertices of each point, ``(index (M,K), distance (M,K))``, nearest first.
 
         Ties are broken by the lower vertex index, so the choice is exact and reproducible.
         """
-        P = self._points(P)
+        Q = self._points(P)
         if self.K == len(self.V):
-            return self._all_sorted(P)
-        index = np.empty((len(P), self.K), dtype=np.int64)
-        dist = np.empty((len(P), self.K))
+            return self._all_sorted(Q)
+        index = np.empty((len(Q), self.K), dtype=np.int64)
+        dist = np.empty((len(Q), self.K))
         with _compiled().threads():
-            _compiled().nearest_kernel(P, index, dist, self._grid)
+            _compiled().nearest_kernel(Q, index, dist, self._grid)
         return index, dist
 
-    def _all_sorted(self, P) -> tuple[np.ndarray, np.ndarray]:
+    def _all_sorted(self, P: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """K == N: every vertex, sorted by (distance, index), a bounded number of rows at a time."""
         index = np.empty((len(P), self.K), dtype=np.int64)
         dist = np.empty((len(P), self.K))
@@ -116,21 +122,22 @@ class VectorField:
         return index, dist
 
     # -- equations (1) to (3) and frames --------------------------------------------------------
-    def evaluate(self, P) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, P: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """F and G (equations 2 and 3) at points ``P`` (M,3), each rescaled per point by one
         positive factor (directions are exact)."""
         out = self._run(P, _compiled().EVALUATE)
         return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
 
-    def frames(self, P) -> np.ndarray:
+    def frames(self, P: ArrayLike) -> NDArray[np.float64]:
         """Orthonormal frames (M,3,3) at points ``P``; rows are g (width), f (length), n (thickness)."""
         return self._run(P, _compiled().FRAMES).reshape(-1, 3, 3)
 
-    def directions(self, P) -> np.ndarray:
+    def directions(self, P: ArrayLike) -> NDArray[np.float64]:
         """Unit length directions f = F/|F| (M,3) at points ``P``."""
         return self._run(P, _compiled().DIRECTIONS)
 
-    def deform_into(self, out, roots, s, base, layers) -> None:
+    def deform_into(self, out: NDArray[np.float64], roots: NDArray[np.int64], s: NDArray[np.float64], base: int,
+                    layers: tuple[Any, ...]) -> None:
         """FIELD.md's Algorithm 2 into ``out`` (M,J,3) in one compiled pass, for roots ``roots`` with
         scales ``s``; :func:`farmcoat.feather.deform` validates the arguments and flattens the
         template's layers into ``base`` and ``layers``."""
@@ -138,7 +145,7 @@ class VectorField:
             _compiled().deform_kernel(out, roots, s, base, layers, self._grid)
 
     # -- field lines (Algorithm 1) --------------------------------------------------------------
-    def trace(self, starts, step, count, method="euler") -> np.ndarray:
+    def trace(self, starts: ArrayLike, step: float, count: int, method: str = "euler") -> NDArray[np.float64]:
         """Field lines from ``starts`` (S,3): ``count`` points each, the first being the start.
 
         ``method="euler"`` is FIELD.md's reference forward-Euler tracer; ``"rk4"`` is the classical

@@ -8,8 +8,10 @@ mesh and scattered back make the seam invisible (FIELD.md, Inputs).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import FarmcoatError
 
@@ -18,7 +20,7 @@ from .errors import FarmcoatError
 MAX_COORDINATE = 1e150
 
 
-def coordinate_problem(points, what: str = "vertices") -> str | None:
+def coordinate_problem(points: ArrayLike, what: str = "vertices") -> str | None:
     """Why ``points`` (any shape of float coordinates) cannot be used, or None: NaN/infinite
     values, or a magnitude over :data:`MAX_COORDINATE` (squared distances would overflow)."""
     P = np.asarray(points, dtype=np.float64)
@@ -45,17 +47,17 @@ class Weld:
     lowest original index of each welded vertex (the one that stands for it, e.g. as a feather root).
     """
 
-    vertices: np.ndarray
-    faces: np.ndarray
-    index: np.ndarray
-    first: np.ndarray
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    index: NDArray[np.int64]
+    first: NDArray[np.int64]
 
-    def scatter(self, values: np.ndarray) -> np.ndarray:
+    def scatter(self, values: ArrayLike) -> NDArray[Any]:
         """Per-welded-vertex ``values`` back to the original vertices."""
         return np.asarray(values)[self.index]
 
 
-def weld(vertices, faces) -> Weld:
+def weld(vertices: ArrayLike, faces: ArrayLike) -> Weld:
     """Weld vertices with bit-identical positions; faces are remapped (none are dropped)."""
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
@@ -72,15 +74,16 @@ def weld(vertices, faces) -> Weld:
     return Weld(vertices=V[first], faces=index[F], index=index, first=first)
 
 
-def face_normals_unnormalised(vertices, faces) -> np.ndarray:
+def face_normals_unnormalised(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     """``(b - a) x (c - a)`` for every triangle: twice the area times the unit normal."""
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return np.cross(b - a, c - a)
+    return np.asarray(np.cross(b - a, c - a), dtype=np.float64)
 
 
-def _area_weighted_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+def area_weighted_normals(V: NDArray[np.float64], F: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Unit area-weighted normals (N,3) of a mesh as given (no welding: see :func:`vertex_normals`)."""
     fn = face_normals_unnormalised(V, F)
     acc = np.zeros_like(V)
     for corner in range(3):
@@ -88,27 +91,27 @@ def _area_weighted_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
             acc[:, axis] += np.bincount(F[:, corner], weights=fn[:, axis], minlength=len(V))
     length = np.linalg.norm(acc, axis=1, keepdims=True)
     # A vertex no face touches has no normal; it stays zero rather than NaN.
-    return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
+    return np.asarray(np.divide(acc, length, out=np.zeros_like(acc), where=length > 0), dtype=np.float64)
 
 
-def vertex_normals(vertices, faces) -> np.ndarray:
+def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     """Unit area-weighted vertex normals (N,3), computed on the welded mesh and scattered back.
 
     The normal of a vertex is the normalised sum of the unnormalised cross products of the faces
     around it; copies of a vertex along a UV seam get the normal of the welded vertex.
     """
     w = weld(vertices, faces)
-    return w.scatter(_area_weighted_normals(w.vertices, w.faces))
+    return np.asarray(w.scatter(area_weighted_normals(w.vertices, w.faces)), dtype=np.float64)
 
 
-def referenced(faces, count: int) -> np.ndarray:
+def referenced(faces: ArrayLike, count: int) -> NDArray[np.bool_]:
     """Boolean mask (count,) of the vertices that at least one face uses."""
     mask = np.zeros(count, dtype=bool)
     mask[np.asarray(faces, dtype=np.int64).reshape(-1)] = True
     return mask
 
 
-def check_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+def check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "mesh") -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Validate a triangle mesh for the coat; return ``(V, F)`` as float64 / int64 arrays.
 
     Rejects (with one line naming ``name``): non-finite vertices or coordinates beyond
@@ -156,13 +159,13 @@ def check_mesh(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndar
     return V, F
 
 
-def bounding_diagonal(vertices) -> float:
+def bounding_diagonal(vertices: ArrayLike) -> float:
     """Length of the diagonal of the axis-aligned bounding box."""
     V = np.asarray(vertices, dtype=np.float64)
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
 
-def winding_number(vertices, faces, points) -> np.ndarray:
+def winding_number(vertices: ArrayLike, faces: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
     """Generalised winding numbers (M,) of ``points`` with respect to a triangle mesh.
 
     About 1 inside a closed, outward-oriented mesh and 0 outside; on open meshes it degrades
@@ -170,8 +173,9 @@ def winding_number(vertices, faces, points) -> np.ndarray:
     """
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
-    out = np.empty(len(points))
-    for i, p in enumerate(np.asarray(points, dtype=np.float64).reshape(-1, 3)):
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.empty(len(P))
+    for i, p in enumerate(P):
         a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
         la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
         det = np.einsum("ij,ij->i", a, np.cross(b, c))

@@ -16,10 +16,11 @@ import logging
 
 import numpy as np
 import potpourri3d as pp3d
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
-from .geometry import _area_weighted_normals, referenced, weld
+from .geometry import area_weighted_normals, referenced, weld
 
 log = logging.getLogger(__name__)
 
@@ -30,26 +31,27 @@ DIFFUSION_ITERATIONS = 200
 
 METHODS = ("heat", "diffusion")
 
-_REFUSED: set = set()  # meshes the manifold solver refused, already reported
+_REFUSED: set[tuple[int, bytes]] = set()  # meshes the manifold solver refused, already reported
 
 
-def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    length = np.linalg.norm(v, axis=-1)
-    return v / np.where(length > 0, length, 1.0)[..., None], length
+def _unit(v: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    length = np.asarray(np.linalg.norm(v, axis=-1), dtype=np.float64)
+    return np.asarray(v / np.where(length > 0, length, 1.0)[..., None], dtype=np.float64), length
 
 
-def _any_perpendicular(n: np.ndarray) -> np.ndarray:
+def _any_perpendicular(n: NDArray[np.float64]) -> NDArray[np.float64]:
     axis = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     return _unit(np.cross(n, axis))[0]
 
 
-def project_tangent(vectors: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_tangent(vectors: NDArray[np.float64], normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Unit projections of ``vectors`` onto the planes normal to ``normals``, and their lengths."""
     p = vectors - (vectors * normals).sum(axis=1, keepdims=True) * normals
     return _unit(p)
 
 
-def check_keys(key_vertices, key_vectors, count: int, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def check_keys(key_vertices: ArrayLike, key_vectors: ArrayLike, count: int,
+               normals: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Validate keys against a body of ``count`` vertices; return ``(indices (K,), vectors (K,3))``."""
     try:
         idx = np.asarray(key_vertices, dtype=np.int64).reshape(-1)
@@ -80,7 +82,8 @@ def check_keys(key_vertices, key_vectors, count: int, normals: np.ndarray) -> tu
     return idx, vec
 
 
-def orientation_field(V, F, key_vertices, key_vectors, method: str = "heat") -> tuple[np.ndarray, np.ndarray]:
+def orientation_field(V: ArrayLike, F: ArrayLike, key_vertices: ArrayLike, key_vectors: ArrayLike,
+                      method: str = "heat") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Unit tangents T (N,3) with T . N = 0 and positive scales s (N,) from key vectors.
 
     ``key_vertices`` index ``V``; each key vector gives a direction (projected into the tangent
@@ -96,7 +99,7 @@ def orientation_field(V, F, key_vertices, key_vectors, method: str = "heat") -> 
     renum = np.full(len(w.vertices), -1)
     renum[sub] = np.arange(len(sub))
     Vs, Fs = w.vertices[sub], renum[w.faces]
-    Ns = _area_weighted_normals(Vs, Fs)
+    Ns = area_weighted_normals(Vs, Fs)
     normals = np.zeros((len(w.vertices), 3))
     normals[sub] = Ns
     idx, vec = check_keys(key_vertices, key_vectors, len(w.index), w.scatter(normals))
@@ -119,10 +122,10 @@ def orientation_field(V, F, key_vertices, key_vectors, method: str = "heat") -> 
         lonely = np.flatnonzero(~used)
         _, near = cKDTree(Vs).query(w.vertices[lonely])
         Tw[lonely], sw[lonely] = T[near], s[near]
-    return w.scatter(Tw), w.scatter(sw)
+    return np.asarray(w.scatter(Tw), dtype=np.float64), np.asarray(w.scatter(sw), dtype=np.float64)
 
 
-def _heat(V, F, N, ks, key_dir, key_len):
+def _heat(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], ks: NDArray[np.int64], key_dir: NDArray[np.float64], key_len: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vector heat transport of the key directions and extension of their lengths (potpourri3d)."""
     try:
         solver = pp3d.MeshVectorHeatSolver(V, F)
@@ -140,11 +143,11 @@ def _heat(V, F, N, ks, key_dir, key_len):
     T = moved[:, :1] * bx + moved[:, 1:] * by
     T, length = project_tangent(T, N)
     T[~(length > 0)] = np.nan
-    s = solver.extend_scalar(ks, key_len)
+    s = np.asarray(solver.extend_scalar(ks, key_len), dtype=np.float64)
     return T, s
 
 
-def _diffusion(V, F, N, ks, key_dir, key_len):
+def _diffusion(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], ks: NDArray[np.int64], key_dir: NDArray[np.float64], key_len: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The paper's iterative diffusion: repeated tangent-plane averaging of neighbours, keys fixed.
 
     Kept for comparison: its result depends on the iteration count (DIFFUSION_ITERATIONS), which is
@@ -171,7 +174,7 @@ def _diffusion(V, F, N, ks, key_dir, key_len):
     return T, s
 
 
-def _fill_unreached(V, N, T, s):
+def _fill_unreached(V: NDArray[np.float64], N: NDArray[np.float64], T: NDArray[np.float64], s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vertices the solver could not reach (a component with no key) copy the nearest reached one."""
     bad = ~(np.isfinite(T).all(axis=1) & np.isfinite(s) & (s > 0))
     if not bad.any():
