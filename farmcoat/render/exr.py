@@ -70,17 +70,23 @@ def _layer_channels(name: str, array, half: bool, path) -> dict[str, np.ndarray]
     return {c: np.ascontiguousarray(array[:, :, i], dtype=dtype) for i, c in enumerate(names)}
 
 
-def write_exr(path, layers: dict, half: bool = True, metadata: dict | None = None) -> None:
+def write_exr(path, layers: dict, half: bool = True, metadata: dict | None = None,
+              extra: dict | None = None) -> None:
     """Write ``layers`` (see the module table) to ``path`` as one ZIP-compressed EXR, atomically.
 
     ``half`` stores colour and normal channels as 16-bit floats; depth and feather ids are always
-    32-bit. ``metadata`` (str -> str) becomes string header attributes.
+    32-bit. ``metadata`` (str -> str) becomes string header attributes. ``extra`` adds channels by
+    their full names, (H, W) float32 each (e.g. :func:`farmcoat.render.cryptomatte.encode`'s).
     """
     if not layers:
         raise FarmcoatError(f"{path}: layers: nothing to write")
     channels: dict[str, np.ndarray] = {}
     for name, array in layers.items():
         channels.update(_layer_channels(name, array, half, path))
+    for name, array in (extra or {}).items():
+        if name in channels:
+            raise FarmcoatError(f"{path}: channels: {name} is given twice")
+        channels[str(name)] = np.ascontiguousarray(array, dtype=np.float32)
     if len({a.shape for a in channels.values()}) != 1:
         shapes = {n: a.shape for n, a in channels.items()}
         raise FarmcoatError(f"{path}: layers: channel sizes differ {shapes}")

@@ -1,0 +1,88 @@
+"""Cryptomatte to Psyop's specification, checked against an independent decoder (cryptomatte-api)."""
+
+import json
+
+import mmh3
+import numpy as np
+import pytest
+
+from farmcoat.errors import FarmcoatError
+from farmcoat.render import cryptomatte as cm
+from farmcoat.render.exr import read_exr, read_exr_header, write_exr
+
+cryptomatte_api = pytest.importorskip("cryptomatte_api")
+
+
+def test_ids_follow_the_specification():
+    # The specification's reference: hash of "bunny" is 327490166 and its float keeps those bits.
+    assert cm.name_hash("bunny") == mmh3.hash("bunny", signed=False) == 327490166
+    assert cm.hash_to_float([327490166]).view(np.uint32)[0] == 327490166
+    # Exponents 0 and 255 would give denormals or NaN: the lowest exponent bit is flipped.
+    for bits in (0x00000001, 0x7F800001, 0xFF800000, 0x80000000):
+        f = cm.hash_to_float([bits])[0]
+        assert np.isfinite(f) and f != 0 and abs(f) >= np.finfo(np.float32).tiny
+        assert int(cm.hash_to_float([bits]).view(np.uint32)[0]) == bits ^ (1 << 23)
+    assert cm.layer_key("CryptoFeather") == f"{mmh3.hash('CryptoFeather', signed=False):08x}"[:7]
+
+
+def scene(S=4, H=6, W=8, seed=3):
+    """Per-sample object indices: three objects with soft, overlapping edges, and background."""
+    rng = np.random.default_rng(seed)
+    x = (np.arange(W)[None, :, None] + rng.random((H, W, S))) / W
+    y = (np.arange(H)[:, None, None] + rng.random((H, W, S))) / H
+    ids = np.full((H, W, S), -1)
+    ids[x < 0.6] = 0
+    ids[(x > 0.4) & (y < 0.5)] = 1
+    ids[(x > 0.8) & (y > 0.3)] = 2
+    return ids
+
+
+def test_coverage_is_real_and_sums_to_one_where_covered():
+    ids = scene()
+    names = ["contour/0", "contour/1", "flight/0"]
+    channels, meta = cm.encode(ids, names, "CryptoFeather")
+    assert sorted(channels) == [f"CryptoFeather0{k}.{c}" for k in range(3) for c in "ABGR"]
+    coverage = sum(channels[f"CryptoFeather0{k}.{c}"] for k in range(3) for c in "GA")
+    hit = (ids >= 0).mean(axis=-1)
+    np.testing.assert_allclose(coverage, hit, atol=1e-6)  # 1 where every sample hit something
+    assert ((coverage > 0) & (coverage < 1)).any()  # soft edges
+    # Rank 0 is the object covering most of each pixel.
+    r0 = channels["CryptoFeather00.R"].view(np.uint32)
+    for (i, j) in [(0, 0), (5, 7), (2, 5)]:
+        counts = np.bincount(ids[i, j][ids[i, j] >= 0], minlength=3)
+        if counts.any():
+            assert r0[i, j] == cm.hash_to_float([cm.name_hash(names[int(np.argmax(counts))])]).view(np.uint32)[0]
+    assert json.loads(meta[f"cryptomatte/{cm.layer_key('CryptoFeather')}/manifest"]) == cm.manifest(names)
+
+
+def test_an_independent_decoder_extracts_each_feathers_mask(tmp_path):
+    ids = scene(S=9, H=12, W=16)
+    names = ["contour/0", "contour/1", "flight/0"]
+    channels, meta = cm.encode(ids, names, "CryptoFeather")
+    path = tmp_path / "frame.exr"
+    rgba = np.zeros((12, 16, 4), np.float32)
+    write_exr(path, {"rgba": rgba}, metadata=meta, extra=channels)
+    header = read_exr_header(path)["attributes"]
+    assert header[f"cryptomatte/{cm.layer_key('CryptoFeather')}/hash"] == "MurmurHash3_32"
+    assert read_exr(path)["CryptoFeather00.R"].dtype == np.float32
+    (matte,) = cryptomatte_api.Cryptomatte.load(str(path))
+    assert matte.num_levels() == 6
+    for k, name in enumerate(names):
+        expected = (ids == k).mean(axis=-1)
+        np.testing.assert_allclose(matte.mask(name), expected, atol=1e-6)
+
+
+def test_more_objects_in_a_pixel_than_ranks_keeps_the_largest():
+    ids = np.array([[[0, 0, 0, 1, 1, 2, 3, 4, 5, 6, 7, 8]]])
+    channels, _ = cm.encode(ids, [f"f/{i}" for i in range(9)], "CryptoFeather", ranks=2)
+    assert channels["CryptoFeather00.G"][0, 0] == pytest.approx(3 / 12)
+    assert channels["CryptoFeather00.A"][0, 0] == pytest.approx(2 / 12)
+
+
+@pytest.mark.parametrize("samples, message", [
+    (np.zeros((2, 2)), "expected \\(H, W, S\\)"),
+    (np.full((1, 1, 2), 5), "object indices must lie in -1..0"),
+])
+def test_bad_samples_are_one_line(samples, message):
+    with pytest.raises(FarmcoatError, match=message):
+        cm.encode(samples, ["only"], "CryptoCoat")
