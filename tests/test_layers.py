@@ -19,8 +19,8 @@ LAYERS = [
               "measure", "_measure_kernels", "levels", "_levels_kernels"]),
     ("io", ["animation", "frameranges", "rundir"]),
     ("job", ["job"]),
-    ("frame", ["pipeline", "quality"]),
-    ("render", ["render", "check", "results", "report"]),
+    ("frame", ["pipeline", "quality", "budget"]),
+    ("render", ["render", "check", "results", "report", "usd"]),
     ("launchers", ["runner", "local", "farm", "testing"]),
     ("cli", ["cli"]),
 ]

@@ -1,0 +1,300 @@
+"""Jobs for the render-farm managers studios run, beside :mod:`farmcoat.farm.export`'s SLURM script:
+an OpenCue job spec (the XML that cuebot reads and pyoutline writes) and an Open Job Description
+template for AWS Deadline Cloud. Every task runs ``farmcoat frame JOB --frame N`` (no queue).
+
+OpenCue: one layer per evenly spaced run of the frames (its ``range`` is ``A-BxS``), ``chunk``
+frames per task; a task of one frame runs ``farmcoat frame ... --frame #IFRAME#``, a chunk loops
+``seq #FRAME_START# S #FRAME_END#`` in ``/bin/sh``.
+
+Deadline Cloud: one step whose task parameter ``Frame`` is ``CHUNK[INT]`` (the ``TASK_CHUNKING``
+extension) over the job parameter ``Frames``, ``ChunkSize`` frames per task (``NONCONTIGUOUS``, so
+any frame list chunks); the task runs an embedded ``bash`` script that expands the chunk's range
+expression (``1-4``, ``1-9:2,12``) and calls ``farmcoat frame`` per frame.
+
+Values are quoted for the shell; control characters, the managers' own substitution tokens
+(``#IFRAME#``) and format strings (``{{ }}``) in values are refused in one line.
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+import os
+import re
+import shlex
+import xml.etree.ElementTree as Et
+from pathlib import Path
+from typing import Any
+
+from ..errors import FarmcoatError
+from ..fileio import atomic_write_text
+from ..frameranges import format_frames, parse_frames
+from .export import _plain
+
+#: The OpenCue job spec version written (cuebot reads cjsl 1.5 .. 1.16; pyoutline writes 1.15).
+CJSL_VERSION = "1.15"
+OJD_VERSION = "jobtemplate-2023-09"
+#: What OpenCue's names (job, layer) may hold: an XML NMTOKEN, kept to the safe ASCII subset.
+_NMTOKEN_BAD = re.compile(r"[^A-Za-z0-9_.-]")
+_CUE_TOKEN = re.compile(r"#[A-Z_]+#")
+
+
+def _runs(frames: list[int]) -> list[tuple[int, int, int]]:
+    """``frames`` (sorted, unique) as maximal evenly spaced runs ``(first, last, step)``."""
+    runs: list[tuple[int, int, int]] = []
+    i = 0
+    while i < len(frames):
+        if i + 1 == len(frames):
+            runs.append((frames[i], frames[i], 1))
+            break
+        step = frames[i + 1] - frames[i]
+        j = i + 1
+        while j + 1 < len(frames) and frames[j + 1] - frames[j] == step:
+            j += 1
+        runs.append((frames[i], frames[j], step))
+        i = j + 1
+    return runs
+
+
+def _job_frames(job_path, frames, overrides) -> tuple[Any, list[int]]:
+    from ..pipeline import Shot, load_job
+
+    job = load_job(job_path, overrides)
+    frames = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames).frames
+    return job, sorted(set(frames))
+
+
+def _value(value, where: str) -> str:
+    """:func:`farmcoat.farm.export._plain`, also refusing the managers' substitution syntax."""
+    text = _plain(value, where)
+    if _CUE_TOKEN.search(text) or "{{" in text or "}}" in text:
+        raise FarmcoatError(f"{where}: {text!r:.120} contains a farm manager's substitution syntax "
+                            "(#NAME# or {{ }}); rename it")
+    return text
+
+
+def _chunk(chunk, where: str = "--chunk") -> int:
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise FarmcoatError(f"{where}: {chunk!r}: the chunk size must be a whole number >= 1")
+    return chunk
+
+
+def _frame_args(job, job_path, out_dir, write_coats: bool, overrides: dict | None) -> list[str]:
+    """The arguments of ``farmcoat frame`` after the frame (quoted for a shell)."""
+    args = [shlex.quote(_value(job.path, f"{job_path}: job file path"))]
+    tail: list[str] = []
+    if out_dir is not None:
+        out = Path(os.path.abspath(out_dir))
+        tail += ["--out", shlex.quote(_value(out, "--out"))]
+    if write_coats:
+        tail.append("--coats")
+    for key, value in (overrides or {}).items():
+        tail += ["--set", shlex.quote(_value(f"{key}={json.dumps(value)}", f"--set {key}"))]
+    return args + tail
+
+
+def _name(text: str) -> str:
+    return _NMTOKEN_BAD.sub("_", text)
+
+
+# -- OpenCue ------------------------------------------------------------------------------------------------
+def _cue_range(first: int, last: int, step: int) -> str:
+    if first == last:
+        return str(first)
+    return f"{first}-{last}" + (f"x{step}" if step > 1 else "")
+
+
+def opencue_outline(job_path, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
+                    write_coats: bool = False, show: str = "testing", shot: str | None = None,
+                    user: str | None = None, farmcoat: str = "farmcoat", cores: float | None = None,
+                    memory: str | None = None, service: str | None = None, priority: int = 100,
+                    max_retries: int = 2) -> str:
+    """An OpenCue job spec (cjsl XML, as pyoutline serialises an outline) rendering ``frames``
+    (a list or range text; default the job's) of the job at ``job_path``, ``chunk`` frames per task.
+
+    ``show``/``shot``/``user``: where cuebot files the job (default show ``testing``, the job's
+    name, the current user). ``farmcoat``: the command each task runs. ``cores``, ``memory``
+    (e.g. ``"4g"``), ``service`` (default ``shell``, pyoutline's for shell commands): the layer's resources.
+    """
+    chunk = _chunk(chunk)
+    job, frame_list = _job_frames(job_path, frames, overrides)
+    name = _value(job.name, job.where("name"))
+    exe = shlex.quote(_value(farmcoat, "--farmcoat"))
+    args = _frame_args(job, job_path, out_dir, write_coats, overrides)
+    root = Et.Element("spec")
+    Et.SubElement(root, "show").text = _value(show, "--show")
+    Et.SubElement(root, "shot").text = _value(shot or name, "--shot")
+    Et.SubElement(root, "user").text = _value(user or getpass.getuser(), "--user")
+    spec_job = Et.SubElement(root, "job", {"name": _name(f"farmcoat-{name}")})
+    Et.SubElement(spec_job, "paused").text = "False"
+    Et.SubElement(spec_job, "priority").text = str(int(priority))
+    Et.SubElement(spec_job, "maxretries").text = str(int(max_retries))
+    Et.SubElement(spec_job, "autoeat").text = "False"
+    Et.SubElement(spec_job, "env")
+    layers = Et.SubElement(spec_job, "layers")
+    runs = _runs(frame_list)
+    for first, last, step in runs:
+        layer_name = "frames" if len(runs) == 1 else _name(f"frames_{first}-{last}" + (f"x{step}" if step > 1 else ""))
+        if chunk == 1:
+            cmd = " ".join([exe, "frame", args[0], "--frame", "#IFRAME#", *args[1:]])
+        else:
+            loop = " ".join([exe, "frame", args[0], "--frame", '"$f"', *args[1:]])
+            script = f'for f in $(seq #FRAME_START# {step} #FRAME_END#); do {loop} || exit $?; done'
+            cmd = "/bin/sh -c " + shlex.quote(script)
+        layer = Et.SubElement(layers, "layer", {"name": layer_name, "type": "Render"})
+        Et.SubElement(layer, "cmd").text = cmd
+        Et.SubElement(layer, "range").text = _cue_range(first, last, step)
+        Et.SubElement(layer, "chunk").text = str(chunk)
+        if cores is not None:
+            Et.SubElement(layer, "cores").text = f"{float(cores):0.1f}"
+        if memory is not None:
+            Et.SubElement(layer, "memory").text = _value(memory, "--memory")
+        Et.SubElement(layer, "env")
+        services = Et.SubElement(layer, "services")
+        Et.SubElement(services, "service").text = _value(service or "shell", "--service")
+        Et.SubElement(layer, "outputs")
+    Et.SubElement(root, "depends")
+    Et.indent(root)
+    head = ('<?xml version="1.0"?>\n'
+            f'<!-- farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}), '
+            f'{chunk} per task. Submit with cuebot (e.g. pycuerun or opencue.api.launchSpec). -->\n'
+            '<!DOCTYPE spec PUBLIC "SPI Cue  Specification Language" '
+            f'"http://localhost:8080/spcue/dtd/cjsl-{CJSL_VERSION}.dtd">\n')
+    return head + Et.tostring(root, encoding="unicode") + "\n"
+
+
+# -- Deadline Cloud (Open Job Description) ---------------------------------------------------------------
+def openjd_range(frames: list[int]) -> str:
+    """``frames`` as an Open Job Description range expression (``1-9:2,12``)."""
+    parts = []
+    for first, last, step in _runs(sorted(set(frames))):
+        if first == last:
+            parts.append(str(first))
+        elif step == 1:
+            parts.append(f"{first}-{last}")
+        else:
+            parts.append(f"{first}-{last}:{step}")
+    return ",".join(parts)
+
+
+#: The task's script: expand the chunk's range expression ($2) and run farmcoat frame per frame.
+_TASK_SCRIPT = """\
+#!/usr/bin/env bash
+# farmcoat: one Deadline Cloud task, a chunk of frames as a range expression (1-4, 1-9:2,12).
+set -euo pipefail
+FARMCOAT="$1"; CHUNK="$2"; shift 2
+IFS=, read -ra ITEMS <<< "$CHUNK"
+for item in "${ITEMS[@]}"; do
+  if [[ "$item" =~ ^(-?[0-9]+)(-(-?[0-9]+)(:([0-9]+))?)?$ ]]; then
+    first="${BASH_REMATCH[1]}"; last="${BASH_REMATCH[3]:-$first}"; step="${BASH_REMATCH[5]:-1}"
+  else
+    echo "farmcoat: bad frame range item '$item' in '$CHUNK'" >&2; exit 2
+  fi
+  for ((f = first; f <= last; f += step)); do
+    echo "farmcoat: frame $f"
+    "$FARMCOAT" frame "$@" --frame "$f"
+  done
+done
+"""
+
+
+def deadline_template(job_path, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
+                      write_coats: bool = False, farmcoat: str = "farmcoat",
+                      target_runtime_seconds: int | None = None) -> dict[str, Any]:
+    """An Open Job Description job template (``jobtemplate-2023-09``, for Deadline Cloud) rendering
+    ``frames`` of the job at ``job_path``, ``chunk`` frames per task by default (the ``ChunkSize``
+    job parameter; ``target_runtime_seconds`` lets the scheduler adapt it). Returns the template
+    as a mapping (:func:`template_text` writes it as YAML or JSON)."""
+    chunk = _chunk(chunk)
+    job, frame_list = _job_frames(job_path, frames, overrides)
+    name = _value(job.name, job.where("name"))
+    job_file = _value(job.path, f"{job_path}: job file path")
+    args: list[str] = ["{{Param.Farmcoat}}", "{{Task.Param.Frame}}", "{{Param.JobFile}}"]
+    parameters: list[dict[str, Any]] = [
+        {"name": "JobFile", "type": "PATH", "objectType": "FILE", "dataFlow": "IN", "default": job_file,
+         "description": "The farmcoat job file (on storage every worker shares)."},
+        {"name": "Frames", "type": "STRING", "default": openjd_range(frame_list), "minLength": 1,
+         "description": "The frames to render, as a range expression (1-48, 1-9:2,12)."},
+        {"name": "ChunkSize", "type": "INT", "default": chunk, "minValue": 1,
+         "description": "Frames per task."},
+        {"name": "Farmcoat", "type": "STRING", "default": _value(farmcoat, "--farmcoat"), "minLength": 1,
+         "description": "The farmcoat command on the workers."},
+    ]
+    if out_dir is not None:
+        out = _value(Path(os.path.abspath(out_dir)), "--out")
+        parameters.append({"name": "OutDir", "type": "PATH", "objectType": "DIRECTORY", "dataFlow": "OUT",
+                           "default": out, "description": "The run directory."})
+        args += ["--out", "{{Param.OutDir}}"]
+    if write_coats:
+        args.append("--coats")
+    for key, value in (overrides or {}).items():
+        args += ["--set", _value(f"{key}={json.dumps(value)}", f"--set {key}")]
+    chunks: dict[str, Any] = {"defaultTaskCount": "{{Param.ChunkSize}}", "rangeConstraint": "NONCONTIGUOUS"}
+    if target_runtime_seconds is not None:
+        if isinstance(target_runtime_seconds, bool) or not isinstance(target_runtime_seconds, int) \
+                or target_runtime_seconds < 1:
+            raise FarmcoatError(f"--target-runtime: {target_runtime_seconds!r}: must be a whole number of seconds >= 1")
+        chunks["targetRuntimeSeconds"] = target_runtime_seconds
+    return {
+        "specificationVersion": OJD_VERSION,
+        "extensions": ["TASK_CHUNKING"],
+        "name": f"farmcoat {name}",
+        "description": f"farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}); "
+                       "each task runs `farmcoat frame` for the frames of its chunk.",
+        "parameterDefinitions": parameters,
+        "steps": [{
+            "name": "Frames",
+            "parameterSpace": {"taskParameterDefinitions": [
+                {"name": "Frame", "type": "CHUNK[INT]", "range": "{{Param.Frames}}", "chunks": chunks}]},
+            "script": {
+                "embeddedFiles": [{"name": "Run", "type": "TEXT", "runnable": True, "data": _TASK_SCRIPT}],
+                "actions": {"onRun": {"command": "bash", "args": ["{{Task.File.Run}}", *args]}},
+            },
+        }],
+    }
+
+
+def template_text(template: dict[str, Any], fmt: str = "yaml") -> str:
+    """A job template as YAML or JSON text."""
+    if fmt == "json":
+        return json.dumps(template, indent=2) + "\n"
+    if fmt != "yaml":
+        raise FarmcoatError(f"template: unknown format {fmt!r} (choose yaml or json)")
+    import yaml
+
+    return yaml.safe_dump(template, sort_keys=False, width=1000, allow_unicode=True)
+
+
+# -- writing them --------------------------------------------------------------------------------------------
+def _target(job_path, path, out_dir, overrides, suffix: str) -> Path:
+    from ..pipeline import load_job
+
+    job = load_job(job_path, overrides)
+    if path is not None:
+        return Path(path)
+    return Path(os.path.abspath(out_dir or job.output)) / f"{job.name}{suffix}"
+
+
+def export_opencue(job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
+                   **options: Any) -> Path:
+    """Write :func:`opencue_outline` (default ``OUT/NAME.cue.xml``) atomically; returns the path."""
+    target = _target(job_path, path, out_dir, overrides, ".cue.xml")
+    atomic_write_text(target, opencue_outline(job_path, frames, chunk, out_dir, overrides, **options))
+    return target
+
+
+def export_deadline(job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
+                    **options: Any) -> Path:
+    """Write :func:`deadline_template` (default ``OUT/NAME.template.yaml``; a ``.json`` path gets
+    JSON) atomically; returns the path."""
+    target = _target(job_path, path, out_dir, overrides, ".template.yaml")
+    fmt = "json" if target.suffix.lower() == ".json" else "yaml"
+    if target.suffix.lower() not in (".json", ".yaml", ".yml"):
+        raise FarmcoatError(f"{target}: a job template is .yaml, .yml or .json")
+    text = template_text(deadline_template(job_path, frames, chunk, out_dir, overrides, **options), fmt)
+    atomic_write_text(target, text)
+    return target
+
+
+__all__ = ["CJSL_VERSION", "OJD_VERSION", "deadline_template", "export_deadline", "export_opencue",
+           "opencue_outline", "openjd_range", "template_text"]

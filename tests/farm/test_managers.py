@@ -1,0 +1,278 @@
+"""OpenCue job specs and Deadline Cloud (Open Job Description) templates: checked by the managers'
+own libraries (pyoutline's serialiser, openjd-model's parser and task iteration) where installed,
+and by running a generated task's command with this venv's farmcoat."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+import sys
+import xml.etree.ElementTree as Et
+from pathlib import Path
+
+import pytest
+import yaml
+
+from farmcoat.errors import FarmcoatError
+from farmcoat.farm import managers
+from farmcoat.rundir import RunDir
+
+from .helpers import make_job
+
+FARMCOAT = str(Path(sys.executable).with_name("farmcoat"))
+
+
+@pytest.fixture
+def job(tmp_path):
+    return make_job(tmp_path)
+
+
+@pytest.fixture
+def coat_job(tmp_path):
+    """A job with no render (coats only, seconds a frame) under a path that needs quoting."""
+    folder = tmp_path / "my jobs" / "it's"
+    folder.mkdir(parents=True)
+    path = make_job(folder, name="quick")
+    path.write_text(path.read_text().split("render:")[0])
+    return path
+
+
+def _records(job_path) -> dict:
+    from farmcoat.job import load_job
+
+    return RunDir(load_job(job_path).output).records()
+
+
+# -- OpenCue ----------------------------------------------------------------------------------------------
+def _layers(xml: str) -> list[Et.Element]:
+    return Et.fromstring(xml.split("?>", 1)[1].split(".dtd\">", 1)[1]).find("job/layers").findall("layer")
+
+
+#: The cjsl DTD's content models for what farmcoat writes, in order (spec, job, layer).
+ORDER = {
+    "spec": ["facility", "dept", "show", "shot", "user", "email", "uid", "job", "depends"],
+    "job": ["paused", "priority", "maxretries", "maxcores", "maxgpus", "autoeat", "localbook", "os", "env", "layers"],
+    "layer": ["cmd", "range", "chunk", "slots_required", "cores", "threadable", "memory", "gpus", "gpu",
+              "gpu_memory", "timeout", "timeout_llu", "tags", "limits", "env", "services", "outputs"],
+}
+REQUIRED = {"spec": ["show", "shot", "user"], "layer": ["cmd", "range", "chunk"]}
+
+
+def _check_order(element: Et.Element) -> None:
+    order = ORDER[element.tag]
+    tags = [c.tag for c in element]
+    assert all(t in order for t in tags), tags
+    assert [order.index(t) for t in tags] == sorted(order.index(t) for t in tags), tags
+    assert all(r in tags for r in REQUIRED.get(element.tag, [])), tags
+
+
+def test_opencue_spec_follows_the_cjsl_dtd(job):
+    xml = managers.opencue_outline(job, frames=[1, 2, 3, 5, 7], chunk=2, cores=2, memory="4g", user="artist")
+    assert xml.startswith('<?xml version="1.0"?>')
+    assert f'"http://localhost:8080/spcue/dtd/cjsl-{managers.CJSL_VERSION}.dtd"' in xml
+    root = Et.fromstring(xml.split(".dtd\">", 1)[1])
+    _check_order(root)
+    _check_order(root.find("job"))
+    assert root.find("job").get("name") == "farmcoat-tiny" and root.findtext("user") == "artist"
+    layers = root.findall("job/layers/layer")
+    for layer in layers:
+        _check_order(layer)
+        assert layer.get("type") == "Render"
+        assert layer.findtext("cores") == "2.0" and layer.findtext("memory") == "4g"
+    assert [(la.get("name"), la.findtext("range"), la.findtext("chunk")) for la in layers] == [
+        ("frames_1-3", "1-3", "2"), ("frames_5-7x2", "5-7x2", "2")]
+
+
+@pytest.mark.parametrize(("frames", "chunk"), [(None, 1), (None, 3), ([1, 2, 3, 5, 7], 1), ("2-8x3", 2)])
+def test_opencue_spec_is_what_pyoutline_serialises(job, frames, chunk):
+    """The same job built with pyoutline (OpenCue's own library) and serialised by its cue backend."""
+    pytest.importorskip("outline", reason="opencue-pyoutline is not installed")
+    import outline.cuerun
+    import outline.modules.shell
+    from outline.backend import cue
+
+    ours = managers.opencue_outline(job, frames=frames, chunk=chunk, show="testing", shot="tiny", user="artist")
+    ol = outline.Outline("farmcoat-tiny", shot="tiny", show="testing", user="artist")
+    for layer in _layers(ours):
+        ol.add_layer(outline.modules.shell.Shell(layer.get("name"), command=layer.findtext("cmd"),
+                                                 range=layer.findtext("range"), chunk=int(layer.findtext("chunk"))))
+    launcher = outline.cuerun.OutlineLauncher(ol, user="artist", nomail=True, priority=100)
+    theirs = cue.serialize_simple(launcher)
+    doctype = re.compile(r"<!DOCTYPE[^>]*>")
+    assert doctype.search(theirs).group() == doctype.search(ours).group()
+
+    def shape(xml):
+        root = Et.fromstring(xml.split(".dtd\">", 1)[1])
+        for optional in ("facility", "uid"):  # pyoutline adds the site's facility and the submitter's uid
+            for e in root.findall(optional):
+                root.remove(e)
+        return [(e.tag, dict(e.attrib), (e.text or "").strip()) for e in root.iter()]
+
+    assert shape(ours) == shape(theirs)
+
+
+def _run(command: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(["/bin/sh", "-c", command], capture_output=True, text=True, timeout=300, **kwargs)
+
+
+def test_an_opencue_task_of_one_frame_runs(coat_job):
+    xml = managers.opencue_outline(coat_job, farmcoat=FARMCOAT)
+    (layer,) = _layers(xml)
+    cmd = layer.findtext("cmd")
+    assert "#IFRAME#" in cmd and layer.findtext("range") == "1-8"
+    out = _run(cmd.replace("#IFRAME#", "2"))  # what cuebot's dispatcher substitutes
+    assert out.returncode == 0, out.stderr
+    records = _records(coat_job)
+    assert list(records) == ["2"] and records["2"]["status"] == "done"
+    assert "coat" in records["2"]["outputs"]
+
+
+def test_an_opencue_chunk_runs_its_frames(coat_job):
+    xml = managers.opencue_outline(coat_job, frames="1-7x3", chunk=2, farmcoat=FARMCOAT,
+                                   overrides={"seed": 11})
+    (layer,) = _layers(xml)
+    assert layer.findtext("range") == "1-7x3" and layer.findtext("chunk") == "2"
+    cmd = layer.findtext("cmd").replace("#FRAME_START#", "4").replace("#FRAME_END#", "7")  # the chunk 4, 7
+    out = _run(cmd)
+    assert out.returncode == 0, out.stderr
+    assert sorted(_records(coat_job), key=int) == ["4", "7"]
+
+
+# -- Deadline Cloud ------------------------------------------------------------------------------------------
+def test_openjd_range_round_trips():
+    frames = [-3, -2, -1, 1, 2, 3, 5, 7, 9, 12]
+    text = managers.openjd_range(frames)
+    assert text == "-3--1,1-3,5-9:2,12"
+    openjd = pytest.importorskip("openjd.model", reason="openjd-model is not installed")
+    assert list(openjd.IntRangeExpr.from_str(text)) == frames
+
+
+def _decode(template):
+    from openjd.model import create_job, decode_job_template
+
+    parsed = decode_job_template(template=template, supported_extensions=["TASK_CHUNKING"])
+    return create_job(job_template=parsed, job_parameter_values={})
+
+
+def _chunks(job) -> list[str]:
+    from openjd.model import StepParameterSpaceIterator
+
+    return [str(task["Frame"].value) for task in StepParameterSpaceIterator(space=job.steps[0].parameterSpace)]
+
+
+@pytest.mark.parametrize(("frames", "chunk", "expected"), [
+    (None, 3, [[1, 2, 3], [4, 5, 6], [7, 8]]),
+    ([1, 2, 3, 5, 7, 8], 2, [[1, 2], [3, 5], [7, 8]]),
+    ("1-8x3", 1, [[1], [4], [7]]),
+])
+def test_deadline_template_validates_and_chunks(job, frames, chunk, expected):
+    pytest.importorskip("openjd.model", reason="openjd-model is not installed")
+    template = managers.deadline_template(job, frames=frames, chunk=chunk)
+    assert template["specificationVersion"] == "jobtemplate-2023-09"
+    for fmt, load in (("yaml", yaml.safe_load), ("json", json.loads)):
+        assert load(managers.template_text(template, fmt)) == template
+    job_ = _decode(template)
+    assert job_.name == "farmcoat tiny"
+    from openjd.model import IntRangeExpr
+
+    assert [list(IntRangeExpr.from_str(c)) for c in _chunks(job_)] == expected
+
+
+def test_deadline_template_is_refused_without_the_chunking_extension(job):
+    openjd = pytest.importorskip("openjd.model", reason="openjd-model is not installed")
+    with pytest.raises(openjd.DecodeValidationError):
+        openjd.decode_job_template(template=managers.deadline_template(job), supported_extensions=[])
+
+
+def _task_command(template: dict, chunk: str, values: dict, script: Path) -> list[str]:
+    """The onRun command of the task for ``chunk``, its format strings resolved as a worker would."""
+    action = template["steps"][0]["script"]["actions"]["onRun"]
+    script.write_text(template["steps"][0]["script"]["embeddedFiles"][0]["data"])
+    names = {"{{Task.File.Run}}": str(script), "{{Task.Param.Frame}}": chunk,
+             **{f"{{{{Param.{k}}}}}": str(v) for k, v in values.items()}}
+    return [action["command"], *(names.get(a, a) for a in action["args"])]
+
+
+def test_a_deadline_task_runs_its_chunk(coat_job, tmp_path):
+    pytest.importorskip("openjd.model", reason="openjd-model is not installed")
+    template = managers.deadline_template(coat_job, frames=[1, 3, 5, 6], chunk=2, farmcoat=FARMCOAT)
+    job_ = _decode(template)
+    chunks = _chunks(job_)
+    assert chunks == ["1,3", "5,6"]
+    values = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
+    out = subprocess.run(_task_command(template, chunks[0], values, tmp_path / "run.sh"), capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "farmcoat: frame 1" in out.stdout and "farmcoat: frame 3" in out.stdout
+    assert sorted(_records(coat_job), key=int) == ["1", "3"]
+
+
+def test_the_task_script_expands_range_expressions(job, tmp_path):
+    template = managers.deadline_template(job, farmcoat="echo")
+    values = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
+    command = _task_command(template, "-3--1,2-6:2,9", values, tmp_path / "run.sh")
+    out = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    frames = [line.split("--frame ")[1] for line in out.stdout.splitlines() if "--frame" in line]
+    assert frames == ["-3", "-2", "-1", "2", "4", "6", "9"]
+    assert all(shlex.split(line)[1] == str(job) for line in out.stdout.splitlines() if "--frame" in line)
+    bad = subprocess.run(_task_command(template, "1-x", values, tmp_path / "run.sh"), capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "bad frame range item" in bad.stderr
+
+
+def test_deadline_template_with_out_coats_and_settings(job, tmp_path):
+    template = managers.deadline_template(job, out_dir=tmp_path / "o", write_coats=True, overrides={"seed": 5},
+                                          target_runtime_seconds=600)
+    args = template["steps"][0]["script"]["actions"]["onRun"]["args"]
+    assert args[4:] == ["--out", "{{Param.OutDir}}", "--coats", "--set", "seed=5"]
+    defaults = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
+    assert defaults["OutDir"] == str(tmp_path / "o") and defaults["JobFile"] == str(job)
+    chunks = template["steps"][0]["parameterSpace"]["taskParameterDefinitions"][0]["chunks"]
+    assert chunks["targetRuntimeSeconds"] == 600
+    pytest.importorskip("openjd.model", reason="openjd-model is not installed")
+    _decode(template)
+
+
+# -- writing, and bad input -------------------------------------------------------------------------------------
+def test_export_writes_both_files(job, tmp_path):
+    from farmcoat.job import load_job
+
+    out = load_job(job).output
+    cue = managers.export_opencue(job, chunk=2)
+    assert cue == out / "tiny.cue.xml" and cue.read_text() == managers.opencue_outline(job, chunk=2)
+    ojd = managers.export_deadline(job)
+    assert ojd == out / "tiny.template.yaml" and yaml.safe_load(ojd.read_text()) == managers.deadline_template(job)
+    as_json = managers.export_deadline(job, tmp_path / "t.json", chunk=4)
+    assert json.loads(as_json.read_text()) == managers.deadline_template(job, chunk=4)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    with pytest.raises(FarmcoatError, match=r"\.yaml, \.yml or \.json"):
+        managers.export_deadline(job, tmp_path / "t.txt")
+
+
+@pytest.mark.parametrize("make", [managers.opencue_outline, managers.deadline_template])
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"chunk": 0}, "chunk size"),
+    ({"chunk": True}, "chunk size"),
+    ({"chunk": "2"}, "chunk size"),
+    ({"overrides": {"output": "/tmp/x#IFRAME#"}}, "substitution syntax"),
+    ({"overrides": {"output": "/tmp/{{Param.Frames}}"}}, "substitution syntax"),
+    ({"farmcoat": "farm\x1bcoat"}, "control character"),
+    ({"out_dir": "/tmp/a\rb"}, "control character"),
+    ({"frames": "8-1"}, "end before start"),
+])
+def test_bad_input_is_one_line(job, make, kwargs, message):
+    with pytest.raises(FarmcoatError, match=message) as e:
+        make(job, **kwargs)
+    assert "\n" not in str(e.value)
+
+
+def test_bad_manager_options_are_one_line(job):
+    with pytest.raises(FarmcoatError, match="control character"):
+        managers.opencue_outline(job, show="a\nb")
+    with pytest.raises(FarmcoatError, match="target-runtime"):
+        managers.deadline_template(job, target_runtime_seconds=0)
+    with pytest.raises(FarmcoatError, match="unknown format"):
+        managers.template_text({}, "toml")
