@@ -99,6 +99,8 @@ def main() -> None:
             print("redis: skipped (redis-server is not installed)")
             continue
         with tempfile.TemporaryDirectory(prefix=f"bench-farm-{kind}-") as tmp:
+            # The farm accepts jobs only under its roots: the bench's folder and the repository's scenes.
+            os.environ["FARMCOAT_ALLOW_ROOTS"] = os.pathsep.join([tmp, str(ROOT / "scenes")])
             rows.append(bench(kind, a.frames, a.workers, Path(tmp)))
     print(f"{'broker':<8} {'frames':>6} {'workers':>7} {'per frame':>10} {'of it: submit':>14} {'claim..record':>14}")
     for r in rows:

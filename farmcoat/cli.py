@@ -16,11 +16,12 @@ except ImportError:  # the core library installs without the command line's extr
              "install farmcoat[jobs] (pip install 'farmcoat[jobs]')")
 
 from ._version import __version__
-from .errors import FarmcoatError
+from .errors import EnvironmentFailure, FarmcoatError
 
 
 class Group(click.Group):
-    """A click group whose commands turn FarmcoatError into one line and exit code 2."""
+    """A click group whose commands turn FarmcoatError into one line and exit code 2, and
+    EnvironmentFailure (a renderer, broker or disk that failed) into one line and exit code 1."""
 
     def invoke(self, ctx):
         try:
@@ -28,6 +29,9 @@ class Group(click.Group):
         except FarmcoatError as exc:
             click.echo(f"farmcoat: error: {exc}", err=True)
             sys.exit(2)
+        except EnvironmentFailure as exc:
+            click.echo(f"farmcoat: error: {exc}", err=True)
+            sys.exit(1)
         except KeyboardInterrupt:
             click.echo("farmcoat: interrupted", err=True)
             sys.exit(130)
@@ -112,17 +116,59 @@ def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orient
     click.echo(f"{out}: {len(grown.roots)} feathers of {len(spec.template.vertices)} vertices")
 
 
+_SHAPE_OPTIONS = (
+    ("length", float, "Feather length (the family's is 1)."),
+    ("width", float, "Widest full width of the two vanes, as a fraction of the length."),
+    ("profile", click.Choice(["round", "blade", "fan"]), "Width from base to tip: round, blade or fan."),
+    ("base_width", float, "Width at the base, as a fraction of --width."),
+    ("curvature", float, "Sideways bend of the rachis (+x) at the tip."),
+    ("arch", float, "Downward bend of the rachis (-z) at the tip."),
+    ("cup", float, "Curl of the vanes across the width (+z at the edges)."),
+    ("asymmetry", float, "Outer vane 1-a, inner vane 1+a times half the width (0 <= a < 0.9)."),
+    ("notch", float, "Emargination: the inner vane narrows by this fraction at 70% of the length."),
+    ("split", int, "Number of notches cut into the tip (0: a whole tip)."),
+    ("split_depth", float, "Depth of those notches, as a fraction of the length."),
+    ("rachis", float, "Height of the shaft's ridge at the base."),
+    ("rows", int, "Grid rows along the length."),
+    ("cols", int, "Grid columns across the width (odd)."),
+)
+
+
+def _shape_options(fn):
+    for name, kind, text in reversed(_SHAPE_OPTIONS):
+        fn = click.option(f"--{name.replace('_', '-')}", name, type=kind, default=None, help=text)(fn)
+    return fn
+
+
 @main.command()
-@click.argument("name")
+@click.argument("name", required=False)
+@click.option("--family", type=click.Choice(["contour", "covert", "primary", "secondary", "rectrix", "down"]),
+              default=None, help="A vaned feather of this family (with uv), shaped by the options below.")
+@_shape_options
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Mesh file to write (.obj, .ply, ...).")
-def template(name, out):
-    """Write the built-in template NAME (contour, flight, scale, quill, clump) to a mesh file,
-    as a starting point for your own."""
+              help="Mesh file to write (.obj keeps the polygons and the uv; .ply, ...).")
+def template(name, family, out, **shape):
+    """Write the built-in template NAME (contour, flight, scale, quill, clump, vane_contour, covert,
+    primary, secondary, rectrix, down), or a vaned feather of a --family with its shape options,
+    to a mesh file, as a starting point for your own."""
     from .feather import Template
 
-    Template.builtin(name).save(out)
-    click.echo(f"{out}: builtin:{name}")
+    given = {k: v for k, v in shape.items() if v is not None}
+    if (name is None) == (family is None):
+        raise click.UsageError("give a built-in NAME or --family, not both")
+    if name is not None:
+        if given:
+            raise click.UsageError(f"--{next(iter(given)).replace('_', '-')} shapes a --family only")
+        Template.builtin(name).save(out)
+        click.echo(f"{out}: builtin:{name}")
+        return
+    from .templates import family as build_family
+
+    vertices, faces, uv = build_family(family, **given)
+    label = f"family {family}" + "".join(f" {k}={v:g}" if not isinstance(v, str) else f" {k}={v}"
+                                         for k, v in given.items())
+    Template(vertices, faces, name=label, uv=uv).save(out)
+    click.echo(f"{out}: {label}, {len(vertices)} vertices")
 
 
 # -- jobs -----------------------------------------------------------------------------------------------
@@ -158,11 +204,17 @@ def _frames(frames_text):
 @frames_option
 @set_option
 def validate(job_file, frames_text, settings):
-    """Check JOB_FILE completely (schema, files, vertices, frames, templates) without running it."""
+    """Check JOB_FILE completely (schema, files, vertices, frames, templates, the memory a frame
+    needs) without running it.
+
+    A frame that would need more memory than this machine has is refused; for a job meant for a
+    bigger render node, set FARMCOAT_MAX_MEMORY_GIB to the memory a frame may use there."""
+    from .budget import estimate, gib
     from .runner import prepare_shot
 
     shot = prepare_shot(job_file, _overrides(settings), _frames(frames_text))
-    click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats)")
+    click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats, "
+               f"about {gib(estimate(shot)['total'])} a frame)")
 
 
 @main.command()
@@ -170,11 +222,15 @@ def validate(job_file, frames_text, settings):
 @frames_option
 @set_option
 def info(job_file, frames_text, settings):
-    """Print a job's frames, body and, per coat, its template and feather count."""
+    """Print a job's frames, body and, per coat, its template and feather count, and the memory
+    a frame needs."""
+    from . import budget
     from .pipeline import describe
     from .runner import prepare_shot
 
-    click.echo(describe(prepare_shot(job_file, _overrides(settings), _frames(frames_text))))
+    shot = prepare_shot(job_file, _overrides(settings), _frames(frames_text))
+    click.echo(describe(shot))
+    click.echo(budget.describe(shot))
 
 
 @main.command()
@@ -218,18 +274,19 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
     """Run JOB_FILE's frames locally in worker processes, with progress, and write the manifest.
 
     Frames whose outputs exist with the same inputs are skipped. Ctrl-C stops cleanly: finished
-    frames are kept, no partial file is left.
+    frames are kept, no partial file is left. Exit 0: every frame done; 2: a frame failed on bad
+    input; 1: a frame failed otherwise (the renderer, a full disk: running again may pass).
     """
     from .local import run_job
 
-    def progress(done, total, frame, eta):
-        click.echo(f"\r[{done}/{total}] frame {frame} done, ETA {eta:5.1f} s ", nl=False, err=True)
+    def progress(done, total, frame, eta, status):
+        click.echo(f"\r[{done}/{total}] frame {frame} {status}, ETA {eta:5.1f} s ", nl=False, err=True)
 
     summary = run_job(job_file, frames=_frames(frames_text), workers=workers, out_dir=out_dir,
                       write_coats=write_coats, progress=progress, force=force, overrides=_overrides(settings))
     click.echo("", err=True)
     click.echo(summary.describe())
-    sys.exit(1 if summary.failed else 0)
+    sys.exit(summary.exit_code)
 
 
 @main.command()
@@ -240,15 +297,24 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
 @set_option
 def frame(job_file, frame, out_dir, write_coats, settings):
-    """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...)."""
-    from .runner import execute_frame
+    """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...).
 
-    record = execute_frame(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=_overrides(settings),
+    Exit 0: done; 2: bad input (the job, its files, an output directory that is not writable);
+    1: the environment failed (the renderer, a full disk): running again may pass."""
+    from .fileio import check_writable
+    from .runner import execute_frame, shot_for
+
+    overrides = _overrides(settings)
+    if out_dir is not None:
+        check_writable(out_dir, "--out")
+    else:
+        check_writable(shot_for(job_file, overrides).job.output, "output")  # cached: execute_frame reuses it
+    record = execute_frame(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=overrides,
                            force=True).record
     click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
     if record["status"] != "done":
         click.echo(f"farmcoat: error: {record['error']}", err=True)
-        sys.exit(1)
+        sys.exit(2 if record.get("failure") == "input" else 1)
 
 
 # -- rendering -------------------------------------------------------------------------------------------
@@ -337,6 +403,14 @@ def farm_options(fn):
                              "else the embedded SQLite broker in the farm directory).")(fn)
 
 
+def allow_root_option(fn):
+    return click.option("--allow-root", "allow_roots", multiple=True, metavar="DIR",
+                        type=click.Path(file_okay=False, path_type=Path),
+                        help="A directory under which jobs' inputs and outputs must lie (repeatable; default "
+                             "$FARMCOAT_ALLOW_ROOTS, else for the embedded farm your home and the temporary "
+                             "directory; a Redis farm needs one).")(fn)
+
+
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
@@ -352,17 +426,22 @@ def farm_options(fn):
 @click.option("--backoff", type=click.FloatRange(min=0), default=10.0, show_default=True,
               help="Seconds before the first retry; doubled at each attempt.")
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
+@click.option("--dispatch-lease", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
+              help="Seconds a frame's message has to be claimed before the farm sends it again.")
+@allow_root_option
 @farm_options
 def submit(job_file, frames_text, settings, priority, chunk, out_dir, queue, max_attempts, backoff, write_coats,
-           broker, farm_dir):
+           dispatch_lease, allow_roots, broker, farm_dir):
     """Enqueue JOB_FILE's frames on the farm (one task per frame or chunk); prints the job id.
 
-    Frames already done or in flight are not enqueued again."""
+    Frames already done or in flight are not enqueued again. The job file, its inputs and the
+    output directory must lie under the farm's roots (--allow-root)."""
     from . import farm
 
     submitted = farm.submit(job_file, frames=_frames(frames_text), priority=priority, chunk=chunk, out_dir=out_dir,
                             queue=queue, max_attempts=max_attempts, backoff=backoff, write_coats=write_coats,
-                            overrides=_overrides(settings), broker=broker, farm_dir=farm_dir)
+                            overrides=_overrides(settings), broker=broker, farm_dir=farm_dir,
+                            allow_roots=list(allow_roots) or None, dispatch_lease=dispatch_lease)
     click.echo(submitted.describe())
 
 
@@ -374,13 +453,17 @@ def submit(job_file, frames_text, settings, priority, chunk, out_dir, queue, max
               help="Seconds a frame stays claimed without a heartbeat before it is put back.")
 @click.option("--name", default=None, help="Worker name shown in status (default: host and pid).")
 @click.option("--loglevel", default="INFO", show_default=True, help="Celery log level.")
+@allow_root_option
 @farm_options
-def worker(concurrency, queues, lease, name, loglevel, broker, farm_dir):
-    """Start farm workers that render frames until stopped (Ctrl-C or SIGTERM: a warm shutdown)."""
+def worker(concurrency, queues, lease, name, loglevel, allow_roots, broker, farm_dir):
+    """Start farm workers that render frames until stopped (Ctrl-C or SIGTERM: a warm shutdown).
+
+    They render only jobs whose files and output lie under the farm's roots (--allow-root)."""
     from .farm.worker import run_worker
 
     sys.exit(run_worker(concurrency=concurrency, queues=queues.split(",") if queues else None, broker=broker,
-                        farm_dir=farm_dir, lease=lease, name=name, loglevel=loglevel))
+                        farm_dir=farm_dir, lease=lease, name=name, loglevel=loglevel,
+                        allow_roots=list(allow_roots) or None))
 
 
 @main.command()
@@ -430,28 +513,77 @@ def logs(job_id, frame, broker, farm_dir):
 
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--slurm", is_flag=True, required=True, help="Write a SLURM array-job script (the one format so far).")
+@click.option("--slurm", "manager", flag_value="slurm", help="A SLURM array-job script (OUT/NAME.sbatch).")
+@click.option("--opencue", "manager", flag_value="opencue", help="An OpenCue job spec (OUT/NAME.cue.xml).")
+@click.option("--deadline", "manager", flag_value="deadline",
+              help="An Open Job Description template for Deadline Cloud (OUT/NAME.template.yaml).")
 @click.option("--script", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Script to write (default: OUT/NAME.sbatch).")
+              help="File to write (default: in the output directory, named by the manager).")
 @frames_option
 @set_option
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output directory (default: the job's output).")
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
+@click.option("--chunk", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Frames per task (OpenCue, Deadline).")
 @click.option("--sbatch", "sbatch_options", multiple=True, metavar="KEY=VALUE",
               help="An #SBATCH option, e.g. --sbatch time=00:30:00 --sbatch partition=render.")
-def export(job_file, slurm, script, frames_text, settings, out_dir, write_coats, sbatch_options):
-    """Write a script for a farm manager that runs `farmcoat frame` per frame (SLURM arrays)."""
-    from .farm import export_slurm
+def export(job_file, manager, script, frames_text, settings, out_dir, write_coats, chunk, sbatch_options):
+    """Write a job for a farm manager whose tasks run `farmcoat frame` (SLURM, OpenCue, Deadline)."""
+    if manager is None:
+        raise FarmcoatError("export: choose a farm manager: --slurm, --opencue or --deadline")
+    frames, overrides = _frames(frames_text), _overrides(settings)
+    if manager == "slurm":
+        from .farm import export_slurm
 
-    sbatch = {}
-    for option in sbatch_options:
-        key, sep, value = option.partition("=")
-        if not sep or not key:
-            raise FarmcoatError(f"--sbatch {option}: expected KEY=VALUE, e.g. time=00:30:00")
-        sbatch[key] = value
-    path = export_slurm(job_file, script, _frames(frames_text), out_dir, write_coats, _overrides(settings), sbatch)
-    click.echo(f"{path}: submit it with sbatch {path}")
+        sbatch = {}
+        for option in sbatch_options:
+            key, sep, value = option.partition("=")
+            if not sep or not key:
+                raise FarmcoatError(f"--sbatch {option}: expected KEY=VALUE, e.g. time=00:30:00")
+            sbatch[key] = value
+        path = export_slurm(job_file, script, frames, out_dir, write_coats, overrides, sbatch)
+        click.echo(f"{path}: submit it with sbatch {path}")
+        return
+    if sbatch_options:
+        raise FarmcoatError("--sbatch: only for --slurm")
+    from .farm import managers
+
+    write = managers.export_opencue if manager == "opencue" else managers.export_deadline
+    path = write(job_file, script, frames, chunk, out_dir, overrides, write_coats=write_coats)
+    how = "cuerun / the OpenCue submit tool" if manager == "opencue" else "deadline bundle submit"
+    click.echo(f"{path}: submit it with {how}")
+
+
+@main.command()
+@farm_options
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address to serve on (default: this machine only).")
+@click.option("--port", type=click.IntRange(min=0, max=65535), default=8025, show_default=True)
+def dashboard(broker, farm_dir, host, port):
+    """Serve a live page of the farm: jobs, frames by state, thumbnails, logs, cancel and retry.
+
+    Cancel and retry need the token printed on start ($FARMCOAT_DASHBOARD_TOKEN to choose it).
+    """
+    import os
+
+    from .farm.dashboard import serve
+
+    serve(broker=broker, farm_dir=farm_dir, host=host, port=port, token=os.environ.get("FARMCOAT_DASHBOARD_TOKEN"))
+
+
+@main.command()
+@click.argument("out_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.option("--usd", "usd_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="The stage to write (relative: inside OUT_DIR).")
+@click.option("--name", default=None, help="The job whose frames to take (when OUT_DIR holds several).")
+@frames_option
+def assemble(out_dir, usd_path, name, frames_text):
+    """Merge a run's per-frame USD files into one stage with a time sample per frame."""
+    from .usd import assemble as assemble_usd
+
+    path = assemble_usd(out_dir, usd_path, name=name, frames=_frames(frames_text))
+    click.echo(f"{path}: {path.stat().st_size} bytes")
 
 
 if __name__ == "__main__":

@@ -247,26 +247,38 @@ def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.nda
     return T, s, vf
 
 
-def grow(surface: Surface, spec: CoatSpec, roots=None, cull=None) -> GrownCoat:
+def grow(surface: Surface, spec: CoatSpec, roots=None, cull=None, plan=None) -> GrownCoat:
     """Grow one coat: orientation field, vector field, placement and deformation.
 
     ``roots`` (surface indices) are the spec's placement, computed once for an animation since it
     only depends on the rest pose (default: ``spec.roots.select(surface)``).
     ``cull(centres (M,3), radii (M,)) -> keep (M,) bool``, when given, drops feathers before they are
     deformed, from the bounding sphere of FIELD.md (e.g. those outside the camera's view).
+    ``plan`` (``deform: levels``): the shot's :class:`farmcoat.levels.LevelPlan`, built once on the
+    rest pose; when None it is built here, taking ``surface`` as the rest pose.
     """
-    if spec.deform not in ("field", "rigid"):
-        raise FarmcoatError(f"deform: unknown mode {spec.deform!r} (choose field or rigid)")
+    if spec.deform not in ("field", "rigid", "levels"):
+        raise FarmcoatError(f"deform: unknown mode {spec.deform!r} (choose field, rigid or levels)")
     T, s, vf = orient_surface(surface, spec)
     roots = spec.roots.select(surface) if roots is None else np.asarray(roots, dtype=np.int64)
     placed = len(roots)
     scales = s * float(spec.scale)
     ids = np.arange(placed)
+    if spec.deform == "levels" and plan is None:
+        from .levels import LevelPlan
+
+        plan = LevelPlan.build(surface.vertices, surface.faces, surface.normals, T, scales, roots, spec.template)
     if cull is not None:
-        ids = np.flatnonzero(cull(surface.vertices[roots], scales[roots] * spec.template.radius))
+        radii = (plan.radii(surface.vertices, roots) if spec.deform == "levels"
+                 else scales[roots] * spec.template.radius)
+        ids = np.flatnonzero(cull(surface.vertices[roots], radii))
         roots = roots[ids]
-    place = deform if spec.deform == "field" else rigid
-    feathers = place(vf, spec.template, roots, scales)
+    if spec.deform == "levels":
+        from .levels import levels_deform
+
+        feathers = levels_deform(vf, spec.template, roots, scales, plan, surface.vertices, surface.faces)
+    else:
+        feathers = (deform if spec.deform == "field" else rigid)(vf, spec.template, roots, scales)
     return GrownCoat(spec, surface, T, s, vf, roots, feathers, placed, ids)
 
 

@@ -47,9 +47,13 @@ class Template:
     ``faces`` may be triangles, quads or any polygons (an (F,k) array or a list of index lists);
     the template's edges are the sides of its polygons. The base vertex is the vertex of smallest y
     (lowest index on ties); every vertex must be reachable from it over edges.
+
+    ``uv`` (J,2), optional: coordinates across the vane for the renderers' patterns (``u`` from
+    the outer edge, 0, through the rachis, 0.5, to the inner edge, 1; ``v`` from base 0 to tip 1;
+    see :mod:`farmcoat.templates`). They never change :func:`deform` or :func:`rigid`.
     """
 
-    def __init__(self, vertices, faces, name: str = "template"):
+    def __init__(self, vertices, faces, name: str = "template", uv=None):
         self.name = name
         try:
             V = np.array(vertices, dtype=np.float64)
@@ -69,6 +73,16 @@ class Template:
             if p.min() < 0 or p.max() >= len(V):
                 bad = int(p.max() if p.max() >= len(V) else p.min())
                 raise FarmcoatError(f"{name}: face {i} indexes vertex {bad}, outside 0..{len(V) - 1}")
+        self.uv = None
+        if uv is not None:
+            try:
+                uv = np.array(uv, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise FarmcoatError(f"{name}: uv must be numeric ({exc})") from None
+            if uv.shape != (len(V), 2) or not np.isfinite(uv).all():
+                raise FarmcoatError(f"{name}: uv must be ({len(V)}, 2) finite values, one pair per vertex, "
+                                    f"got shape {uv.shape}")
+            self.uv = uv
         self.vertices = V
         self.polygons = polys
         self.faces = self._triangulate(polys)
@@ -146,12 +160,21 @@ class Template:
         return float(self.reach.max())
 
     def save(self, path) -> Path:
-        """Write the template (triangulated) to any mesh format trimesh writes, atomically."""
+        """Write the template (triangulated) to any mesh format trimesh writes, atomically; an
+        ``.obj`` of a template with ``uv`` keeps its polygons and writes the uv as ``vt`` lines
+        (one per vertex, in vertex order, so :meth:`load` reads them back)."""
         import trimesh
 
-        from .fileio import atomic_path
+        from .fileio import atomic_path, atomic_write_text
 
         path = Path(path)
+        if self.uv is not None and path.suffix.lower() == ".obj":
+            lines = [f"# farmcoat template {self.name}: {len(self.vertices)} vertices, uv per vertex"]
+            lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in self.vertices]
+            lines += [f"vt {u:.9g} {v:.9g}" for u, v in self.uv]
+            lines += ["f " + " ".join(f"{i + 1}/{i + 1}" for i in p) for p in self.polygons]
+            atomic_write_text(path, "\n".join(lines) + "\n")
+            return path
         with atomic_path(path) as tmp:
             trimesh.Trimesh(self.vertices, self.faces, process=False).export(
                 str(tmp), file_type=path.suffix.lstrip(".").lower())
@@ -159,7 +182,7 @@ class Template:
 
     # -- sources ----------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path) -> "Template":
+    def load(cls, path) -> Template:
         """Load a template from any mesh file trimesh reads (vertex order kept as in the file)."""
         import trimesh
 
@@ -172,20 +195,23 @@ class Template:
             raise FarmcoatError(f"{path}: cannot read the template mesh ({type(exc).__name__}: {exc})") from None
         if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
             raise FarmcoatError(f"{path}: the template has no faces")
-        return cls(mesh.vertices, mesh.faces, name=str(path))
+        uv = getattr(getattr(mesh, "visual", None), "uv", None)
+        if uv is not None and len(uv) != len(mesh.vertices):
+            uv = None
+        return cls(mesh.vertices, mesh.faces, name=str(path), uv=uv)
 
     @classmethod
-    def builtin(cls, name: str) -> "Template":
+    def builtin(cls, name: str) -> Template:
         """A built-in template by name (see :data:`BUILTINS`)."""
         from .templates import BUILTINS
 
         if name not in BUILTINS:
             raise FarmcoatError(f"template: unknown built-in {name!r} (choose from {', '.join(sorted(BUILTINS))})")
-        vertices, faces = BUILTINS[name]()
-        return cls(vertices, faces, name=f"builtin:{name}")
+        built = BUILTINS[name]()
+        return cls(built[0], built[1], name=f"builtin:{name}", uv=built[2] if len(built) > 2 else None)
 
     @classmethod
-    def from_spec(cls, spec: str, base_dir=None) -> "Template":
+    def from_spec(cls, spec: str, base_dir=None) -> Template:
         """``builtin:NAME``, a bare built-in name, or a path (relative to ``base_dir``)."""
         from .templates import BUILTINS
 

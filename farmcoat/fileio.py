@@ -1,4 +1,10 @@
-"""Atomic file output: write to a temporary name beside the target, then rename."""
+"""Atomic file output: write to a temporary name beside the target, then rename.
+
+A write that the system refuses (a full disk, a read-only file system, no permission, a
+directory in the file's place) is one line naming the file: :class:`EnvironmentFailure`, since
+the same write may pass once there is room. :func:`check_writable` is the up-front check a command
+makes of its output directory (bad input, exit 2, before any work).
+"""
 
 from __future__ import annotations
 
@@ -11,11 +17,17 @@ import stat
 import tempfile
 from pathlib import Path
 
-from .errors import FarmcoatError
+from .errors import EnvironmentFailure, FarmcoatError
 
 #: Flags for opening a lock file: create it if missing, never follow a symbolic link in its
 #: place, never block (a FIFO put there would otherwise hang the open), no inheritance.
 _LOCK_FLAGS = os.O_CREAT | os.O_WRONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+
+
+def write_failure(path, exc: OSError) -> EnvironmentFailure:
+    """The one-line error for a write to ``path`` that the system refused."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return EnvironmentFailure(f"{path}: cannot write ({reason})")
 
 
 @contextlib.contextmanager
@@ -24,15 +36,19 @@ def atomic_path(path, suffix: str | None = None):
 
     The temporary name keeps the target's extension (or ``suffix``) so that libraries choosing a
     format by extension still work. On any exception the temporary file is removed, so a killed or
-    failed write never leaves a truncated file under the real name.
+    failed write never leaves a truncated file under the real name. An :class:`OSError` (a full
+    disk, a read-only directory) becomes a one-line :class:`EnvironmentFailure` naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     ext = suffix if suffix is not None else "".join(path.suffixes[-1:])
-    # mkstemp creates a new file (O_CREAT | O_EXCL, and O_NOFOLLOW): never one a symbolic link
-    # points at. It makes the file private (0600); outputs get the usual permissions of the
-    # umask, set on the descriptor so that nothing put in the temporary's place is changed.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{ext}", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # mkstemp creates a new file (O_CREAT | O_EXCL, and O_NOFOLLOW): never one a symbolic link
+        # points at. It makes the file private (0600); outputs get the usual permissions of the
+        # umask, set on the descriptor so that nothing put in the temporary's place is changed.
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{ext}", dir=path.parent)
+    except OSError as exc:
+        raise write_failure(path, exc) from None
     try:
         umask = os.umask(0)
         os.umask(umask)
@@ -42,10 +58,27 @@ def atomic_path(path, suffix: str | None = None):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise write_failure(path, exc) from None
         raise
+
+
+def check_writable(folder, what: str = "output") -> Path:
+    """Create ``folder`` if missing and prove that a file can be made in it (and removed), else a
+    one-line :class:`FarmcoatError` (read-only file system, no permission, not a directory)."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".farmcoat-probe.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        raise FarmcoatError(f"{what}: {folder}: not writable ({reason})") from None
+    return folder
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -73,7 +106,10 @@ def file_lock(path):
     """An exclusive advisory lock (flock) on ``path``, held for the block: several processes that
     read, merge and rewrite one file take turns instead of dropping each other's changes."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_failure(path, exc) from None
     fd = _open_lock(path)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
@@ -97,7 +133,10 @@ def _open_lock(path: Path) -> int:
                                 f"(remove it, farmcoat creates the lock itself)") from None
         if exc.errno == errno.ENXIO:
             raise FarmcoatError(f"{path}: lock: is a FIFO, not a regular file (remove it)") from None
-        raise FarmcoatError(f"{path}: lock: cannot open ({exc.strerror or exc})") from None
+        if exc.errno == errno.EISDIR:
+            raise FarmcoatError(f"{path}: lock: is a directory, not a regular file (remove it)") from None
+        # A full disk, a read-only file system, no permission: the environment's.
+        raise EnvironmentFailure(f"{path}: lock: cannot open ({exc.strerror or exc})") from None
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):
         os.close(fd)

@@ -2,7 +2,8 @@
 
 Workers are spawned, not forked (drjit and Mitsuba are not fork-safe), divide the cores between
 them, and each computes its frames with :func:`farmcoat.runner.execute_frame`, which records them in
-the run directory's manifest.
+the run directory's manifest. A frame that fails is recorded as failed with the kind of failure:
+``input`` (the job or its files: exit 2) or ``environment`` (the renderer, a full disk: exit 1).
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .errors import EnvironmentFailure, FarmcoatError
+from .fileio import check_writable
 from .frameranges import format_frames
-from .runner import execute_frame, is_up_to_date, prepare_shot, record_shot
 from .rundir import RunDir
+from .runner import execute_frame, is_up_to_date, prepare_shot, record_shot
 
 log = logging.getLogger(__name__)
 
@@ -36,9 +39,14 @@ def _worker_frame(args: tuple[Any, ...]) -> tuple[int, dict[str, Any], bool]:
         outcome = execute_frame(job_path, frame, out_dir, write_coat=write_coat, threads=threads,
                                 overrides=overrides, force=True)
         return frame, outcome.record, True
+    except FarmcoatError as exc:
+        return frame, {"status": "failed", "failure": "input", "error": str(exc), "outputs": {}}, False
+    except EnvironmentFailure as exc:  # e.g. the manifest could not be written: the parent tries again
+        return frame, {"status": "failed", "failure": "environment", "error": str(exc), "outputs": {}}, False
     except Exception as exc:  # a bug must not take the pool down: record it against the frame
         log.exception("frame %s", frame)
-        return frame, {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "outputs": {}}, False
+        return frame, {"status": "failed", "failure": "environment", "error": f"{type(exc).__name__}: {exc}",
+                       "outputs": {}}, False
 
 
 @dataclass
@@ -51,11 +59,25 @@ class RunSummary:
     seconds: float
     manifest: Path
     errors: dict[int, str] = field(default_factory=dict)
+    #: frame -> "input" or "environment", for each failed frame
+    failures: dict[int, str] = field(default_factory=dict)
+    #: why the manifest could not be written (frames missing from it), or None
+    manifest_error: str | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """0: every frame done; 2: a frame failed on its input (fix the job); 1: otherwise failed
+        (the environment: running again may pass)."""
+        if any(self.failures.get(f) == "input" for f in self.failed):
+            return 2
+        return 1 if self.failed or self.manifest_error else 0
 
     def describe(self) -> str:
         lines = [f"{len(self.done)} frames done, {len(self.skipped)} up to date, {len(self.failed)} failed "
                  f"in {self.seconds:.1f} s; manifest: {self.manifest}"]
-        lines += [f"  frame {f}: {self.errors[f]}" for f in self.failed]
+        lines += [f"  frame {f} failed ({self.failures.get(f, 'environment')}): {self.errors[f]}" for f in self.failed]
+        if self.manifest_error:
+            lines.append(f"  manifest not fully written: {self.manifest_error}")
         if self.done:
             lines.append(f"  done: {format_frames(self.done)}")
         return "\n".join(lines)
@@ -66,15 +88,17 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
             force: bool = False, overrides: dict[str, Any] | None = None) -> RunSummary:
     """Run a job's frames in ``workers`` spawned processes.
 
-    Frames already done with the same input hash are skipped unless ``force``. ``progress(done,
-    total, frame, eta_seconds)`` is called after each frame. On Ctrl-C the pool is stopped, finished
-    frames stay recorded in the manifest and no partial file is left. ``overrides``: as for
-    :func:`farmcoat.job.load_job`.
+    Frames already done with the same input hash are skipped unless ``force``. ``progress(finished,
+    total, frame, eta_seconds, status)`` is called after each frame (``status``: the frame's
+    ``done`` or ``failed``). On Ctrl-C the pool is stopped, finished frames stay recorded in the
+    manifest and no partial file is left. ``overrides``: as for :func:`farmcoat.job.load_job`.
+    The output directory must be writable (else a one-line :class:`FarmcoatError` before any work);
+    a manifest that cannot be written later (a full disk) is reported in the summary.
     """
     started = time.perf_counter()
     shot = prepare_shot(job_path, overrides, frames)
     rundir = RunDir(out_dir or shot.job.output)
-    rundir.root.mkdir(parents=True, exist_ok=True)
+    check_writable(rundir.root, "--out" if out_dir else "output")
     previous = rundir.records()
     todo = [f for f in shot.frames if force or not is_up_to_date(shot, f, rundir, previous.get(str(f)))]
     skipped = [f for f in shot.frames if f not in todo]
@@ -83,6 +107,8 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
     done: list[int] = []
     failed: list[int] = []
     errors: dict[int, str] = {}
+    failures: dict[int, str] = {}
+    manifest_error = None
     record_shot(shot, rundir)
     args = [(str(Path(job_path).resolve()), f, str(rundir.root), write_coats, threads, overrides) for f in todo]
     ctx = multiprocessing.get_context("spawn")
@@ -90,14 +116,20 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
     try:
         for frame, record, recorded in (pool.imap_unordered(_worker_frame, args) if pool else []):
             if not recorded:
-                record_shot(shot, rundir, {frame: record})
+                try:
+                    record_shot(shot, rundir, {frame: record})
+                except EnvironmentFailure as exc:  # a full disk: the run goes on, the summary says so
+                    manifest_error = str(exc)
+                    if record["status"] == "done":
+                        record = {**record, "status": "failed", "failure": "environment", "error": str(exc)}
             (done if record["status"] == "done" else failed).append(frame)
             if record["status"] != "done":
                 errors[frame] = record["error"]
+                failures[frame] = record.get("failure", "environment")
             if progress:
                 elapsed = time.perf_counter() - started
                 finished = len(done) + len(failed)
-                progress(finished, len(todo), frame, elapsed / finished * (len(todo) - finished))
+                progress(finished, len(todo), frame, elapsed / finished * (len(todo) - finished), record["status"])
         if pool:
             pool.close()
     except KeyboardInterrupt:
@@ -109,4 +141,4 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
         if pool:
             pool.join()
     return RunSummary(sorted(done), skipped, sorted(failed), time.perf_counter() - started, rundir.manifest_path,
-                      errors)
+                      errors, failures, manifest_error)

@@ -21,7 +21,7 @@ from .camera import Camera, spheres_in_frustum
 from .coat import Coat, CoatSpec, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
-from .frameranges import format_frames
+from .frameranges import FrameSet, format_frames
 from .geometry import winding_number
 from .job import Job, job_hash, load_job, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
@@ -47,7 +47,9 @@ class Shot:
             self.surface = Surface(self.body.rest_vertices, self.body.faces, name=str(b.mesh))
         except FarmcoatError as exc:
             raise job.error(str(exc), "body", "mesh") from None
-        self.frames = list(job.frame_list() if frames is None else frames)
+        # The job's frames stay runs (FrameSet: O(ranges), so frames: 1-1000000 costs nothing here);
+        # a caller's own list is kept as given.
+        self.frames = job.frame_set() if frames is None else list(frames)
         self.check_frames(self.frames)
         self._check_camera()
         self.rest_normals = self.surface.body_normals()
@@ -64,15 +66,47 @@ class Shot:
             self.roots.append(self._roots(i))
         # Placement depends on the rest pose alone: once per shot, not per frame.
         self.root_indices = [roots.select(self.surface) for roots in self.roots]
+        self._plans: dict[int, object] = {}
+
+    def plan(self, coat_index: int):
+        """The :class:`farmcoat.levels.LevelPlan` of a ``deform: levels`` coat (None for the other
+        modes): built once per shot, on the rest pose, with the keys of the job's first frame, so
+        every frame and every process gets the same plan whatever frames it computes."""
+        if self.job.coats[coat_index].deform != "levels":
+            return None
+        if coat_index not in self._plans:
+            from .coat import orient_surface
+            from .levels import LevelPlan
+
+            first = self.job.frame_set().first
+            rest = self.body.rest_vertices
+            keys, vectors = key_vectors_at(self.curves[coat_index], first, rest, rest, self.body.faces,
+                                           self.rest_normals, self.rest_normals)
+            spec = self.coat_spec(coat_index, first, keys, vectors)
+            T, s, _ = orient_surface(self.surface, spec)
+            self._plans[coat_index] = LevelPlan.build(self.surface.vertices, self.surface.faces, self.surface.normals,
+                                                      T, s * float(spec.scale), self.root_indices[coat_index],
+                                                      self.templates[coat_index])
+        return self._plans[coat_index]
+
+    def coat_spec(self, coat_index: int, frame: int, keys, vectors) -> CoatSpec:
+        """The coat's inputs at ``frame`` with its key vectors there."""
+        coat = self.job.coats[coat_index]
+        return CoatSpec(self.templates[coat_index], keys, vectors, **coat.field.at(frame), roots=self.roots[coat_index],
+                        scale=coat.scale_at(frame), orientation=coat.orientation, deform=coat.deform, name=coat.name)
 
     def check_frames(self, frames):
         """Refuse frames outside the animation; for a mesh sequence, read each frame's file now."""
         span = self.body.frame_range
-        if span is None:
+        if span is None or not len(frames):
             return
-        outside = [f for f in frames if not span[0] <= f <= span[1]]
-        if outside:
-            raise self.job.error(f"frame {outside[0]} is outside the animation of {self.body.source.name} "
+        if isinstance(frames, FrameSet):
+            low, high = frames.first, frames.last
+        else:
+            low, high = min(frames), max(frames)
+        if low < span[0] or high > span[1]:
+            first = next(f for f in frames if not span[0] <= f <= span[1])
+            raise self.job.error(f"frame {first} is outside the animation of {self.body.source.name} "
                                  f"(frames {span[0]}..{span[1]})", "frames")
         if self.job.body.sequence is not None:
             # Read every frame now: a missing file or a topology change stops the job before it starts.
@@ -86,15 +120,33 @@ class Shot:
         """The job's camera at ``frame`` (the job must have a ``render:`` section)."""
         return Camera(**self.job.render.camera.at(frame))
 
+    #: The most frames at which the camera is checked against the body (every frame of a shorter job).
+    CAMERA_PROBES = 256
+
     def _check_camera(self):
-        """A camera inside the body sees nothing but the inside of the coat: refuse it."""
-        if self.job.render is None:
+        """A camera inside the body sees nothing but the inside of the coat: refuse it.
+
+        Checked at every frame of a job of up to :attr:`CAMERA_PROBES` frames; a longer one is
+        checked at that many frames spread over it, its first and last, and the frames beside each
+        camera keyframe (so the cost is bounded, not O(frames))."""
+        if self.job.render is None or not len(self.frames):
             return
-        for frame in self.frames:
-            origin = self.camera(frame).origin
-            if winding_number(self.body.vertices_at(frame), self.body.faces, [origin])[0] > 0.5:
-                raise self.job.error(f"the camera at {np.round(origin, 4).tolist()} is inside the body "
-                                     f"at frame {frame}", "render", "camera", "origin")
+        probes = self.job.camera_probe_frames(self.frames, limit=self.CAMERA_PROBES)
+        if self.body.frame_range is None:  # a static body: one winding-number query for every probe
+            origins = np.array([self.camera(f).origin for f in probes])
+            inside = winding_number(self.body.vertices_at(probes[0]), self.body.faces, origins) > 0.5
+            hits = [(f, o) for f, o, bad in zip(probes, origins, inside) if bad]
+        else:
+            hits = []
+            for frame in probes:
+                origin = self.camera(frame).origin
+                if winding_number(self.body.vertices_at(frame), self.body.faces, [origin])[0] > 0.5:
+                    hits.append((frame, origin))
+                    break
+        if hits:
+            frame, origin = hits[0]
+            raise self.job.error(f"the camera at {np.round(origin, 4).tolist()} is inside the body "
+                                 f"at frame {frame}", "render", "camera", "origin")
 
     def _check_vertices(self, vertices, coat_index: int, what: str):
         try:
@@ -161,12 +213,11 @@ def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
     normals = surface.body_normals()
     cull = _cull_for(shot, frame)
     out = FrameCoats(frame, V, F)
-    for i, coat in enumerate(job.coats):
+    for i in range(len(job.coats)):
         keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
-        spec = CoatSpec(shot.templates[i], keys, vectors, **coat.field.at(frame), roots=shot.roots[i],
-                        scale=coat.scale_at(frame), orientation=coat.orientation, deform=coat.deform, name=coat.name)
+        spec = shot.coat_spec(i, frame, keys, vectors)
         try:
-            out.grown.append(grow(surface, spec, roots=shot.root_indices[i], cull=cull))
+            out.grown.append(grow(surface, spec, roots=shot.root_indices[i], cull=cull, plan=shot.plan(i)))
         except FarmcoatError as exc:
             raise job.error(f"frame {frame}: {exc}", "coats", i) from None
     return out

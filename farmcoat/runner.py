@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from ._version import __version__
-from .errors import FarmcoatError
+from .budget import check_budget
+from .errors import EnvironmentFailure, FarmcoatError
 from .fileio import atomic_write_text
 from .job import load_job
 from .pipeline import Shot, frame_coat
@@ -48,6 +49,7 @@ def prepare_shot(job_path: str | Path, overrides: dict[str, Any] | None = None,
     done, its renderer present."""
     shot = Shot(load_job(job_path, overrides), frames=frames)
     check_renderer(shot)
+    check_budget(shot)  # a frame that would not fit the machine's memory is refused before it starts
     return shot
 
 
@@ -110,7 +112,10 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
                   threads: int | None = None) -> dict[str, Any]:
     """Compute (and render, when the job has a ``render:`` section) one frame into ``paths``; return
     its record: status, outputs (relative to the run directory), feather counts, timings and the
-    frame's input hash. Bad input is recorded as a failed frame, not raised."""
+    frame's input hash. Bad input (``failure: input``) and a failed environment (``failure:
+    environment``: the renderer timed out or crashed, an output could not be written) are recorded
+    as a failed frame, not raised; only a log that cannot be written either raises
+    :class:`EnvironmentFailure`."""
     started = time.perf_counter()
     job = shot.job
     lines = [f"farmcoat {__version__}: job {job.name} frame {frame} (pid {os.getpid()})"]
@@ -144,8 +149,15 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
                 record["outputs"]["png"] = rundir.relative(paths["png"])
             lines.append(f"render: {info} in {record['render_seconds']} s")
     except FarmcoatError as exc:
-        record.update(status="failed", error=str(exc))
+        record.update(status="failed", failure="input", error=str(exc))
         lines.append(f"failed: {exc}")
+    except EnvironmentFailure as exc:
+        record.update(status="failed", failure="environment", error=str(exc))
+        lines.append(f"failed: {exc}")
+    except OSError as exc:  # a write refused below farmcoat's own files (a renderer's, say)
+        reason = f"{exc.filename}: {exc.strerror}" if exc.filename and exc.strerror else f"{type(exc).__name__}: {exc}"
+        record.update(status="failed", failure="environment", error=" ".join(reason.split()))
+        lines.append(f"failed: {reason}")
     record["seconds"] = round(time.perf_counter() - started, 4)
     record["outputs"]["log"] = rundir.relative(paths["log"])
     atomic_write_text(paths["log"], "\n".join(lines) + "\n")

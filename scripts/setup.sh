@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up everything farmcoat needs on a Debian or Ubuntu machine, idempotently:
 #   system packages (Python venv support, a libLLVM >= 16 for Mitsuba's LLVM variants, POV-Ray,
-#   redis-server for the distributed tests) and a virtual environment in .venv with farmcoat installed.
+#   redis-server for the distributed tests, Chromium for the dashboard's tests) and a virtual environment in .venv with farmcoat installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -12,6 +12,7 @@ need_apt=()
 python3 -c 'import ensurepip, venv' 2>/dev/null || need_apt+=(python3-venv python3-pip)
 command -v povray >/dev/null || need_apt+=(povray)
 command -v redis-server >/dev/null || need_apt+=(redis-server)
+command -v chromium >/dev/null || need_apt+=(chromium)   # headless browser for the dashboard's tests
 # drjit aborts on libLLVM 15 or older: make sure a newer one is present.
 have_llvm=""
 for f in /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-2[0-9]/lib/libLLVM*.so*; do

@@ -86,3 +86,64 @@ def test_more_objects_in_a_pixel_than_ranks_keeps_the_largest():
 def test_bad_samples_are_one_line(samples, message):
     with pytest.raises(FarmcoatError, match=message):
         cm.encode(samples, ["only"], "CryptoCoat")
+
+
+# -- rendered by Mitsuba ------------------------------------------------------------------------------------
+def test_a_rendered_frames_mattes_match_its_feather_id_pass(tmp_path):
+    """Two 'feathers' (spheres) of two coats: each feather's matte, as an independent decoder reads
+    it, is 1 inside the feather-id pass's pixels of that feather, soft on its edge, 0 elsewhere."""
+    import trimesh
+
+    from farmcoat.camera import Camera
+    from farmcoat.render.renderers import Mitsuba, render_to_exr
+    from farmcoat.render.scene import Light, Material, MeshItem, Scene
+
+    def ball(name, x, fid):
+        s = trimesh.creation.icosphere(subdivisions=3, radius=0.8)
+        return MeshItem(name, s.vertices + [x, 0, 0], s.faces, Material("diffuse", (0.5, 0.5, 0.5)),
+                        feather_id=np.full(len(s.faces), fid))
+
+    scene = Scene([ball("contour", -0.9, 0), ball("flight", 0.9, 1)],
+                  Camera(np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 0.0]), fov=45.0),
+                  lights=[Light("constant")], width=48, height=32, spp=4, aovs=("feather_id", "cryptomatte"),
+                  feather_names=("contour/0", "flight/0"), feather_coats=("contour", "flight"))
+    path = tmp_path / "frame.exr"
+    layers = render_to_exr(Mitsuba(), scene, path, half=False)
+    ids = layers["feather_id"]
+    mattes = {m.metadata().name(): m for m in cryptomatte_api.Cryptomatte.load(str(path))}
+    assert set(mattes) == {"CryptoFeather", "CryptoCoat"}
+    for fid, (feather, coat) in enumerate([("contour/0", "contour"), ("flight/0", "flight")]):
+        mask = mattes["CryptoFeather"].mask(feather)
+        inner = ids == fid
+        assert np.median(mask[inner]) == 1.0 and mask[0, 0] == 0.0
+        assert (mask[ids == -1] == 1.0).mean() < 0.02  # the id pass's one sample can fall in a sliver
+        assert ((mask > 0) & (mask < 1)).any()  # soft edges from the sub-samples
+        np.testing.assert_allclose(mattes["CryptoCoat"].mask(coat), mask, atol=1e-6)
+        # Where the feather-id pass names a feather, its matte covers the pixel at least half.
+        assert (mask[inner] >= 0.5).mean() > 0.95
+    total = mattes["CryptoFeather"].mask("contour/0") + mattes["CryptoFeather"].mask("flight/0")
+    assert total.max() <= 1.0 + 1e-6
+
+
+def test_a_job_asks_for_cryptomatte_and_its_frames_carry_stable_names(tmp_path):
+    from farmcoat.local import run_job
+    from farmcoat.rundir import RunDir
+
+    from .test_cli import GOOD_JOB
+
+    job = tmp_path / "job.yaml"
+    job.write_text(GOOD_JOB.replace("  spp: 1\n", "  spp: 1\n  aovs: [feather_id, cryptomatte]\n"))
+    assert not run_job(job, frames=[1, 2]).failed
+    names = []
+    for frame in (1, 2):
+        path = RunDir(tmp_path / "out").frame_paths("shot", frame)["exr"]
+        header = read_exr_header(path)["attributes"]
+        key = f"cryptomatte/{cm.layer_key('CryptoFeather')}"
+        manifest = json.loads(header[f"{key}/manifest"])
+        assert all(name.startswith("contour/") for name in manifest) and manifest
+        names.append(set(manifest))
+        (coat,) = [m for m in cryptomatte_api.Cryptomatte.load(str(path)) if m.metadata().name() == "CryptoCoat"]
+        ids = read_exr(path)["feather_id"]
+        under = coat.mask("contour")[ids >= 0]  # the coat's matte where the id pass hit a feather
+        assert under.mean() > 0.5 > coat.mask("contour")[ids < 0].mean()
+    assert names[0] & names[1]  # the same feathers keep their names from frame to frame

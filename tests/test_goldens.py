@@ -20,14 +20,14 @@ import numpy as np
 import pytest
 import yaml
 
+from farmcoat.camera import camera_basis, project
 from farmcoat.check import GOLDEN_META, Thresholds, check_dirs
 from farmcoat.job import load_job
 from farmcoat.local import run_job
 from farmcoat.pipeline import Shot, frame_coat
-from farmcoat.rundir import RunDir
 from farmcoat.render.frame import render_frame_coats
 from farmcoat.render.scene import Camera
-from farmcoat.camera import camera_basis, project
+from farmcoat.rundir import RunDir
 from farmcoat.testing import assert_frames_match, assert_job_matches
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,7 +60,8 @@ BROAD = Thresholds(fail=0.04, failpercent=0.02, hardfail=0.5, warn=0.02, warnper
 STRANDS = Thresholds(fail=0.04, failpercent=0.1, hardfail=0.5, warn=0.02, warnpercent=0.1, flip=0.003)
 
 #: The jobs with goldens: frames and tolerance. Together they cover both renderers, every built-in
-#: template (contour, flight, clump, scale, quill), skinned animation, several coats and root regions.
+#: template (contour, flight, clump, scale, quill; the bird: the vaned family), skinned animation,
+#: several coats, root regions and masks, and the vane shading (tips, bars, outline, barbs).
 GOLDEN = {
     "demo": ("1,4", BROAD),
     "wingfold": ("1,48", BROAD),
@@ -68,6 +69,7 @@ GOLDEN = {
     "scales": ("1", BROAD),
     "quills": ("1", STRANDS),
     "povray": ("1", BROAD),
+    "bird": ("1", BROAD),
 }
 
 

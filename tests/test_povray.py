@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from farmcoat.errors import FarmcoatError
+from farmcoat.errors import EnvironmentFailure, FarmcoatError
 from farmcoat.render import povray
 from farmcoat.render.colours import feather_colours
 from farmcoat.render.exr import read_exr, read_exr_header, write_exr
@@ -169,7 +169,7 @@ def test_named_povray_that_does_not_exist(tmp_path):
 
 def test_parse_error_reports_povray_line(tmp_path, monkeypatch):
     monkeypatch.setattr(povray, "to_pov", lambda scene: "#version 3.7;\nsphere { 0, 1 texture { pigmnt { rgb 1 } } }\n")
-    with pytest.raises(FarmcoatError) as err:
+    with pytest.raises(EnvironmentFailure) as err:  # a failed render is retried, not bad input
         povray.render(blob_scene())
     message = str(err.value)
     assert "render failed (exit" in message and "Parse Error" in message and "pigmnt" in message
@@ -179,7 +179,7 @@ def test_parse_error_reports_povray_line(tmp_path, monkeypatch):
 
 def test_timeout_is_respected(tmp_path):
     exe = fake_povray(tmp_path, "exec sleep 20")
-    with pytest.raises(FarmcoatError, match="povray: timeout: render took longer than 0.5 s"):
+    with pytest.raises(EnvironmentFailure, match="povray: timeout: render took longer than 0.5 s"):
         povray.render(blob_scene(), povray=exe, timeout=0.5)
     assert not (tmp_path / "x.exr").exists()
 

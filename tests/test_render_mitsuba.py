@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from farmcoat.camera import project
 from farmcoat.errors import FarmcoatError
 from farmcoat.render import mitsuba as fm
-from farmcoat.render.renderers import Mitsuba, render_to_exr
 from farmcoat.render.colours import feather_colours
 from farmcoat.render.exr import read_exr, read_exr_header
+from farmcoat.render.renderers import Mitsuba, render_to_exr
 from farmcoat.render.scene import Camera, Light, Material, MeshItem, Scene
-from farmcoat.camera import project
 
 W, H = 64, 48
 RED = Material("diffuse", (0.9, 0.05, 0.05))
@@ -235,3 +235,75 @@ def test_unreadable_envmap_is_one_line(tmp_path, sphere_scene):
     with pytest.raises(FarmcoatError, match="scene: mitsuba: .*envmap") as info:
         fm.render(dataclasses.replace(sphere_scene, lights=[Light("envmap", filename=str(bad))]))
     assert "\n" not in str(info.value)
+
+
+# -- vane shading (issue 12): patterns from the template's uv, outline and barbs through a mask ----
+def _card(material, **kw) -> MeshItem:
+    """A flat vaned feather (builtin:covert) facing the camera, 2.4 long, base at y = -1.2."""
+    from farmcoat.feather import Template
+
+    tpl = Template.builtin("covert")
+    vertices = tpl.vertices * [2.4, 2.4, 0.0] + [0.0, -1.2, 0.0]
+    return MeshItem("card", vertices, tpl.faces, material, feather_id=np.zeros(len(tpl.faces), np.int64),
+                    uv=tpl.uv, **kw)
+
+
+def _flat(meshes):
+    return dataclasses.replace(_scene(meshes), spp=16, max_depth=3)
+
+
+def test_default_materials_build_the_same_bsdf_as_before():
+    per_face = {"type": "mesh_attribute", "name": "face_color"}
+    assert fm._bsdf(Material("principled", (0.5, 0.4, 0.3)), per_face=True) == {
+        "type": "twosided", "bsdf": {"type": "principled", "base_color": per_face, "roughness": 0.5}}
+    # A mesh with uv but a plain material is not textured.
+    d = fm.to_mitsuba_dict(_flat([_card(Material("diffuse", (0.5, 0.5, 0.5)))]))
+    assert d["mesh_0"].has_vertex_texcoords() is False
+
+
+def test_tip_colour_shows_at_the_tip_and_the_base_colour_at_the_base():
+    base, tip = (0.1, 0.6, 0.1), (0.9, 0.1, 0.1)
+    scene = _flat([_card(Material("diffuse", base, tip_colour=tip, tip_length=0.3))])
+    rgba = fm.render(scene)["rgba"]
+    near_tip, near_base = rgba[_pixel(scene, (0.0, 1.0, 0.0))], rgba[_pixel(scene, (0.0, -0.6, 0.0))]
+    assert near_tip[0] > 3 * near_tip[1]  # red at the tip (uv v = 1 at the image's top)
+    assert near_base[1] > 3 * near_base[0]  # green at the base
+    np.testing.assert_allclose(near_base[:3], base, atol=0.06)
+
+
+def test_bars_alternate_along_the_vane():
+    barred = Material("diffuse", (0.8, 0.8, 0.8), bars=3, bar_colour=(0.05, 0.05, 0.05))
+    scene = dataclasses.replace(_flat([_card(barred)]), width=48, height=96)
+    rgba = fm.render(scene)["rgba"]
+    column = [rgba[_pixel(scene, (0.0, y, 0.0))][0] for y in np.linspace(-0.9, 1.0, 60)]
+    dark = np.asarray(column) < 0.3
+    assert 2 <= np.count_nonzero(np.diff(dark.astype(int)) == 1) <= 4  # three bands, give or take the ends
+
+
+def test_barbs_and_outline_let_the_background_through():
+    # A red card in front of a green wall: where the vane is cut, the wall shows. (Mitsuba's alpha
+    # counts the card's first hit whatever its opacity, so the colour is what tells.)
+    wall = MeshItem("wall", np.array([[-3.0, -3, -0.5], [3, -3, -0.5], [3, 3, -0.5], [-3, 3, -0.5]]),
+                    np.array([[0, 1, 2], [0, 2, 3]]), Material("diffuse", (0.05, 0.8, 0.05)))
+    red = (0.8, 0.05, 0.05)
+    scene = _flat([_card(Material("diffuse", red)), wall])
+    solid = fm.render(scene)["rgba"]
+    cut = fm.render(_flat([_card(Material("diffuse", red, outline=0.3, barbs=20, barb_gap=1.0)), wall]))["rgba"]
+    card = solid[..., 0] > solid[..., 1]  # the card's pixels when it is solid
+    assert card.sum() > 100
+    # The barbs are finer than a pixel here: the card's pixels mix red and the wall's green.
+    through = (cut[..., 1][card].mean() - solid[..., 1][card].mean()) / 0.8
+    assert 0.1 < through < 0.7, through
+    assert cut[..., 0][card].mean() < 0.9 * solid[..., 0][card].mean()
+    # The rachis stays opaque.
+    y, x = _pixel(scene, (0.0, 0.0, 0.0))
+    assert cut[y, x, 0] > cut[y, x, 1]
+
+
+def test_pattern_fields_are_validated():
+    for material, message in ((Material(bars=-1), "bars"), (Material(barb_gap=2.0), "barb_gap"),
+                              (Material(tip_colour=(2.0, 0.0, 0.0)), "tip_colour")):
+        with pytest.raises(FarmcoatError, match=message):
+            fm.to_mitsuba_dict(_flat([_card(material)]))
+    with pytest.raises(FarmcoatError, match="uv"):
+        fm.to_mitsuba_dict(_flat([dataclasses.replace(_card(Material(bars=2)), uv=np.zeros((3, 2)))]))

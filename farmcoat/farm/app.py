@@ -102,24 +102,45 @@ def make_app(config: FarmConfig) -> Celery:
 
 
 class Farm:
-    """A farm as one process sees it: its configuration, Celery app and state store."""
+    """A farm as one process sees it: its configuration, Celery app, state store, and the roots
+    under which its jobs' inputs and outputs must lie (see :mod:`.roots`)."""
 
-    def __init__(self, config: FarmConfig, patience: float = 300.0):
+    def __init__(self, config: FarmConfig, patience: float = 300.0, roots=None):
+        from .roots import farm_roots
         from .state import open_store
 
         self.config = config
+        self.roots = farm_roots(config, roots)
         self.app = make_app(config)
         self.store = open_store(config, patience=patience)
 
     def send(self, job: dict, chunks) -> None:
         """Enqueue one render task per chunk (a list of frames) of ``job``, at the job's priority."""
+        from .faults import fault
+
         options = {"queue": job["queue"]}
         if self.config.kind == "redis":
             options["priority"] = max(PRIORITIES) - job["priority"]  # Redis serves 0 first
         with self.app.producer_or_acquire() as producer:
             for frames in chunks:
+                fault("before-send")
                 self.app.send_task(TASK, kwargs={"job": job["id"], "frames": list(frames)}, producer=producer,
                                    **options)
+
+    def waiting(self, queue: str) -> int | None:
+        """How many messages wait in ``queue`` (delivered ones not counted); None when the broker
+        cannot say (unreachable, say)."""
+        from kombu.exceptions import ChannelError
+
+        try:
+            with self.app.connection_for_read() as conn:
+                conn.ensure_connection(max_retries=1)
+                try:
+                    return int(conn.default_channel.queue_declare(queue=queue, passive=True).message_count)
+                except ChannelError:  # no such queue: nothing was ever sent to it, or Redis dropped it empty
+                    return 0
+        except Exception:  # noqa: BLE001 (whatever the transport raised)
+            return None
 
     def close(self) -> None:
         self.store.close()

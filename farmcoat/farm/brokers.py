@@ -156,7 +156,11 @@ def farm_config(broker: str | None = None, farm_dir_path=None) -> FarmConfig:
     url = (broker or os.environ.get(BROKER_ENV) or "").strip()
     root = farm_dir(farm_dir_path)
     if not url:
-        root.mkdir(parents=True, exist_ok=True)
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FarmcoatError(f"farm directory {root}: cannot create ({exc.strerror or exc}); "
+                                f"choose a writable one with --farm-dir or ${FARM_DIR_ENV}") from None
         return FarmConfig(root, f"sqla+sqlite:///{root / 'broker.sqlite'}", f"db+sqlite:///{root / 'results.sqlite'}",
                           "sqlite")
     hint = ""

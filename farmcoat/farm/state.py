@@ -1,18 +1,31 @@
 """The farm's own record of every frame: its state, lease, attempts, worker, times and failure.
 
 The broker alone cannot be trusted to deliver a frame again when a whole worker dies (kombu's
-SQLite transport never does; Redis only after its visibility timeout), so the farm keeps each
-frame's state itself::
+SQLite transport never does; Redis only after its visibility timeout), nor to have been given a
+message at all when the sender dies, so the farm keeps each frame's state itself::
 
     queued --claim--> running --finish--> done | failed
-                        |  \\--fail----> retrying --(backoff over)--> queued
-                        \\--lease expired--> requeued --claim--> running ...
+      ^  |              |  \\--fail----> retrying --(backoff over)--> queued
+      |  |              \\--lease expired--> requeued --claim--> running ...
+      +--+ dispatch lease expired, unclaimed: sent again
     queued | requeued | retrying | running --cancel--> cancelled
 
-A running frame holds a *lease* that its worker renews; a frame whose lease has expired (its worker
-died or hangs) is put back by the reaper. A retrying frame's lease is the end of its back-off. Every
-change is a compare-and-set over one frame record, so two workers can never both own a frame: the
-loser of a race sees the winner's record and skips.
+Every active frame has something that will move it on, and a time by which it must:
+
+* a *running* frame holds a worker *lease* that its worker renews; a frame whose lease has expired
+  (its worker died or hangs) is put back by the reaper;
+* a *retrying* frame's lease is the end of its back-off;
+* a *queued* or *requeued* frame holds a *dispatch lease*: its message is recorded as sent (the
+  record is written first, then the message sent) and must be claimed before the lease ends. A
+  frame still unclaimed then (the sender died before sending, the worker that received it died
+  before claiming) is sent again by the reaper, once its queue has no message waiting (or after
+  :data:`DISPATCH_CAP` seconds in any case). Duplicate messages are harmless: a claim is a
+  compare-and-set, the second delivery finds the frame taken and is skipped.
+
+Every change is a compare-and-set over one frame record, so two workers can never both own a
+frame: the loser of a race sees the winner's record and skips. Lease times come from one clock,
+the store's (:meth:`Store.now`: this machine's for the SQLite farm, Redis ``TIME`` for Redis), so
+a worker whose clock is off does not take a live worker's frame.
 
 The transitions are the pure functions below; a :class:`Store` applies them atomically. There are
 two stores with the same interface: :class:`SqliteStore` (the embedded farm, one file in the farm
@@ -21,6 +34,7 @@ directory) and :class:`RedisStore` (hashes in the broker's Redis database, share
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import re
@@ -30,7 +44,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
-from ..errors import FarmcoatError
+from ..errors import EnvironmentFailure, FarmcoatError
 from .brokers import FarmConfig, redact
 
 log = logging.getLogger(__name__)
@@ -40,6 +54,15 @@ STATES = ("queued", "running", "retrying", "requeued", "done", "failed", "cancel
 ACTIVE = frozenset({"queued", "running", "retrying", "requeued"})
 #: States whose lease runs out: a running frame's worker lease, a retrying frame's back-off.
 LEASED = frozenset({"running", "retrying"})
+#: States waiting for a message to be claimed, under a dispatch lease.
+DISPATCHED = frozenset({"queued", "requeued"})
+#: States kept in the store's index of leases (everything active but a cancelled frame).
+TIMED = LEASED | DISPATCHED
+#: Seconds a queued frame's message has to be claimed before it is sent again (a job's default).
+DISPATCH_LEASE = 60.0
+#: Seconds after which an unclaimed frame is sent again even while its queue has messages waiting
+#: (the same as Redis's visibility timeout, after which Redis itself redelivers).
+DISPATCH_CAP = 3600.0
 
 JOB_ID = re.compile(r"[A-Za-z0-9_.-]{1,120}")
 
@@ -47,18 +70,23 @@ Change = Callable[[int, "dict | None"], "dict | None"]
 
 
 # -- transitions (pure: a record in, a new record or None for "no change" out) -------------------------
-def queued(now: float) -> dict:
-    """A fresh frame record, waiting for a worker."""
-    return {"state": "queued", "attempts": 0, "worker": None, "token": None, "lease_until": None,
-            "queued_at": now, "started_at": None, "finished_at": None, "seconds": None, "error": None,
-            "note": None, "requeued": 0, "skipped": False}
+def queued(now: float, dispatch: float = DISPATCH_LEASE) -> dict:
+    """A fresh frame record, waiting for a worker; its message is sent right after this is recorded."""
+    return {"state": "queued", "attempts": 0, "worker": None, "token": None, "lease_until": now + dispatch,
+            "queued_at": now, "sent_at": now, "sends": 1, "started_at": None, "finished_at": None,
+            "seconds": None, "error": None, "note": None, "requeued": 0, "skipped": False}
+
+
+def _dispatched(rec: dict, now: float, dispatch: float) -> dict:
+    """``rec`` recorded as sent (again) at ``now``, with a new dispatch lease."""
+    return {**rec, "lease_until": now + dispatch, "sent_at": now, "sends": rec.get("sends", 0) + 1}
 
 
 def claimable(rec: dict | None, now: float) -> bool:
     """A frame a worker may take now: waiting, or held under a lease that has run out."""
     if rec is None:
         return False
-    return rec["state"] in ("queued", "requeued") or (rec["state"] in LEASED and rec["lease_until"] < now)
+    return rec["state"] in DISPATCHED or (rec["state"] in LEASED and rec["lease_until"] < now)
 
 
 def claim(rec: dict | None, now: float, worker: str, token: str, lease: float) -> dict | None:
@@ -94,19 +122,33 @@ def fail(rec: dict | None, now: float, token: str, error: str, max_attempts: int
             "finished_at": now, "seconds": now - rec["started_at"]}
 
 
-def expire(rec: dict | None, now: float, max_attempts: int) -> dict | None:
-    """The reaper's move for a frame whose lease ran out: back into the queue (or failed when a
-    worker was lost on every attempt, as with a frame that runs its machine out of memory)."""
+def expire(rec: dict | None, now: float, max_attempts: int, dispatch: float = DISPATCH_LEASE) -> dict | None:
+    """The reaper's move for a frame whose lease ran out: back into the queue, its message to be
+    sent at once (or failed when a worker was lost on every attempt, as with a frame that runs its
+    machine out of memory)."""
     if rec is None or rec["state"] not in LEASED or rec["lease_until"] >= now:
         return None
     if rec["state"] == "retrying":
-        return {**rec, "state": "queued", "lease_until": None, "queued_at": now}
+        return _dispatched({**rec, "state": "queued", "queued_at": now}, now, dispatch)
     note = f"lease of {rec['worker']} expired"
     if rec["attempts"] >= max_attempts:
         return {**rec, "state": "failed", "token": None, "lease_until": None, "finished_at": now,
                 "error": f"worker lost: {note} (after {rec['attempts']} attempts)", "note": note}
-    return {**rec, "state": "requeued", "token": None, "lease_until": None, "queued_at": now, "note": note,
-            "requeued": rec["requeued"] + 1}
+    return _dispatched({**rec, "state": "requeued", "token": None, "queued_at": now, "note": note,
+                        "requeued": rec["requeued"] + 1}, now, dispatch)
+
+
+def redispatch(rec: dict | None, now: float, dispatch: float = DISPATCH_LEASE, busy: bool = False) -> dict | None:
+    """The reaper's move for a queued or requeued frame whose dispatch lease ran out unclaimed: sent
+    again (the new record has ``sent_at == now``). ``busy``: its queue has messages waiting, so its
+    own may just not have been reached yet: look again after another dispatch lease, unless it was
+    sent more than :data:`DISPATCH_CAP` seconds ago."""
+    if rec is None or rec["state"] not in DISPATCHED or rec["lease_until"] is None or rec["lease_until"] >= now:
+        return None
+    sent = rec.get("sent_at") or rec["queued_at"]
+    if busy and now - sent < DISPATCH_CAP:
+        return {**rec, "lease_until": now + dispatch}
+    return _dispatched(rec, now, dispatch)
 
 
 def cancel(rec: dict | None) -> dict | None:
@@ -143,7 +185,15 @@ class Store(ABC):
 
     @abstractmethod
     def due(self, now: float) -> list[tuple[str, int]]:
-        """(job id, frame) of every frame whose lease has run out by ``now``."""
+        """(job id, frame) of every frame whose lease (worker, back-off or dispatch) has run out by ``now``."""
+
+    def now(self) -> float:
+        """The farm's clock (seconds since the epoch), the one every lease time is read from."""
+        return time.time()
+
+    def clock_offset(self) -> float:
+        """How far the farm's clock is ahead of this machine's (seconds; 0 for a one-machine farm)."""
+        return 0.0
 
     def job(self, job_id) -> dict:
         """The job record; :class:`FarmcoatError` for an id the farm does not know."""
@@ -160,72 +210,111 @@ class Store(ABC):
         """Release connections."""
 
 
+def _sqlite_problem(path: str, exc: sqlite3.Error) -> Exception:
+    """The one-line error for an SQLite failure of the state file: damaged or unwritable is the
+    farm directory's fault (exit 2, retrying will not help); anything else (locked past the
+    timeout, an I/O error, a full disk) is the environment's."""
+    text = str(exc) or type(exc).__name__
+    low = text.lower()
+    if any(k in low for k in ("not a database", "malformed", "encrypted", "file is not")):
+        return FarmcoatError(f"{path}: not a farm state database ({text}); move it away to start an empty farm")
+    if any(k in low for k in ("readonly", "read-only", "unable to open", "permission")):
+        return FarmcoatError(f"{path}: farm state not writable ({text}): the farm directory must be writable "
+                             f"by every command and worker (--farm-dir or $FARMCOAT_FARM_DIR)")
+    return EnvironmentFailure(f"{path}: farm state: {text}")
+
+
 class SqliteStore(Store):
-    """The embedded farm's state: one SQLite file (WAL mode), a connection per thread."""
+    """The embedded farm's state: one SQLite file (WAL mode), a connection per thread.
+
+    The embedded farm is one machine, so its clock is this machine's. Any SQLite error is one line:
+    :class:`FarmcoatError` for a damaged or unwritable file, :class:`EnvironmentFailure` otherwise.
+    """
 
     def __init__(self, path):
         self.path = str(path)
         self._local = threading.local()
-        with self._db() as db:
-            db.executescript("""
+        with self._guard():
+            self._db().executescript("""
                 CREATE TABLE IF NOT EXISTS jobs (id TEXT PRIMARY KEY, seq INTEGER, data TEXT NOT NULL);
                 CREATE TABLE IF NOT EXISTS frames (job TEXT NOT NULL, frame INTEGER NOT NULL, data TEXT NOT NULL,
                                                    lease_until REAL, PRIMARY KEY (job, frame));
                 CREATE INDEX IF NOT EXISTS frames_lease ON frames (lease_until) WHERE lease_until IS NOT NULL;
             """)
 
+    @contextlib.contextmanager
+    def _guard(self):
+        try:
+            yield
+        except sqlite3.Error as exc:
+            raise _sqlite_problem(self.path, exc) from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FarmcoatError(f"{self.path}: not a farm state database (a record is not JSON: {exc}); "
+                                f"move it away to start an empty farm") from None
+
     def _db(self) -> sqlite3.Connection:
         db = getattr(self._local, "db", None)
         if db is None:
             db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
-            db.execute("PRAGMA journal_mode=WAL")
-            db.execute("PRAGMA synchronous=NORMAL")
+            try:
+                db.execute("PRAGMA journal_mode=WAL")
+                db.execute("PRAGMA synchronous=NORMAL")
+            except BaseException:
+                db.close()
+                raise
             self._local.db = db
         return db
 
     def put_job(self, job):
-        db = self._db()
-        db.execute("INSERT INTO jobs (id, seq, data) VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?) "
-                   "ON CONFLICT (id) DO UPDATE SET data = excluded.data", (job["id"], json.dumps(job)))
+        with self._guard():
+            self._db().execute("INSERT INTO jobs (id, seq, data) VALUES "
+                               "(?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?) "
+                               "ON CONFLICT (id) DO UPDATE SET data = excluded.data", (job["id"], json.dumps(job)))
 
     def get_job(self, job_id):
-        row = self._db().execute("SELECT data FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return json.loads(row[0]) if row else None
+        with self._guard():
+            row = self._db().execute("SELECT data FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            return json.loads(row[0]) if row else None
 
     def jobs(self):
-        return [json.loads(d) for (d,) in self._db().execute("SELECT data FROM jobs ORDER BY seq")]
+        with self._guard():
+            return [json.loads(d) for (d,) in self._db().execute("SELECT data FROM jobs ORDER BY seq")]
 
     def frames(self, job_id):
-        rows = self._db().execute("SELECT frame, data FROM frames WHERE job = ? ORDER BY frame", (job_id,))
-        return {f: json.loads(d) for f, d in rows}
+        with self._guard():
+            rows = self._db().execute("SELECT frame, data FROM frames WHERE job = ? ORDER BY frame", (job_id,))
+            return {f: json.loads(d) for f, d in rows}
 
     def update(self, job_id, frames, change):
-        db = self._db()
         frames = [int(f) for f in frames]
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            old = {}
-            for i in range(0, len(frames), 500):
-                chunk = frames[i:i + 500]
-                marks = ",".join("?" * len(chunk))
-                old.update(db.execute(f"SELECT frame, data FROM frames WHERE job = ? AND frame IN ({marks})",
-                                      (job_id, *chunk)).fetchall())
-            new = {}
-            for f in frames:
-                rec = change(f, json.loads(old[f]) if f in old else None)
-                if rec is not None:
-                    new[f] = rec
-            db.executemany("INSERT OR REPLACE INTO frames (job, frame, data, lease_until) VALUES (?, ?, ?, ?)",
-                           [(job_id, f, json.dumps(r), r["lease_until"] if r["state"] in LEASED else None)
-                            for f, r in new.items()])
-            db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
-            raise
-        return new
+        with self._guard():
+            db = self._db()
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                old = {}
+                for i in range(0, len(frames), 500):
+                    chunk = frames[i:i + 500]
+                    marks = ",".join("?" * len(chunk))
+                    old.update(db.execute(f"SELECT frame, data FROM frames WHERE job = ? AND frame IN ({marks})",
+                                          (job_id, *chunk)).fetchall())
+                new = {}
+                for f in frames:
+                    rec = change(f, json.loads(old[f]) if f in old else None)
+                    if rec is not None:
+                        new[f] = rec
+                db.executemany("INSERT OR REPLACE INTO frames (job, frame, data, lease_until) VALUES (?, ?, ?, ?)",
+                               [(job_id, f, json.dumps(r), r["lease_until"] if r["state"] in TIMED else None)
+                                for f, r in new.items()])
+                db.execute("COMMIT")
+            except BaseException:
+                if db.in_transaction:
+                    db.execute("ROLLBACK")
+                raise
+            return new
 
     def due(self, now):
-        return self._db().execute("SELECT job, frame FROM frames WHERE lease_until < ?", (now,)).fetchall()
+        with self._guard():
+            return self._db().execute("SELECT job, frame FROM frames WHERE lease_until < ?", (now,)).fetchall()
 
     def close(self):
         db = getattr(self._local, "db", None)
@@ -239,10 +328,16 @@ class RedisStore(Store):
 
     Each change is optimistic (WATCH the job's frame hash, compute, MULTI/EXEC, again on conflict).
     While Redis is unreachable (restarting, say) every call waits and tries again for up to
-    ``patience`` seconds, so a worker finishing a frame records it once Redis is back.
+    ``patience`` seconds, so a worker finishing a frame records it once Redis is back; then it
+    raises :class:`EnvironmentFailure`.
+
+    The clock is Redis's (``TIME``), carried between readings by this process's monotonic clock and
+    read again every :attr:`CLOCK_EVERY` seconds, so every machine's lease times are on one clock
+    whatever its own says.
     """
 
     PREFIX = "farmcoat:"
+    CLOCK_EVERY = 30.0
 
     def __init__(self, url: str, patience: float = 300.0):
         import redis
@@ -251,6 +346,7 @@ class RedisStore(Store):
         self.shown = redact(url)
         self.client = redis.Redis.from_url(url, socket_timeout=30, socket_connect_timeout=5, health_check_interval=10)
         self.patience = patience
+        self._clock: tuple[float, float, float] | None = None  # (Redis time, monotonic, wall clock) at a reading
 
     def _retry(self, fn):
         errors = (self._redis.ConnectionError, self._redis.TimeoutError, self._redis.exceptions.BusyLoadingError)
@@ -258,14 +354,40 @@ class RedisStore(Store):
         while True:
             try:
                 return fn()
+            except self._redis.AuthenticationError as exc:
+                raise FarmcoatError(f"{self.shown}: Redis refused the password ({type(exc).__name__})") from None
             except errors as exc:
                 if time.monotonic() + delay > deadline:
-                    raise FarmcoatError(f"{self.shown}: Redis unreachable ({type(exc).__name__})") from None
-                if not warned:
+                    raise EnvironmentFailure(f"{self.shown}: Redis unreachable ({type(exc).__name__})") from None
+                if not warned and self.patience > 60:  # a worker says so; a command's one line is at the end
                     log.warning("farm state at %s unreachable (%s); trying again", self.shown, type(exc).__name__)
                     warned = True
                 time.sleep(delay)
                 delay = min(delay * 2, 2.0)
+            except self._redis.ResponseError as exc:
+                text = str(exc).split("\n")[0][:200]
+                if "NOAUTH" in text or "WRONGPASS" in text:
+                    raise FarmcoatError(f"{self.shown}: Redis refused the password ({text.split()[0]})") from None
+                raise EnvironmentFailure(f"{self.shown}: Redis error: {text}") from None
+
+    def _read_clock(self) -> tuple[float, float, float]:
+        def read():
+            t0 = time.monotonic()
+            sec, usec = self.client.time()
+            return sec + usec / 1e6, (t0 + time.monotonic()) / 2, time.time()
+
+        self._clock = self._retry(read)
+        return self._clock
+
+    def now(self):
+        clock = self._clock
+        if clock is None or time.monotonic() - clock[1] > self.CLOCK_EVERY:
+            clock = self._read_clock()
+        return clock[0] + (time.monotonic() - clock[1])
+
+    def clock_offset(self):
+        server, _, wall = self._read_clock()
+        return server - wall
 
     def _frames_key(self, job_id):
         return f"{self.PREFIX}frames:{job_id}"
@@ -273,7 +395,7 @@ class RedisStore(Store):
     def put_job(self, job):
         def put():
             with self.client.pipeline() as p:
-                p.hsetnx(f"{self.PREFIX}job-seq", job["id"], time.time())
+                p.hsetnx(f"{self.PREFIX}job-seq", job["id"], self.now())
                 p.hset(f"{self.PREFIX}jobs", job["id"], json.dumps(job))
                 p.execute()
         self._retry(put)
@@ -316,8 +438,8 @@ class RedisStore(Store):
                             return new
                         p.multi()
                         p.hset(key, mapping={str(f): json.dumps(r) for f, r in new.items()})
-                        held = {f"{job_id}\t{f}": r["lease_until"] for f, r in new.items() if r["state"] in LEASED}
-                        gone = [f"{job_id}\t{f}" for f, r in new.items() if r["state"] not in LEASED]
+                        held = {f"{job_id}\t{f}": r["lease_until"] for f, r in new.items() if r["state"] in TIMED}
+                        gone = [f"{job_id}\t{f}" for f, r in new.items() if r["state"] not in TIMED]
                         if held:
                             p.zadd(leases, held)
                         if gone:

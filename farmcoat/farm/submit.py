@@ -3,6 +3,10 @@
 A job's id is its name and a hash of its job file and output directory (``demo-1a2b3c4d``), so
 submitting the same job again names the same farm job: frames queued, running or done with the
 same inputs are not enqueued again, only what is missing is.
+
+Frames are recorded first, with a dispatch lease, and then sent (see :mod:`.state`): a submit
+killed or interrupted part-way leaves frames that the reaper (in every worker, ``status`` and the
+next ``submit``) sends again, never frames that wait for a message that does not exist.
 """
 
 from __future__ import annotations
@@ -14,19 +18,22 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import FarmcoatError
+from ..errors import EnvironmentFailure, FarmcoatError
 from . import state
 from .app import PRIORITIES, Farm, queue_names
 from .brokers import farm_config
+from .faults import fault
 from .reaper import reap
+from .roots import check_inside, job_paths
 
 #: How long a command waits for an unreachable Redis before giving up (workers wait longer).
 COMMAND_PATIENCE = 10.0
 
 
-def open_farm(broker=None, farm_dir=None, patience: float = COMMAND_PATIENCE) -> Farm:
-    """The farm named by ``--broker`` / ``--farm-dir`` (or their environment variables)."""
-    return Farm(farm_config(broker, farm_dir), patience=patience)
+def open_farm(broker=None, farm_dir=None, patience: float = COMMAND_PATIENCE, roots=None) -> Farm:
+    """The farm named by ``--broker`` / ``--farm-dir`` (or their environment variables), with
+    ``roots`` (``--allow-root``; default ``$FARMCOAT_ALLOW_ROOTS`` or the farm's default)."""
+    return Farm(farm_config(broker, farm_dir), patience=patience, roots=roots)
 
 
 def job_id_for(name: str, job_file: Path, out_dir: Path, overrides: dict) -> str:
@@ -58,13 +65,17 @@ class Submitted:
 
 def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=None, queue: str | None = None,
            max_attempts: int = 3, backoff: float = 10.0, write_coats: bool = False, overrides: dict | None = None,
-           farm: Farm | None = None, broker=None, farm_dir=None) -> Submitted:
+           farm: Farm | None = None, broker=None, farm_dir=None, allow_roots=None,
+           dispatch_lease: float = state.DISPATCH_LEASE) -> Submitted:
     """Enqueue the frames of a job (all of them, or ``frames``: a list or range text) as tasks of
     ``chunk`` frames.
 
     ``priority`` 0-9, 9 first (honoured by the Redis broker; the embedded one serves in order).
     A frame is retried up to ``max_attempts`` attempts, waiting ``backoff * 2**(attempt-1)`` seconds.
     ``overrides``: ``--set`` values (see :func:`farmcoat.job.load_job`), applied by every worker.
+    The job file, its inputs and the output directory must lie under the farm's roots
+    (``allow_roots`` or the farm's: see :mod:`.roots`). ``dispatch_lease``: seconds a frame's
+    message has to be claimed before the reaper sends it again.
     """
     from ..frameranges import parse_frames
     from ..rundir import RunDir
@@ -78,6 +89,8 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
         raise FarmcoatError(f"--max-attempts: must be >= 1 (got {max_attempts})")
     if backoff < 0:
         raise FarmcoatError(f"--backoff: must be >= 0 seconds (got {backoff})")
+    if not dispatch_lease > 0:
+        raise FarmcoatError(f"dispatch lease: must be > 0 seconds (got {dispatch_lease})")
     queue = queue_names(queue)
     if len(queue) != 1:
         raise FarmcoatError(f"--queue: one queue per job (got {','.join(queue)})")
@@ -96,16 +109,19 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
     manifest = rundir.records()
     up_to_date = {f for f in shot.frames if is_up_to_date(shot, f, rundir, manifest.get(str(f)))}
 
-    farm = farm or open_farm(broker, farm_dir)
+    farm = farm or open_farm(broker, farm_dir, roots=allow_roots)
+    check_inside(farm.roots, job_paths(job.path, out, job.input_files()), str(job.path))
+    reap(farm)  # frames of any job left unsent (a submit or status killed mid-way) go out now
     jid = job_id_for(job.name, job.path, out, overrides)
     previous = farm.store.get_job(jid)
     record = {"id": jid, "name": job.name, "job_file": str(job.path), "out_dir": str(out),
               "frames": sorted(set(shot.frames) | set(previous["frames"] if previous else [])),
               "priority": priority, "chunk": chunk, "queue": queue, "max_attempts": max_attempts,
               "backoff": float(backoff), "write_coats": bool(write_coats), "overrides": overrides, "cancelled": False,
-              "submitted": previous["submitted"] if previous else time.time()}
+              "dispatch_lease": float(dispatch_lease),
+              "submitted": previous["submitted"] if previous else farm.store.now()}
     farm.store.put_job(record)
-    now = time.time()
+    now = farm.store.now()
 
     def change(f, r):
         if r is not None and r["state"] in state.ACTIVE:
@@ -113,8 +129,9 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
         if f in up_to_date:
             if r is not None and r["state"] == "done":
                 return None
-            return {**state.queued(now), "state": "done", "skipped": True, "finished_at": now, "seconds": 0.0}
-        return state.queued(now)
+            return {**state.queued(now), "state": "done", "lease_until": None, "skipped": True, "finished_at": now,
+                    "seconds": 0.0}
+        return state.queued(now, dispatch_lease)
 
     changed = farm.store.update(jid, shot.frames, change)
     todo = sorted(f for f, r in changed.items() if r["state"] == "queued")
@@ -124,17 +141,21 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
 
 
 def _enqueue(farm: Farm, job: dict, queued: dict) -> int:
-    """Send the tasks for frames just marked queued (``{frame: record}``), in the job's chunks;
-    returns the number of tasks. Should the broker refuse, the frames are marked failed (nothing
-    may stay queued without a message) and the error says how to try again."""
+    """Send the tasks for frames just recorded as queued (``{frame: record}``), in the job's chunks;
+    returns the number of tasks. Should the broker refuse, the frames are marked failed and the
+    error says how to try again. Killed or interrupted part-way, the frames not sent stay queued
+    under their dispatch lease, and the reaper sends them."""
     frames = sorted(queued)
     chunks = [frames[i:i + job["chunk"]] for i in range(0, len(frames), job["chunk"])]
+    if not chunks:
+        return 0
+    fault("after-record")
     try:
         farm.send(job, chunks)
     except Exception as exc:  # noqa: BLE001 (whatever the broker raised)
-        failed = {"state": "failed", "error": "not enqueued: broker unreachable"}
+        failed = {"state": "failed", "error": "not enqueued: broker unreachable", "lease_until": None}
         farm.store.update(job["id"], frames, lambda f, r: {**r, **failed} if r == queued[f] else None)
-        raise FarmcoatError(f"{farm.config.shown}: could not enqueue job {job['id']} "
+        raise EnvironmentFailure(f"{farm.config.shown}: could not enqueue job {job['id']} "
                             f"({farm.config.scrub(f'{type(exc).__name__}: {exc}')}); "
                             f"run `farmcoat retry {job['id']} --failed` once it is back") from None
     return len(chunks)
@@ -147,6 +168,7 @@ class JobStatus:
 
     job: dict
     frames: dict
+    clock_offset: float = 0.0  # the farm's clock less this machine's
 
     def counts(self) -> dict:
         out = {s: 0 for s in state.STATES}
@@ -170,7 +192,7 @@ class JobStatus:
                 f"[{bar:<20}] {100 * done / max(total, 1):.0f}%")
 
     def table(self, now: float | None = None) -> list[str]:
-        now = time.time() if now is None else now
+        now = time.time() + self.clock_offset if now is None else now
         lines = [f"  job file {self.job['job_file']}", f"  output   {self.job['out_dir']}",
                  (f"  queue {self.job['queue']}, priority {self.job['priority']}, chunk {self.job['chunk']}, "
                   f"max attempts {self.job['max_attempts']}"),
@@ -197,6 +219,8 @@ def _note(r: dict, now: float) -> str:
         notes.append(f"requeued {r['requeued']}x ({r['note']})")
     if r["state"] == "retrying":
         notes.append(f"retry in {max(r['lease_until'] - now, 0):.0f} s")
+    if r["state"] in state.DISPATCHED and r.get("sends", 1) > 1:
+        notes.append(f"sent {r['sends']}x")
     if r["error"] and r["state"] != "done":
         notes.append(r["error"])
     return "; ".join(notes)
@@ -207,7 +231,8 @@ def status(job_id: str | None = None, farm: Farm | None = None, broker=None, far
     farm = farm or open_farm(broker, farm_dir)
     reap(farm)
     jobs = [farm.store.job(job_id)] if job_id is not None else farm.store.jobs()
-    return [JobStatus(job, farm.store.frames(job["id"])) for job in jobs]
+    offset = farm.store.clock_offset() if jobs else 0.0
+    return [JobStatus(job, farm.store.frames(job["id"]), offset) for job in jobs]
 
 
 def format_status(statuses: list[JobStatus], farm: Farm, detail: bool) -> str:
@@ -241,8 +266,9 @@ def retry(job_id: str, failed_only: bool = True, farm: Farm | None = None, broke
     if not failed_only:
         job = {**job, "cancelled": False}
         farm.store.put_job(job)
-    now = time.time()
-    changed = farm.store.update(job_id, job["frames"], lambda f, r: {**state.queued(now), "error": r["error"]}
+    now = farm.store.now()
+    dispatch = float(job.get("dispatch_lease", state.DISPATCH_LEASE))
+    changed = farm.store.update(job_id, job["frames"], lambda f, r: {**state.queued(now, dispatch), "error": r["error"]}
                                 if r is not None and r["state"] in wanted else None)
     _enqueue(farm, job, changed)
     return sorted(changed)

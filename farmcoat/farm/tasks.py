@@ -5,10 +5,18 @@ job file, output directory and settings come from the farm's state, never from t
 message cannot point a worker at other files. A malformed message or an unknown job is rejected
 with one clear log line and the worker goes on.
 
-Per frame: claim it (skip when another worker holds it, or it is done or cancelled), then hand it to
-the frame runner (:func:`farmcoat.runner.execute_frame`: skip when up to date, else compute with
-atomic writes and merge the record into the manifest) and record the result in the farm state. While frames are held, a heartbeat thread renews their leases and a
-reaper thread puts back other workers' expired frames.
+Per frame: claim it (skip when another worker holds it, or it is done or cancelled), check that its
+job file, inputs and output lie under this worker's roots (:mod:`.roots`), then hand it to the
+frame runner (:func:`farmcoat.runner.execute_frame`: skip when up to date, else compute with
+atomic writes and merge the record into the manifest) and record the result in the farm state.
+While frames are held, a heartbeat thread renews their leases and a reaper thread puts back other
+workers' expired frames and sends again messages that were never claimed.
+
+The retry policy: bad input (:class:`~farmcoat.errors.FarmcoatError`, or a frame the runner
+recorded as failed on its input) fails the frame at once, since the same input fails again; an
+environment failure (:class:`~farmcoat.errors.EnvironmentFailure`: the renderer timed out or
+crashed, the store or a disk failed) or any other exception is retried after
+``backoff * 2**(attempt-1)`` seconds, up to the job's ``max_attempts``.
 """
 
 from __future__ import annotations
@@ -24,11 +32,13 @@ import uuid
 from celery.exceptions import InvalidTaskError, Reject
 from celery.worker.request import Request as CeleryRequest
 
-from ..errors import FarmcoatError
+from ..errors import EnvironmentFailure, FarmcoatError
 from ..fileio import atomic_write_text
 from ..rundir import RunDir
 from . import state
+from .faults import fault
 from .reaper import reap
+from .roots import check_inside, job_paths
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +97,7 @@ class Runtime:
 
     def __init__(self, farm, name: str, lease: float = 60.0, reap_every: float | None = None):
         self.farm, self.name, self.lease = farm, name, float(lease)
+        self.roots = farm.roots
         self.reap_every = reap_every or max(0.5, min(self.lease / 3, 10.0))
         self._held: dict[tuple[str, int], str] = {}
         self._lock = threading.Lock()
@@ -114,8 +125,9 @@ class Runtime:
                 held = dict(self._held)
             for (job_id, frame), token in held.items():
                 try:
-                    renewed = self.farm.store.update(job_id, [frame], lambda f, r, token=token: state.renew(
-                        r, time.time(), token, self.lease))
+                    now = self.farm.store.now()
+                    renewed = self.farm.store.update(job_id, [frame], lambda f, r, token=token, now=now: state.renew(
+                        r, now, token, self.lease))
                     with self._lock:
                         lost = not renewed and self._held.get((job_id, frame)) == token  # not just finished
                     if lost:
@@ -139,6 +151,7 @@ def run_task(request, args, kwargs) -> dict:
     if runtime is None:
         raise Reject("farmcoat.render runs only in a worker started by `farmcoat worker`", requeue=False)
     store = runtime.farm.store
+    fault("after-receive")
     try:
         job_id, frames = parse_message(args, kwargs)
         job = store.job(job_id)
@@ -149,7 +162,8 @@ def run_task(request, args, kwargs) -> dict:
         log.error("farmcoat.render[%s] rejected: %s", request.id, exc)
         raise Reject(str(exc), requeue=False) from None
     token = uuid.uuid4().hex
-    now = time.time()
+    fault("before-claim")
+    now = store.now()
     claimed = store.update(job_id, frames, lambda f, r: state.claim(r, now, runtime.name, token, runtime.lease))
     if len(claimed) < len(frames):
         log.info("job %s: frames %s already taken, done or cancelled: skipped", job_id,
@@ -159,7 +173,7 @@ def run_task(request, args, kwargs) -> dict:
     try:
         for i, frame in enumerate(sorted(claimed)):
             if i and store.job(job_id).get("cancelled"):  # cancelled while this chunk ran
-                store.update(job_id, [frame], lambda f, r: state.finish(r, time.time(), token, "cancelled", 0.0, None))
+                store.update(job_id, [frame], lambda f, r: state.finish(r, store.now(), token, "cancelled", 0.0, None))
                 continue
             results[frame] = _run_frame(runtime, job, frame, token)
     finally:
@@ -172,29 +186,40 @@ def _run_frame(runtime, job: dict, frame: int, token: str) -> str:
     from .. import runner
 
     store, job_id = runtime.farm.store, job["id"]
-    started = time.time()
+    started = time.monotonic()
     paths, skipped, retry = None, False, False
     try:
+        where = f"job {job_id}"
+        check_inside(runtime.roots, job_paths(job["job_file"], job["out_dir"]), where)
         paths = RunDir(job["out_dir"]).checked_frame_paths(job["name"], frame, job["job_file"])
+        shot = runner.shot_for(job["job_file"], job["overrides"])  # cached: execute_frame reuses it
+        check_inside(runtime.roots, [("input", p) for p in shot.job.input_files()], where)
         outcome = runner.execute_frame(job["job_file"], frame, job["out_dir"], write_coat=job["write_coats"],
                                        overrides=job["overrides"], checked=True)
         skipped = outcome.skipped
-        # A failed record is bad input (the job, its files): the same inputs fail again, no retry.
         status, error = ("done", None) if skipped else (outcome.record["status"], outcome.record.get("error"))
-    except FarmcoatError as exc:
+        # A frame failed on its input fails again: no retry. One the environment failed is retried.
+        retry = status == "failed" and outcome.record.get("failure") != "input"
+    except FarmcoatError as exc:  # bad input: the same input fails the same way, never retried
         status, error = "failed", str(exc)
+        _write_log(paths, job, frame, runtime.name, error)
+    except EnvironmentFailure as exc:  # the renderer, the store or a disk failed: retry with back-off
+        status, error, retry = "failed", str(exc), True
+        log.error("job %s frame %d: %s", job_id, frame, error)
         _write_log(paths, job, frame, runtime.name, error)
     except Exception as exc:  # anything else may pass (a full disk, a lost mount): retry with back-off
         status, error, retry = "failed", f"{type(exc).__name__}: {exc}", True
         log.exception("job %s frame %d: %s", job_id, frame, error)
         _write_log(paths, job, frame, runtime.name, error + "\n" + traceback.format_exc())
-    seconds = time.time() - started
+    seconds = time.monotonic() - started
+    fault("after-render-before-finish")
 
     def change(f, r):
         if retry:
-            return state.fail(r, time.time(), token, error, job["max_attempts"], job["backoff"])
-        return state.finish(r, time.time(), token, status, seconds, error, skipped=skipped)
+            return state.fail(r, now, token, error, job["max_attempts"], job["backoff"])
+        return state.finish(r, now, token, status, seconds, error, skipped=skipped)
 
+    now = store.now()
     new = store.update(job_id, [frame], change)
     if frame not in new:
         log.warning("job %s frame %d: finished after the farm took it back; result not recorded", job_id, frame)
@@ -210,6 +235,6 @@ def _write_log(paths: dict | None, job: dict, frame: int, worker: str, text: str
     not when the paths were not checked (they may lead outside: the reason is in the farm state)."""
     if paths is None:
         return
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, EnvironmentFailure):
         atomic_write_text(paths["log"], f"farmcoat worker {worker} (pid {os.getpid()}): job {job['id']} "
                                         f"frame {frame}\nfailed: {text}\n")

@@ -12,7 +12,8 @@ Keyframable values (field parameters, coat scale, camera origin, target and fov)
 value or a curve (:mod:`farmcoat.job.tracks`); :func:`value_at` evaluates either.
 
 The package: ``vocabulary`` (validated numbers, paths, the base model), ``tracks`` (keyframes),
-``schema`` (the models), ``lines`` and ``loader`` (YAML with line numbers, one-line errors),
+``schema`` (the models), ``yamltext`` (the safe YAML loader: no alias bombs, bounded nesting, one line
+for every bad byte or scalar), ``lines`` and ``loader`` (YAML with line numbers, one-line errors),
 ``overrides`` (``--set``), ``hashing`` (the job hash).
 """
 

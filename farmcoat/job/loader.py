@@ -9,7 +9,6 @@ import re
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydantic import ValidationError
 
 from ..errors import FarmcoatError
@@ -18,37 +17,15 @@ from .lines import record_lines, where_in_file
 from .overrides import apply_overrides
 from .schema import Job, KeysFileSpec
 from .vocabulary import brief
+from .yamltext import parse_yaml
 
 
-class _LineLoader(yaml.SafeLoader):
-    """A SafeLoader that refuses a key given twice in one mapping (PyYAML silently keeps the last)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = {}
-        for key_node, _ in node.value:
-            if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
-                key = key_node.value
-                if key in seen:
-                    problem = f"duplicate key '{key}' (first given on line {seen[key]})"
-                    raise yaml.constructor.ConstructorError(None, None, problem, key_node.start_mark)
-                seen[key] = key_node.start_mark.line + 1
-        return super().construct_mapping(node, deep)
+#: A job or keys file larger than this is refused before it is read (a job is a few kilobytes).
+MAX_FILE_BYTES = 16 * 2**20
 
 
 def _parse_yaml(text: str, shown: str):
-    loader = _LineLoader(text)
-    try:
-        node = loader.get_single_node()
-        data = loader.construct_document(node) if node is not None else None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f"{shown}:{mark.line + 1}:{mark.column + 1}" if mark else shown
-        context = f" ({exc.context})" if exc.context and exc.problem else ""
-        raise FarmcoatError(f"{where}: bad YAML: {exc.problem or exc.context}{context}") from None
-    except yaml.YAMLError as exc:
-        raise FarmcoatError(f"{shown}: bad YAML: {exc}") from None
-    finally:
-        loader.dispose()
+    data, node = parse_yaml(text, shown)
     lines = {}
     if node is not None:
         record_lines(node, (), lines, set())
@@ -98,6 +75,8 @@ def _message(err) -> str:
         return f"needs {word} {n} item{'s' if n != 1 else ''} (got {ctx['actual_length']})"
     if kind == "extra_forbidden":
         return "unknown key"
+    if kind == "int_parsing_size":
+        return f"is too large for a whole number (got {brief(got)})"
     if kind == "value_error":
         return err["msg"].removeprefix("Value error, ")
     plain = {
@@ -127,7 +106,13 @@ def read_yaml(path, what: str, expected: str = ""):
     path = Path(path)
     shown = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.exists() and not path.is_file():
+            raise FarmcoatError(f"{shown}: the {what} is not a regular file")
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise FarmcoatError(f"{shown}: the {what} is larger than {MAX_FILE_BYTES // 2**20} MiB")
+        text = raw.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")  # as read_text() reads it
     except OSError as exc:
         raise FarmcoatError(f"{shown}: cannot read the {what}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:

@@ -14,11 +14,12 @@ import numpy as np
 from pydantic import AfterValidator, BeforeValidator, Field, PrivateAttr, model_validator
 
 from ..errors import FarmcoatError
-from ..frameranges import parse_frames
+from ..frameranges import FrameSet
 from ..keys import KeyCurve
 from .lines import where_in_file
 from .tracks import KeyVec3, keyframable, value_at
 from .vocabulary import (
+    UINT32_MAX,
     Colour,
     Count,
     Direction,
@@ -36,13 +37,13 @@ from .vocabulary import (
     TemplateRef,
     Unit,
     Vec3,
+    brief,
     format_number,
     frame_range_text,
     increasing,
     invalid,
     model_paths,
     number,
-    brief,
 )
 
 
@@ -170,7 +171,7 @@ class CoatSpec(Spec):
     scale: keyframable(gt=0) = 1.0
     orientation: Literal["heat", "diffusion"] = "heat"
     field: FieldSpec
-    deform: Literal["field", "rigid"] = "field"
+    deform: Literal["field", "rigid", "levels"] = "field"
     keys: Annotated[list[KeySpec], Field(min_length=1)]
 
     def scale_at(self, frame) -> float:
@@ -230,12 +231,26 @@ LightSpec = Annotated[Union[ConstantLightSpec, DirectionalLightSpec, EnvmapLight
 
 
 class MaterialSpec(Spec):
-    """``variation`` jitters the colour per feather (seeded by the job seed)."""
+    """``variation`` jitters the colour per feather (seeded by the job seed). Patterns across a
+    feather need a template with uv (the vaned built-ins): ``tip_colour`` over the last
+    ``tip_length`` of the feather (1: a gradient from base to tip), ``bars`` dark bands of
+    ``bar_colour`` (default: ``colour`` at 40 %) ``bar_width`` of each period; ``outline`` the
+    width (of the half vane) of a soft, serrated alpha edge and ``barbs`` stripes along each vane,
+    their gaps ``barb_gap`` transparent, both through Mitsuba's ``mask`` BSDF. The defaults
+    change nothing."""
 
     type: Literal["principled", "diffuse", "roughplastic"] = "diffuse"
     colour: Colour = (0.5, 0.5, 0.5)
     roughness: Unit = 0.5
     variation: Unit = 0.0
+    tip_colour: Optional[Colour] = None
+    tip_length: Unit = 0.25
+    bars: Annotated[int, Field(ge=0, le=64, strict=True)] = 0
+    bar_colour: Optional[Colour] = None
+    bar_width: Unit = 0.35
+    outline: Unit = 0.0
+    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = 0
+    barb_gap: Unit = 0.5
 
 
 def _unique(items):
@@ -252,11 +267,11 @@ class RenderSpec(Spec):
     variant: Literal["auto", "llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb"] = "auto"
     width: Count = 320
     height: Count = 240
-    spp: Count = 16
+    spp: number(int, ge=1, le=UINT32_MAX) = 16  # Mitsuba's sample count is a uint32
     integrator: Literal["path", "direct", "volpath"] = "path"
     max_depth: Count = 6
     half: bool = True
-    aovs: Annotated[list[Literal["depth", "normal", "feather_id"]], AfterValidator(_unique)] = []
+    aovs: Annotated[list[Literal["depth", "normal", "feather_id", "cryptomatte"]], AfterValidator(_unique)] = []
     visible_only: bool = False
     visible_margin: NonNegative = 0.1
     camera: CameraSpec
@@ -264,6 +279,20 @@ class RenderSpec(Spec):
     body_material: MaterialSpec = MaterialSpec()
     coat_materials: dict[str, MaterialSpec] = {}
     png: bool = False
+
+    @model_validator(mode="after")
+    def _image_fits(self):
+        # Mitsuba indexes an image's values (pixels x channels, with the film's weight) with 32 bits.
+        channels = 5 + sum(AOV_CHANNELS[a] for a in self.aovs)
+        values = self.width * self.height * channels
+        if values > UINT32_MAX:
+            raise invalid(f"{self.width}x{self.height} pixels x {channels} channels is {values:,} values, more than "
+                          f"the {UINT32_MAX:,} a Mitsuba image can hold", "width")
+        return self
+
+
+#: Values per pixel of each AOV.
+AOV_CHANNELS = {"depth": 1, "normal": 3, "feather_id": 1, "cryptomatte": 9 * 16}  # cryptomatte: a 4x4-finer data pass
 
 
 class CheckSpec(Spec):
@@ -340,7 +369,7 @@ class Job(Spec):
         return self
 
     def _check_camera(self):
-        frames = np.asarray(self.frame_list(), dtype=np.float64)
+        frames = np.asarray(self.camera_probe_frames(), dtype=np.float64)
         cam = self.render.camera.at(frames)
         view = cam["target"] - cam["origin"]
         length = np.linalg.norm(view, axis=1)
@@ -351,6 +380,21 @@ class Job(Spec):
         ):
             if bad.any():
                 raise invalid(f"{problem} at frame {int(frames[np.argmax(bad)])}", "render", "camera")
+
+    def camera_probe_frames(self, frames=None, limit: int = 4096) -> list[int]:
+        """The frames at which to check the camera: every frame of ``frames`` (default: the job's)
+        when there are at most ``limit``; else ``limit`` frames spread evenly, the first and the
+        last, and the frames on either side of each camera keyframe. Bounded, so that
+        ``frames: 1-1000000`` validates in moments."""
+        frames = self.frame_set() if frames is None else FrameSet.of(frames)
+        if len(frames) <= limit or self.render is None:
+            return list(frames)
+        keys = set()
+        camera = self.render.camera
+        for track in (camera.origin, camera.target, camera.fov):
+            for key in getattr(track, "curve", ())[: limit]:
+                keys.update(frames.around(key.frame))
+        return sorted(keys.union(frames.sample(limit)))
 
     # -- where things are ------------------------------------------------------------------------
 
@@ -387,7 +431,11 @@ class Job(Spec):
 
     def frame_list(self) -> list[int]:
         """The job's frames, sorted and unique."""
-        return parse_frames(self.frames)
+        return list(self.frame_set())
+
+    def frame_set(self) -> FrameSet:
+        """The job's frames as a :class:`FrameSet` (O(ranges), however many frames)."""
+        return FrameSet.parse(self.frames)
 
     def key_curves(self, coat_index: int) -> list[KeyCurve]:
         """The key curves of one coat, labelled with their place in the job file."""
@@ -399,7 +447,7 @@ class Job(Spec):
         its frames that exist), sorted."""
         files = {p for p in model_paths(self) if p not in (self.output, self.body.sequence)}
         if self.body.sequence is not None:
-            frames = self.frame_list() + ([self.body.rest_frame] if self.body.rest_frame is not None else [])
+            frames = [*self.frame_set(), *([self.body.rest_frame] if self.body.rest_frame is not None else [])]
             pattern = str(self.body.sequence)
             files |= {p for p in (Path(pattern.format(frame=f)) for f in frames) if p.is_file()}
         return sorted(files)

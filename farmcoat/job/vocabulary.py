@@ -16,7 +16,7 @@ from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Pla
 from pydantic_core import PydanticCustomError
 
 from ..errors import FarmcoatError
-from ..frameranges import parse_frames
+from ..frameranges import FrameSet
 
 
 def invalid(message: str, *at) -> PydanticCustomError:
@@ -71,13 +71,17 @@ def number(kind=float, **bounds):
     return Annotated[kind, BeforeValidator(_not_bool), _checked(limits(**bounds))]
 
 
+#: Whole numbers in a job are 32-bit, as Mitsuba's counts, sizes and frame numbers are: a bigger
+#: one is a typo or an attack (``max_depth: 4294967297``, ``width: 1e30``), not a shot.
+INT32_MIN, INT32_MAX, UINT32_MAX = -(2**31), 2**31 - 1, 2**32 - 1
+
 Real = number()
-Int = number(int)
+Int = number(int, ge=INT32_MIN, le=INT32_MAX)
 Positive = number(gt=0)
 NonNegative = number(ge=0)
 Unit = number(ge=0, le=1)
-Index = number(int, ge=0)
-Count = number(int, ge=1)
+Index = number(int, ge=0, le=INT32_MAX)
+Count = number(int, ge=1, le=INT32_MAX)
 
 
 def _three(value):
@@ -172,11 +176,11 @@ SequencePattern = Annotated[Path, PlainValidator(_sequence)]
 
 def frame_range_text(value):
     if isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
+        value = str(value)
     if not isinstance(value, str):
         raise invalid(f"must be a frame range such as 1-48 or a frame number (got {brief(value)})")
     try:
-        parse_frames(value)
+        FrameSet.parse(value)
     except FarmcoatError as exc:
         raise invalid(str(exc)) from None
     return value.strip()

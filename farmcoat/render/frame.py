@@ -14,8 +14,11 @@ _COAT_DEFAULT = MaterialSpec(type="diffuse", colour=(0.45, 0.32, 0.2), roughness
 
 
 def _material(spec: MaterialSpec, seed: int) -> Material:
+    optional = lambda c: None if c is None else tuple(c)  # noqa: E731
     return Material(kind=spec.type, colour=tuple(spec.colour), roughness=spec.roughness,
-                    variation=spec.variation, seed=seed)
+                    variation=spec.variation, seed=seed, tip_colour=optional(spec.tip_colour),
+                    tip_length=spec.tip_length, bars=spec.bars, bar_colour=optional(spec.bar_colour),
+                    bar_width=spec.bar_width, outline=spec.outline, barbs=spec.barbs, barb_gap=spec.barb_gap)
 
 
 def _light(spec) -> Light:
@@ -33,16 +36,27 @@ def build_scene(job, coats, camera: Camera) -> Scene:
     render = job.render
     meshes = [MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed))]
     offset = 0
+    names: list[str] = []
+    owners: list[str] = []
     for index, grown in enumerate(coats.grown):
         coat = grown.coat()
         spec = render.coat_materials.get(grown.spec.name, _COAT_DEFAULT)
         material = _material(spec, job.seed + 1000 * (index + 1))
+        uv = grown.spec.template.uv
+        if uv is not None and (material.patterned or material.cut):
+            uv = np.tile(uv, (len(grown.roots), 1))  # FIELD.md's order: template vertices per feather
+        else:
+            uv = None
         meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material,
-                               feather_id=coat.feather_id + offset))
+                               feather_id=coat.feather_id + offset, uv=uv))
         offset += coat.id_count
+        if "cryptomatte" in render.aovs:  # a feather is named by its coat and its id there, the same every frame
+            names += [f"{grown.spec.name}/{i}" for i in range(coat.id_count)]
+            owners += [grown.spec.name] * coat.id_count
     return Scene(meshes=meshes, camera=camera, lights=[_light(light) for light in render.lights],
                  width=render.width, height=render.height, spp=render.spp, seed=job.seed + coats.frame,
-                 integrator=render.integrator, max_depth=render.max_depth, aovs=tuple(render.aovs))
+                 integrator=render.integrator, max_depth=render.max_depth, aovs=tuple(render.aovs),
+                 feather_names=tuple(names), feather_coats=tuple(owners))
 
 
 def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, metadata=None) -> dict:

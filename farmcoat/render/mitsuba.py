@@ -27,20 +27,28 @@ Choices that matter downstream:
 * **Per-face colours** (``MeshItem.face_colours``, or ``Material.variation > 0`` through
   :func:`farmcoat.render.colours.feather_colours`) are a ``face_color`` face attribute read by a
   ``mesh_attribute`` texture, so 4000 feathers in one mesh cost one BSDF.
+* **Patterns across a feather** (``Material.tip_colour``, ``bars``, on a mesh with ``uv``) are
+  ``blendbsdf`` s between the feather's colour and its tip and bar colours (face attributes,
+  jittered per feather like the colour), weighted by small bitmaps over the vane's uv
+  (:func:`farmcoat.render.colours.tip_weight`, ``bar_weight``); the vane's **outline and barbs**
+  (``Material.outline``, ``barbs``) are a ``mask`` BSDF whose opacity is one bitmap
+  (:func:`farmcoat.render.colours.vane_opacity`). Each is built once per material and shared by
+  every feather of the coat. The data AOVs ignore the opacity (they see the cards).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 
+from farmcoat.camera import camera_basis
 from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import vertex_normals
 from farmcoat.render import variant as _variant
-from farmcoat.render.colours import face_colours
+from farmcoat.render.colours import bar_weight, blend_colours, face_colours, tip_weight, vane_opacity
 from farmcoat.render.validate import validate_scene
-from farmcoat.camera import camera_basis
 
 # Per-face attribute of every mesh: feather id + 1 (0: no feather, -1: an area light's shape).
 # Mitsuba wants the face_ prefix.
@@ -67,21 +75,75 @@ def _rgb(value) -> dict:
     return {"type": "rgb", "value": [float(c) for c in value]}
 
 
-def _bsdf(material, per_face: bool) -> dict:
-    """Mitsuba BSDF dict; ``per_face`` reads the colour from the ``face_color`` attribute.
+_TEXTURE = (128, 256)  # width (u) x height (v) of the vane textures
+
+
+def _bitmap_texture(image: np.ndarray) -> dict:
+    """A bitmap texture over the vane's uv square; Mitsuba looks textures up with uv (0, 0) at the
+    image's first row, so row 0 holds v = 0."""
+    mi = _mi()
+    bitmap = mi.Bitmap(np.ascontiguousarray(image[:, :, None], dtype=np.float32))
+    return {"type": "bitmap", "bitmap": bitmap, "raw": True, "filter_type": "bilinear", "wrap_mode": "clamp"}
+
+
+def _weights(material) -> tuple:
+    """The vane textures of a material, (bar weight, tip weight, opacity) images (None where
+    unused); one per distinct setting, built once."""
+    return _weight_images(material.tip_colour is not None, float(material.tip_length), int(material.bars),
+                          float(material.bar_width), float(material.outline), int(material.barbs),
+                          float(material.barb_gap))
+
+
+@functools.lru_cache(maxsize=64)
+def _weight_images(tipped: bool, tip_length: float, bars: int, bar_width: float, outline: float, barbs: int,
+                   barb_gap: float) -> tuple:
+    from types import SimpleNamespace
+
+    material = SimpleNamespace(tip_colour=(1.0, 1.0, 1.0) if tipped else None, tip_length=tip_length, bars=bars,
+                               bar_width=bar_width, outline=outline, barbs=barbs, barb_gap=barb_gap,
+                               cut=outline > 0 or barbs > 0)
+    w, h = _TEXTURE
+    u = (np.arange(w) + 0.5) / w
+    v = ((np.arange(h) + 0.5) / h)[:, None]
+    bars = bar_weight(material, u[None, :], v) if material.bars > 0 else None
+    tip = np.broadcast_to(tip_weight(material, v), (h, w)) if material.tip_colour is not None else None
+    opacity = vane_opacity(material, w, h) if material.cut else None
+    return bars, tip, opacity
+
+
+def _surface(material, colour: dict) -> dict:
+    """The one-sided BSDF of ``material`` with the reflectance texture ``colour``.
 
     ``roughness`` is Mitsuba's own parameter of each plugin: principled squares it into the GGX
-    alpha, roughplastic takes it as the alpha directly.
+    alpha, roughplastic takes it as the alpha directly."""
+    if material.kind == "diffuse":
+        return {"type": "diffuse", "reflectance": colour}
+    if material.kind == "principled":
+        return {"type": "principled", "base_color": colour, "roughness": float(material.roughness)}
+    return {"type": "roughplastic", "diffuse_reflectance": colour, "alpha": max(float(material.roughness), 1e-3)}
+
+
+def _bsdf(material, per_face: bool, textured: bool = False) -> dict:
+    """Mitsuba BSDF dict; ``per_face`` reads the colour from the ``face_color`` attribute.
+
+    ``textured`` (a mesh with uv): bars and tips are ``blendbsdf`` s between the feather's colour
+    and its bar and tip colours (face attributes ``face_bar``, ``face_tip``), weighted by bitmaps
+    over the vane; an outline or barbs wrap it all in a ``mask`` with the vane's opacity bitmap.
     """
     colour = {"type": "mesh_attribute", "name": "face_color"} if per_face else _rgb(material.colour)
-    if material.kind == "diffuse":
-        inner = {"type": "diffuse", "reflectance": colour}
-    elif material.kind == "principled":
-        inner = {"type": "principled", "base_color": colour, "roughness": float(material.roughness)}
-    else:
-        inner = {"type": "roughplastic", "diffuse_reflectance": colour,
-                 "alpha": max(float(material.roughness), 1e-3)}
-    return {"type": "twosided", "bsdf": inner}
+    inner = _surface(material, colour)
+    if textured:
+        bars, tip, opacity = _weights(material)
+        if bars is not None:
+            inner = {"type": "blendbsdf", "weight": _bitmap_texture(bars), "bsdf_0": inner,
+                     "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_bar"})}
+        if tip is not None:
+            inner = {"type": "blendbsdf", "weight": _bitmap_texture(tip), "bsdf_0": inner,
+                     "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_tip"})}
+    bsdf = {"type": "twosided", "bsdf": inner}
+    if textured and material.cut:
+        bsdf = {"type": "mask", "bsdf": bsdf, "opacity": _bitmap_texture(_weights(material)[2])}
+    return bsdf
 
 
 def _buffer(params, key: str, array: np.ndarray):
@@ -90,9 +152,10 @@ def _buffer(params, key: str, array: np.ndarray):
 
 
 def build_mesh(name: str, vertices, faces, bsdf: dict | None = None, emitter: dict | None = None,
-               fids=None, colours=None):
+               fids=None, colours=None, uv=None, attributes=None):
     """A ``mi.Mesh`` filled from numpy arrays, with the feather-id attribute every mesh carries
-    (``fids``: feather id per face, -1 for none) and an optional ``face_color`` attribute."""
+    (``fids``: feather id per face, -1 for none), an optional ``face_color`` attribute, optional
+    texture coordinates ``uv`` (V,2) and more face attributes (``attributes``: name -> (F,3))."""
     mi = _mi()
     v = np.asarray(vertices, dtype=np.float32)
     f = np.asarray(faces, dtype=np.uint32)
@@ -101,9 +164,11 @@ def build_mesh(name: str, vertices, faces, bsdf: dict | None = None, emitter: di
         props["bsdf"] = mi.load_dict(bsdf)
     if emitter is not None:
         props["emitter"] = mi.load_dict(emitter)
-    mesh = mi.Mesh(name, len(v), len(f), props, has_vertex_normals=True)
+    mesh = mi.Mesh(name, len(v), len(f), props, has_vertex_normals=True, has_vertex_texcoords=uv is not None)
     params = mi.traverse(mesh)
     _buffer(params, "vertex_positions", v)
+    if uv is not None:
+        _buffer(params, "vertex_texcoords", np.asarray(uv, dtype=np.float32))
     normals = vertex_normals(v, f)
     normals[~normals.any(axis=1)] = (0.0, 0.0, 1.0)  # only degenerate faces around: any unit vector, not NaN
     _buffer(params, "vertex_normals", normals.astype(np.float32))
@@ -114,6 +179,8 @@ def build_mesh(name: str, vertices, faces, bsdf: dict | None = None, emitter: di
     mesh.add_attribute(_FID, 1, float_array((ids + 1).astype(np.float32)))
     if colours is not None:
         mesh.add_attribute("face_color", 3, float_array(np.asarray(colours, dtype=np.float32).reshape(-1)))
+    for key, values in (attributes or {}).items():
+        mesh.add_attribute(key, 3, float_array(np.asarray(values, dtype=np.float32).reshape(-1)))
     return mesh
 
 
@@ -174,14 +241,25 @@ def to_mitsuba_dict(scene) -> dict:
     for i, item in enumerate(scene.meshes):
         if len(item.faces) == 0:
             continue  # an empty region of the coat: nothing to draw, and Mitsuba rejects it
+        material = item.material
+        textured = item.uv is not None and (material.patterned or material.cut)
         colours = face_colours(item)
+        attributes = {}
+        if textured and material.patterned:
+            ids = np.zeros(len(item.faces), np.int64) if item.feather_id is None else item.feather_id
+            tip, bar = blend_colours(material, ids)
+            attributes = {"face_tip": tip, "face_bar": bar}
+            if colours is None:
+                colours = face_colours(dataclasses.replace(item, face_colours=np.repeat(
+                    np.asarray(material.colour, dtype=np.float64).reshape(1, 3), len(item.faces), axis=0)))
         d[f"mesh_{i}"] = build_mesh(item.name, item.vertices, item.faces,
-                                    bsdf=_bsdf(item.material, colours is not None),
-                                    fids=item.feather_id, colours=colours)
+                                    bsdf=_bsdf(material, colours is not None, textured),
+                                    fids=item.feather_id, colours=colours,
+                                    uv=item.uv if textured else None, attributes=attributes)
     return d
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _data_integrator_class(variant: str):
     """A SamplingIntegrator returning depth, normal and feather id of the first surface hit,
     looking through area-light shapes as ``hide_emitters`` does for colour (one class per
@@ -237,7 +315,21 @@ def _data_pass(mi, mscene, scene) -> dict[str, np.ndarray]:
         layers["normal"] = out[:, :, 5:8].astype(np.float32)
     if "feather_id" in scene.aovs:
         layers["feather_id"] = np.rint(out[:, :, 8]).astype(np.int32) - 1
+    if "cryptomatte" in scene.aovs:
+        layers["cryptomatte"] = _crypto_samples(mi, mscene, scene, integrator)
     return layers
+
+
+def _crypto_samples(mi, mscene, scene, integrator) -> np.ndarray:
+    """(H, W, k*k) feather ids (-1: none) of k x k jittered samples in every pixel: the data pass on a
+    film k times finer, one sample per fine pixel (each a box-filter sample of its coarse pixel)."""
+    k = int(scene.crypto_samples)
+    fine = dataclasses.replace(scene, width=scene.width * k, height=scene.height * k)
+    sensor = mi.load_dict(_sensor(fine, 1))
+    out = np.array(mi.render(mscene, sensor=sensor, integrator=integrator, spp=1, seed=int(scene.seed) + 1))
+    ids = np.rint(out[:, :, 8]).astype(np.int64) - 1
+    H, W = scene.height, scene.width
+    return ids.reshape(H, k, W, k).transpose(0, 2, 1, 3).reshape(H, W, k * k)
 
 
 def render(scene, variant: str = "auto", threads: int | None = None) -> dict[str, np.ndarray]:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from farmcoat.errors import FarmcoatError
+from farmcoat.errors import EnvironmentFailure, FarmcoatError
 from farmcoat.geometry import vertex_normals
 from farmcoat.render.colours import face_colours
 from farmcoat.render.exr import read_exr
@@ -219,6 +219,10 @@ def render(scene, povray: str | None = None, timeout: float = 600,
     Runs ``povray`` headless (``-D``) in a private temporary directory, with POV-Ray's own EXR
     output and alpha; ``spp`` becomes a fixed supersampling grid (see :func:`_antialias`), so the
     pixels do not depend on ``threads`` (None: all cores).
+
+    A render that runs past ``timeout``, exits with an error, writes no image or cannot be started
+    raises :class:`EnvironmentFailure` (the farm retries it); a scene farmcoat cannot express in
+    POV-Ray is bad input (:class:`FarmcoatError`, raised before POV-Ray runs).
     """
     exe = find_povray(povray)
     text = to_pov(scene)
@@ -230,12 +234,17 @@ def render(scene, povray: str | None = None, timeout: float = 600,
                "-D", "-P", "-V", *_antialias(scene.spp), *([f"+WT{int(threads)}"] if threads else [])]
         try:
             proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=timeout,
-                                  stdin=subprocess.DEVNULL)
+                                  stdin=subprocess.DEVNULL, errors="replace")
         except subprocess.TimeoutExpired:
-            raise FarmcoatError(f"povray: timeout: render took longer than {timeout:g} s") from None
+            raise EnvironmentFailure(f"povray: timeout: render took longer than {timeout:g} s") from None
+        except OSError as exc:
+            raise EnvironmentFailure(f"povray: {exe}: cannot run ({exc.strerror or exc})") from None
         out = Path(tmp, "out.exr")
         if proc.returncode != 0 or not out.is_file():
             error = _error_line(proc.stderr + proc.stdout)
-            raise FarmcoatError(f"povray: render failed (exit {proc.returncode}): {error}")
-        channels = read_exr(out)
+            raise EnvironmentFailure(f"povray: render failed (exit {proc.returncode}): {error}")
+        try:
+            channels = read_exr(out)
+        except FarmcoatError as exc:  # POV-Ray wrote a broken image: the render failed, not the input
+            raise EnvironmentFailure(f"povray: render failed: {exc}") from None
     return {"rgba": np.stack([channels[c] for c in "RGBA"], axis=-1).astype(np.float32)}

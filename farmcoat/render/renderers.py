@@ -103,5 +103,21 @@ def render_to_exr(renderer: Renderer, scene: Any, path: str | Path, half: bool =
     variant, spp and seed in the header beside ``metadata``; returns the layers."""
     layers = renderer.render(scene, threads=threads)
     header = {**renderer.record(), "spp": str(scene.spp), "seed": str(scene.seed), **(metadata or {})}
-    write_exr(path, layers, half=half, metadata=header)
+    extra: dict[str, np.ndarray] = {}
+    samples = layers.pop("cryptomatte", None)
+    if samples is not None:
+        extra, crypto_header = _cryptomattes(scene, samples)
+        header.update(crypto_header)
+    write_exr(path, layers, half=half, metadata=header, extra=extra)
     return layers
+
+
+def _cryptomattes(scene: Any, samples: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The CryptoFeather and CryptoCoat layers of a frame from its per-sample feather ids."""
+    from farmcoat.render import cryptomatte
+
+    feathers, meta = cryptomatte.encode(samples, scene.feather_names, "CryptoFeather")
+    coats = sorted(set(scene.feather_coats))
+    owner = np.array([coats.index(c) for c in scene.feather_coats] + [-1], dtype=np.int64)
+    by_coat, coat_meta = cryptomatte.encode(owner[samples], coats, "CryptoCoat")  # index -1 picks the -1 padding
+    return {**feathers, **by_coat}, {**meta, **coat_meta}

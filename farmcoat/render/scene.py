@@ -43,6 +43,15 @@ class Material:
 
     ``variation`` in [0, 1] jitters the colour per feather (seeded by ``seed`` and the feather id),
     so a coat does not look like one flat sheet; 0 gives every feather ``colour`` exactly.
+
+    Patterns across a feather, read from the mesh's ``uv`` (:mod:`farmcoat.templates`: ``u``
+    across the vane, 0.5 on the rachis, ``v`` base to tip), for meshes that have one:
+    ``tip_colour`` (None: none) blends in over the last ``tip_length`` of the feather (1: a
+    gradient from base to tip); ``bars`` bands of ``bar_colour`` (None: ``colour`` at 40 %),
+    ``bar_width`` of each period, chevrons pointing to the tip. Both are jittered per feather
+    like ``colour``. ``outline`` > 0 softens and serrates the vane's edge over that fraction of
+    the half width and ``barbs`` > 0 cuts that many barb stripes along each vane, their gaps
+    ``barb_gap`` transparent: an opacity texture (:func:`farmcoat.render.colours.vane_opacity`).
     """
 
     kind: str = "diffuse"
@@ -50,12 +59,32 @@ class Material:
     roughness: float = 0.5
     variation: float = 0.0
     seed: int = 0
+    tip_colour: tuple | None = None
+    tip_length: float = 0.25
+    bars: int = 0
+    bar_colour: tuple | None = None
+    bar_width: float = 0.35
+    outline: float = 0.0
+    barbs: int = 0
+    barb_gap: float = 0.5
+
+    @property
+    def patterned(self) -> bool:
+        """Whether the colour varies across a feather (tips or bars)."""
+        return self.tip_colour is not None or self.bars > 0
+
+    @property
+    def cut(self) -> bool:
+        """Whether the vane has an opacity texture (outline or barbs)."""
+        return self.outline > 0 or self.barbs > 0
 
 
 @dataclass
 class MeshItem:
     """A triangle mesh to render. ``feather_id`` (one int per face, or None) names the feather a face
-    belongs to; ``face_colours`` (F,3), when given, overrides the material colour per face."""
+    belongs to; ``face_colours`` (F,3), when given, overrides the material colour per face;
+    ``uv`` (V,2), when given, places each vertex on its feather's vane for the material's
+    patterns (a coat's template uv, repeated per feather)."""
 
     name: str
     vertices: np.ndarray
@@ -63,6 +92,7 @@ class MeshItem:
     material: Material = field(default_factory=Material)
     feather_id: np.ndarray | None = None
     face_colours: np.ndarray | None = None
+    uv: np.ndarray | None = None
 
 
 @dataclass
@@ -78,4 +108,9 @@ class Scene:
     seed: int = 0
     integrator: str = "path"
     max_depth: int = 6
-    aovs: tuple = ()  # any of "depth", "normal", "feather_id"
+    aovs: tuple = ()  # any of "depth", "normal", "feather_id", "cryptomatte"
+    #: Cryptomatte object names: per feather id (``COAT/ID``) and the coat of each feather id
+    feather_names: tuple = ()
+    feather_coats: tuple = ()
+    #: Cryptomatte sub-samples per pixel side (k x k samples a pixel, a box filter's weights)
+    crypto_samples: int = 4

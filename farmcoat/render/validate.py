@@ -13,7 +13,7 @@ import numpy as np
 from farmcoat.camera import finite_vector, validate_camera
 from farmcoat.errors import FarmcoatError
 
-AOVS = ("depth", "normal", "feather_id")
+AOVS = ("depth", "normal", "feather_id", "cryptomatte")
 INTEGRATORS = ("path", "direct")
 LIGHTS = ("constant", "envmap", "directional", "area")
 MATERIALS = ("principled", "diffuse", "roughplastic")
@@ -59,10 +59,17 @@ def validate_material(material, where: str) -> None:
     if material.kind not in MATERIALS:
         raise FarmcoatError(f"{where}.kind: unknown material {material.kind!r} (valid: {', '.join(MATERIALS)})")
     _colour(material.colour, f"{where}.colour", upper=1.0)
-    for name in ("roughness", "variation"):
+    for name in ("roughness", "variation", "tip_length", "bar_width", "outline", "barb_gap"):
         value = getattr(material, name)
         if not 0 <= float(value) <= 1:
             raise FarmcoatError(f"{where}.{name}: {value!r} must be in [0, 1]")
+    for name in ("tip_colour", "bar_colour"):
+        if getattr(material, name) is not None:
+            _colour(getattr(material, name), f"{where}.{name}", upper=1.0)
+    for name, top in (("bars", 64), ("barbs", 512)):
+        value = getattr(material, name)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value <= top:
+            raise FarmcoatError(f"{where}.{name}: {value!r} must be an integer in 0..{top}")
 
 
 def validate_mesh(item, where: str) -> None:
@@ -87,6 +94,10 @@ def validate_mesh(item, where: str) -> None:
         c = np.asarray(item.face_colours, dtype=np.float64)
         if c.shape != (f.shape[0], 3) or not np.isfinite(c).all() or (c < 0).any():
             raise FarmcoatError(f"{where}.face_colours: must be ({f.shape[0]}, 3) finite values >= 0")
+    if item.uv is not None:
+        uv = np.asarray(item.uv, dtype=np.float64)
+        if uv.shape != (v.shape[0], 2) or not np.isfinite(uv).all():
+            raise FarmcoatError(f"{where}.uv: must be ({v.shape[0]}, 2) finite values")
     validate_material(item.material, f"{where}.material")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 
 import pytest
@@ -10,7 +11,13 @@ from farmcoat.farm import state as st
 from farmcoat.job import load_job
 from farmcoat.pipeline import Shot
 
-from .helpers import TEST_LIMIT, FarmUnderTest, make_job
+from .helpers import SCENES, TEST_LIMIT, FarmUnderTest, make_job
+
+
+@pytest.fixture(autouse=True)
+def _roots(tmp_path, monkeypatch):
+    """The farm's roots for every farm test: its tmp_path and the repository's scenes (the meshes)."""
+    monkeypatch.setenv("FARMCOAT_ALLOW_ROOTS", os.pathsep.join([str(tmp_path), str(SCENES)]))
 
 
 @pytest.fixture(autouse=True)

@@ -21,7 +21,8 @@ from farmcoat.rundir import RunDir
 from farmcoat.runner import is_up_to_date
 
 ROOT = Path(__file__).resolve().parents[2]
-SPOT = ROOT / "scenes" / "assets" / "spot.obj"
+SCENES = ROOT / "scenes"
+SPOT = SCENES / "assets" / "spot.obj"
 LEASE = 3.0
 TEST_LIMIT = 300  # an upper bound for a loaded CI machine; the tests take seconds each
 

@@ -276,3 +276,31 @@ def test_bad_manager_options_are_one_line(job):
         managers.deadline_template(job, target_runtime_seconds=0)
     with pytest.raises(FarmcoatError, match="unknown format"):
         managers.template_text({}, "toml")
+
+
+# -- through the command line -------------------------------------------------------------------------
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from farmcoat.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_export_writes_each_managers_file_and_says_how_to_submit(job, tmp_path):
+    cue = _cli("export", job, "--opencue", "--chunk", "2", "--script", tmp_path / "shot.cue.xml")
+    assert cue.exit_code == 0, cue.output
+    assert "submit it with" in cue.output and _layers((tmp_path / "shot.cue.xml").read_text())
+    ojd = _cli("export", job, "--deadline", "--frames", "1-4", "--script", tmp_path / "shot.template.json")
+    assert ojd.exit_code == 0, ojd.output
+    assert json.loads((tmp_path / "shot.template.json").read_text())["specificationVersion"] == managers.OJD_VERSION
+
+
+@pytest.mark.parametrize("args, problem", [
+    ([], "export: choose a farm manager: --slurm, --opencue or --deadline"),
+    (["--opencue", "--sbatch", "time=1"], "--sbatch: only for --slurm"),
+])
+def test_export_without_a_manager_or_with_the_wrong_options_is_one_line(job, args, problem):
+    result = _cli("export", job, *args)
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines() == [f"farmcoat: error: {problem}"]

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from farmcoat.errors import FarmcoatError
+from farmcoat.errors import EnvironmentFailure, FarmcoatError
 from farmcoat.farm import (
     cancel,
     logs,
@@ -35,7 +35,7 @@ def test_store_lease_lifecycle(store):
     assert store.due(now + 6) == [("j-1", 1)]
     back = store.update("j-1", [1], lambda f, r: st.expire(r, now + 6, max_attempts=3))
     assert back[1]["state"] == "requeued" and back[1]["requeued"] == 1 and "wa" in back[1]["note"]
-    assert store.due(now + 100) == []
+    assert store.due(now + 50) == []  # queued and requeued frames are due again when their dispatch lease ends
     b = store.update("j-1", [1], lambda f, r: st.claim(r, now + 7, "wb", "tb", 3.0))
     assert b[1]["attempts"] == 2
     assert store.update("j-1", [1], lambda f, r: st.finish(r, now + 8, "ta", "done", 1.0, None)) == {}  # stale
@@ -134,7 +134,7 @@ def test_submit_when_the_broker_refuses_marks_frames_for_retry(tmp_path, monkeyp
         raise ConnectionError("Error 111 connecting")
 
     monkeypatch.setattr(farm, "send", refuse)
-    with pytest.raises(FarmcoatError, match=r"could not enqueue job tiny-\w+ \(ConnectionError: Error 111"):
+    with pytest.raises(EnvironmentFailure, match=r"could not enqueue job tiny-\w+ \(ConnectionError: Error 111"):
         submit(make_job(tmp_path, frames="1-2"), farm=farm)
     (s,) = status(farm=farm)
     assert [r["error"] for r in s.frames.values()] == ["not enqueued: broker unreachable"] * 2
@@ -144,7 +144,7 @@ def test_unreachable_redis_is_a_clear_error_without_the_password(tmp_path):
     from tests.conftest import free_port
 
     farm = open_farm(f"redis://:hunter2@127.0.0.1:{free_port()}/0", tmp_path / "farm", patience=0.3)
-    with pytest.raises(FarmcoatError, match=r"redis://:\*\*\*@127.0.0.1:\d+/0: Redis unreachable") as info:
+    with pytest.raises(EnvironmentFailure, match=r"redis://:\*\*\*@127.0.0.1:\d+/0: Redis unreachable") as info:
         status(farm=farm)
     assert "hunter2" not in str(info.value)
 

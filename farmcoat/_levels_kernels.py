@@ -1,0 +1,219 @@
+"""Compiled kernels of the level-set construction (:mod:`farmcoat.levels`), numba.
+
+The rest-pose kernels (patches and foot points, conflict slots) run once per shot; the per-frame
+kernels (clearance, feathers, culling radii) handle each feather or vertex on its own, start to
+finish, so results do not depend on the thread count or on which other feathers are computed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+_OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
+_INLINE = {**_OPTS, "inline": "always"}
+FEATHERS_PER_BLOCK = 16
+
+
+# -- closest point on a triangle (Ericson, Real-Time Collision Detection 5.1.5) -------------------
+@njit(**_INLINE)
+def _closest_bary(p, a, b, c):
+    """Barycentric coordinates (u, v, w) of the point of triangle abc closest to p."""
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = ab @ ap
+    d2 = ac @ ap
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0
+    bp = p - b
+    d3 = ab @ bp
+    d4 = ac @ bp
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return 1.0 - v, v, 0.0
+    cp = p - c
+    d5 = ab @ cp
+    d6 = ac @ cp
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return 1.0 - w, 0.0, w
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - w, w
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return 1.0 - v - w, v, w
+
+
+# -- rest pose: patches and foot points ------------------------------------------------------------
+@njit(parallel=True, **_OPTS)
+def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, face_out, bary_out):
+    """For feather m (root vertex ``roots[m]``), its patch: the faces reachable from the root's faces
+    over shared vertices while all their vertices lie within ``radius[m]`` of the root (so a part of
+    the body that is near in space but not connected to the root within that ball is never in it).
+    Each target point ``targets[m, j]`` gets the closest point of the patch: face and barycentrics.
+    ``vf`` (vertex -> faces) and ``fv`` (face -> faces sharing a vertex) are CSR tables."""
+    M, J = targets.shape[0], targets.shape[1]
+    nf = F.shape[0]
+    nblocks = (M + FEATHERS_PER_BLOCK - 1) // FEATHERS_PER_BLOCK
+    for block in prange(nblocks):
+        stamp = np.full(nf, -1, dtype=np.int64)
+        queue = np.empty(nf, dtype=np.int64)
+        for m in range(block * FEATHERS_PER_BLOCK, min(M, (block + 1) * FEATHERS_PER_BLOCK)):
+            w = roots[m]
+            r2 = radius[m] * radius[m]
+            head = 0
+            tail = 0
+            for e in range(vf_ptr[w], vf_ptr[w + 1]):
+                f = vf_idx[e]
+                if stamp[f] != m:
+                    stamp[f] = m
+                    queue[tail] = f
+                    tail += 1
+            while head < tail:
+                f = queue[head]
+                head += 1
+                for e in range(fv_ptr[f], fv_ptr[f + 1]):
+                    g = fv_idx[e]
+                    if stamp[g] == m:
+                        continue
+                    inside = True
+                    for k in range(3):
+                        d = V[F[g, k]] - V[w]
+                        if d @ d > r2:
+                            inside = False
+                    if inside:
+                        stamp[g] = m
+                        queue[tail] = g
+                        tail += 1
+            # Closest point over the patch (ties: first face in BFS order, which is deterministic).
+            for j in range(J):
+                p = targets[m, j]
+                best = np.inf
+                for qi in range(tail):
+                    f = queue[qi]
+                    a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
+                    u, v, t = _closest_bary(p, a, b, c)
+                    x = u * a + v * b + t * c - p
+                    d = x @ x
+                    if d < best:
+                        best = d
+                        face_out[m, j] = f
+                        bary_out[m, j, 0], bary_out[m, j, 1], bary_out[m, j, 2] = u, v, t
+
+
+@njit(**_OPTS)
+def assign_slots(order, lam_slot, nb_ptr, nb_idx, err, unit, theta, slot_out):
+    """Greedy level slots: in ``order``, feather m takes the largest integer s <= lam_slot[m] such that
+    every conflicting feather n already assigned is at least k(m, n) slots away, where
+    k = max(1, ceil((err[m] + err[n]) / unit + theta)): the level gap ``unit`` (alpha delta) times the
+    slots apart, less the thickness band theta, must exceed both feathers' discretisation errors."""
+    M = order.shape[0]
+    assigned = np.zeros(M, dtype=np.bool_)
+    for oi in range(M):
+        m = order[oi]
+        s = lam_slot[m]
+        while True:
+            ok = True
+            for e in range(nb_ptr[m], nb_ptr[m + 1]):
+                n = nb_idx[e]
+                if assigned[n]:
+                    k = max(1.0, np.ceil((err[m] + err[n]) / unit + theta))
+                    if abs(s - slot_out[n]) < k:
+                        ok = False
+                        s = slot_out[n] - np.int64(k)  # the first slot below its exclusion zone
+                        break
+            if ok:
+                break
+        slot_out[m] = s
+        assigned[m] = True
+
+
+# -- per frame -------------------------------------------------------------------------------------
+@njit(parallel=True, **_OPTS)
+def feathers_kernel(out, rows, V, N, F, face, bary, height, rho, beta):
+    """Feather m = plan row ``rows[m]``: vertex j is its foot point on the moved surface, lifted along
+    the interpolated unit normal by ``height * rho(foot)``. The foot point is Phong tessellation's
+    (Boubekeur and Alexa 2008) at its barycentrics: the flat point blended by ``beta`` with the mean
+    of its projections onto the corners' tangent planes, a smooth surface without the facets' kinks."""
+    M, J = out.shape[0], out.shape[1]
+    for m in prange(M):
+        r = rows[m]
+        for j in range(J):
+            f = face[r, j]
+            i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
+            u, v, w = bary[r, j, 0], bary[r, j, 1], bary[r, j, 2]
+            x0 = (u * V[i0, 0] + v * V[i1, 0]) + w * V[i2, 0]
+            x1 = (u * V[i0, 1] + v * V[i1, 1]) + w * V[i2, 1]
+            x2 = (u * V[i0, 2] + v * V[i1, 2]) + w * V[i2, 2]
+            d0 = ((x0 - V[i0, 0]) * N[i0, 0] + (x1 - V[i0, 1]) * N[i0, 1]) + (x2 - V[i0, 2]) * N[i0, 2]
+            d1 = ((x0 - V[i1, 0]) * N[i1, 0] + (x1 - V[i1, 1]) * N[i1, 1]) + (x2 - V[i1, 2]) * N[i1, 2]
+            d2 = ((x0 - V[i2, 0]) * N[i2, 0] + (x1 - V[i2, 1]) * N[i2, 1]) + (x2 - V[i2, 2]) * N[i2, 2]
+            y0 = x0 - beta * ((u * d0 * N[i0, 0] + v * d1 * N[i1, 0]) + w * d2 * N[i2, 0])
+            y1 = x1 - beta * ((u * d0 * N[i0, 1] + v * d1 * N[i1, 1]) + w * d2 * N[i2, 1])
+            y2 = x2 - beta * ((u * d0 * N[i0, 2] + v * d1 * N[i1, 2]) + w * d2 * N[i2, 2])
+            n0 = (u * N[i0, 0] + v * N[i1, 0]) + w * N[i2, 0]
+            n1 = (u * N[i0, 1] + v * N[i1, 1]) + w * N[i2, 1]
+            n2 = (u * N[i0, 2] + v * N[i1, 2]) + w * N[i2, 2]
+            length = np.sqrt((n0 * n0 + n1 * n1) + n2 * n2)
+            if length > 0:
+                n0, n1, n2 = n0 / length, n1 / length, n2 / length
+            k = (u * rho[i0] + v * rho[i1]) + w * rho[i2]
+            h = height[r, j] * k
+            out[m, j, 0] = y0 + h * n0
+            out[m, j, 1] = y1 + h * n1
+            out[m, j, 2] = y2 + h * n2
+
+
+@njit(parallel=True, **_OPTS)
+def radii_kernel(out, rows, roots, V, F, pf_ptr, pf_idx, hmax, beta):
+    """Culling radius of feather m: over its patch faces (those of its foot points), the farthest
+    corner from the root plus ``beta`` times the longest edge (Phong's offset from the flat point is
+    at most that), plus its largest height."""
+    for m in prange(rows.shape[0]):
+        r = rows[m]
+        w = roots[m]
+        best = 0.0
+        for e in range(pf_ptr[r], pf_ptr[r + 1]):
+            f = pf_idx[e]
+            far = 0.0
+            edge = 0.0
+            for k in range(3):
+                a = F[f, k]
+                b = F[f, (k + 1) % 3]
+                dx = V[a, 0] - V[w, 0]
+                dy = V[a, 1] - V[w, 1]
+                dz = V[a, 2] - V[w, 2]
+                far = max(far, np.sqrt((dx * dx + dy * dy) + dz * dz))
+                dx = V[a, 0] - V[b, 0]
+                dy = V[a, 1] - V[b, 1]
+                dz = V[a, 2] - V[b, 2]
+                edge = max(edge, np.sqrt((dx * dx + dy * dy) + dz * dz))
+            best = max(best, far + beta * edge)
+        out[m] = best + hmax[r] * (1.0 + 1e-12) + 1e-12 * best
+
+
+@njit(parallel=True, **_OPTS)
+def clearance_kernel(out, V, N, cand_ptr, cand_idx, cosine):
+    """Per vertex v, the distance to the nearest candidate u in front of it ((u - v) . N_v >
+    cosine |u - v|): another layer of the body facing this one (a fold, a crease). inf if none."""
+    for v in prange(V.shape[0]):
+        best = np.inf
+        for e in range(cand_ptr[v], cand_ptr[v + 1]):
+            u = cand_idx[e]
+            dx = V[u, 0] - V[v, 0]
+            dy = V[u, 1] - V[v, 1]
+            dz = V[u, 2] - V[v, 2]
+            d = np.sqrt((dx * dx + dy * dy) + dz * dz)
+            if (dx * N[v, 0] + dy * N[v, 1]) + dz * N[v, 2] > cosine * d and d < best:
+                best = d
+        out[v] = best

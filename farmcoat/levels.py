@@ -1,0 +1,353 @@
+"""Feathers on their own level sets (``deform: levels``): coats whose feathers do not meet each other
+or the body, built without any collision search at frame time.
+
+The construction (see ``../shared/LAYERS.md`` for the reasoning and the measured figures):
+
+* Once per shot, on the rest pose (:meth:`LevelPlan.build`):
+
+  - a level function ``lambda`` per surface vertex, the least-squares solution of
+    ``grad lambda ~ T`` (a cotangent Poisson solve; it rises along the coat's orientation field);
+  - each feather's footprint: its template laid in the root's tangent frame (x along U, y along T,
+    times its scale) and projected to the closest point of the feather's own surface patch (the
+    faces connected to the root inside a ball about the feather's size), kept as face + barycentrics;
+  - a conflict graph: two feathers conflict when their footprints share a face or touch faces that
+    share a vertex;
+  - one integer level slot ``m_i`` per feather, greedily in order of decreasing ``lambda``: the
+    largest integer below ``min over its footprint of lambda / delta`` that no conflicting feather
+    holds yet. So conflicting feathers get level values ``c_i = m_i delta`` at least ``delta``
+    apart, and no feather sinks more than its conflict degree (no chaining).
+
+* Every frame (:func:`levels_deform`): vertex j of feather i is its foot point ``q_j`` on the moved
+  surface, lifted along the interpolated vertex normal by
+
+      h_j = rho(q_j) * (h0 + alpha * (lambda(q_j) - c_i + theta * delta * z_j))
+
+  with ``z_j`` in [0, 1] the template's thickness coordinate, ``rho(q)`` in (0, 1] a clearance
+  factor that depends on the surface point only (it shrinks heights where another layer of the
+  body comes close in front, as on the folded wing). At every surface point, two conflicting
+  feathers' heights differ by at least ``rho alpha (1 - theta) delta``, whatever their shapes,
+  so they are disjoint up to the discretisation's error; feathers of disjoint footprints lie over
+  disjoint skin; every height is at least ``rho h0 > 0``, so nothing enters the body. Each feather
+  depends only on the plan's data for its own root and on the surface: frames stay independent,
+  linear and parallel, and culling works unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from .errors import FarmcoatError
+
+#: Defaults, in units of the coat's median feather scale where they are lengths.
+ALPHA = 0.3        # rise of a feather per unit of lambda (its slope off the skin)
+DELTA = 0.02       # level gap between conflicting feathers (times the median scale)
+THETA = 0.2        # share of the level gap a feather's thickness may use
+LIFT = 0.25        # h0, the lowest height, as a share of alpha * delta
+CLEARANCE = 2.0    # heights stay below clearance / CLEARANCE in front of another layer
+SAFETY = 1.5       # margin on the measured discretisation error
+PHONG = 0.75      # Phong tessellation's blend for the foot points (0: the flat faces)
+CONE = 0.5         # "in front" of a vertex: within acos(CONE) of its normal
+
+
+def _kernels():
+    from . import _levels_kernels
+
+    return _levels_kernels
+
+
+def _csr(rows, cols, n):
+    order = np.lexsort((cols, rows))
+    rows, cols = rows[order], cols[order]
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=ptr[1:])
+    return ptr, np.ascontiguousarray(cols, dtype=np.int64)
+
+
+def level_function(V, F, T) -> np.ndarray:
+    """lambda (N,) with grad lambda ~ T in least squares (area-weighted, per face), mean zero on
+    each connected component up to a tiny mass regulariser that pins it."""
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    n = np.cross(b - a, c - a)
+    dbl = np.linalg.norm(n, axis=1)
+    ok = dbl > 1e-300
+    nu = np.divide(n, dbl[:, None], out=np.zeros_like(n), where=ok[:, None])
+    area = 0.5 * dbl
+    # grad phi_i = n x (v_k - v_j) / (2A) for the corner i opposite edge (j, k)
+    grads = []
+    for _i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        e = V[F[:, k]] - V[F[:, j]]
+        grads.append(np.divide(np.cross(nu, e), dbl[:, None], out=np.zeros_like(e), where=ok[:, None]))
+    nf, nv = len(F), len(V)
+    rows = np.concatenate([3 * np.repeat(np.arange(nf), 3) + np.tile(np.arange(3), nf)] * 3)
+    cols = np.concatenate([np.repeat(F[:, corner], 3) for corner in range(3)])
+    vals = np.concatenate([g.reshape(-1) for g in grads])
+    G = sp.csr_matrix((vals, (rows, cols)), shape=(3 * nf, nv))
+    Tf = (np.asarray(T, np.float64)[F].sum(axis=1)) / 3.0
+    Tf -= np.einsum("ij,ij->i", Tf, nu)[:, None] * nu
+    length = np.linalg.norm(Tf, axis=1, keepdims=True)
+    Tf = np.divide(Tf, length, out=np.zeros_like(Tf), where=length > 0)
+    W = sp.diags(np.repeat(area, 3))
+    L = (G.T @ W @ G).tocsc()
+    mass = np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=nv)
+    eps = 1e-9 * float(L.diagonal().max() or 1.0)
+    A = (L + sp.diags(eps * mass / max(mass.max(), 1e-300))).tocsc()
+    rhs = G.T @ (np.repeat(area, 3) * Tf.reshape(-1))
+    lam = np.asarray(spsolve(A, rhs), dtype=np.float64)
+    # Vertex gradients (area-weighted face gradients, in the tangent plane) for the smooth
+    # interpolant of lambda (see foot_levels).
+    gf = (G @ lam).reshape(nf, 3)
+    grad = np.zeros((nv, 3))
+    for corner in range(3):
+        for axis in range(3):
+            grad[:, axis] += np.bincount(F[:, corner], weights=area * gf[:, axis], minlength=nv)
+    wsum = np.bincount(F.reshape(-1), weights=np.repeat(area, 3), minlength=nv)
+    grad = np.divide(grad, wsum[:, None], out=np.zeros_like(grad), where=wsum[:, None] > 0)
+    return lam, grad
+
+
+def foot_levels(V, F, lam, grad, face, bary, smooth=True) -> np.ndarray:
+    """lambda at foot points (face, barycentrics): with ``smooth``, the barycentric blend of each
+    corner's first-order expansion lambda_k + grad_k . (x - v_k), which is continuous across edges
+    and has much smaller kinks there than the linear interpolant."""
+    corners = F[face]
+    lin = (lam[corners] * bary).sum(axis=-1)
+    if not smooth:
+        return lin
+    x = (V[corners] * bary[..., None]).sum(axis=-2)
+    corr = np.einsum("...kd,...kd->...k", grad[corners], x[..., None, :] - V[corners])
+    return lin + (corr * bary).sum(axis=-1)
+
+
+def _adjacency(F, nv):
+    """vertex -> faces and face -> faces sharing a vertex (CSR, sorted)."""
+    nf = len(F)
+    fid = np.repeat(np.arange(nf), 3)
+    vf_ptr, vf_idx = _csr(F.reshape(-1), fid, nv)
+    VF = sp.csr_matrix((np.ones(3 * nf), (fid, F.reshape(-1))), shape=(nf, nv))
+    FF = (VF @ VF.T).tocsr()
+    FF.sort_indices()
+    return vf_ptr, vf_idx, FF
+
+
+def _edge_faces(E, tri) -> np.ndarray:
+    """For each template edge (sorted pairs E), one triangle of ``tri`` that has it."""
+    te = np.concatenate([np.sort(tri[:, [0, 1]], 1), np.sort(tri[:, [1, 2]], 1), np.sort(tri[:, [2, 0]], 1)])
+    owner = np.tile(np.arange(len(tri)), 3)
+    key = te[:, 0] * (int(E.max(initial=0)) + 1) + te[:, 1]
+    ek = E[:, 0] * (int(E.max(initial=0)) + 1) + E[:, 1]
+    order = np.argsort(key, kind="stable")
+    pos = np.searchsorted(key[order], ek)
+    return owner[order][np.minimum(pos, len(order) - 1)]
+
+
+@dataclass
+class LevelPlan:
+    """Everything ``deform: levels`` computes once per shot on the rest pose (see the module text).
+
+    Per plan row (one per root, rows in the order of ``roots``): ``face`` (M,J) and ``bary`` (M,J,3)
+    the foot points, ``height`` (M,J) the heights before the clearance factor, ``slot`` (M,) the
+    level slot (``c = slot * delta``), ``hmax`` (M,) the largest height, and the patch vertices
+    (faces, ``pv_ptr``, ``pv_idx``) for the culling radius. ``lam`` (N,) is lambda per surface vertex,
+    ``hv`` (N,) the largest height over each vertex and ``rest_rho`` the clearance factor at rest.
+    """
+
+    roots: np.ndarray
+    row_of: np.ndarray
+    lam: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    height: np.ndarray
+    slot: np.ndarray
+    hmax: np.ndarray
+    pv_ptr: np.ndarray
+    pv_idx: np.ndarray
+    hv: np.ndarray
+    rest_vertices: np.ndarray
+    rest_rho: np.ndarray | None
+    faces: np.ndarray
+    alpha: float
+    delta: float
+    degree: np.ndarray
+    clearance: float = CLEARANCE
+    beta: float = PHONG
+
+    @classmethod
+    def build(cls, vertices, faces, normals, tangents, scales, roots, template, alpha=ALPHA, delta=DELTA,
+              theta=THETA, lift=LIFT, clearance=CLEARANCE, smooth=True, phong=PHONG, safety=SAFETY,
+              fan=True) -> LevelPlan:
+        """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
+        (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
+        already times the coat's scale). ``delta`` is in units of the median feather scale."""
+        K = _kernels()
+        V = np.ascontiguousarray(vertices, np.float64)
+        F = np.ascontiguousarray(faces, np.int64)
+        N = np.ascontiguousarray(normals, np.float64)
+        T = np.ascontiguousarray(tangents, np.float64)
+        roots = np.asarray(roots, np.int64).reshape(-1)
+        nv = len(V)
+        if roots.size and (roots.min() < 0 or roots.max() >= nv):
+            raise FarmcoatError(f"levels: root vertices must lie in 0..{nv - 1}")
+        if len(np.unique(roots)) != len(roots):
+            raise FarmcoatError("levels: root vertices must be distinct")
+        s = np.asarray(scales, np.float64)
+        s = np.full(nv, float(s)) if s.ndim == 0 else s
+        if s.shape != (nv,) or not np.isfinite(s).all():
+            raise FarmcoatError(f"levels: scales must be one finite number per surface vertex ({nv})")
+        U = np.cross(T, N)
+        t = template.vertices
+        M, J = len(roots), len(t)
+        sm = s[roots]
+        lam, grad = level_function(V, F, T)
+        # Footprints: the template in the root's tangent frame, projected onto the own patch.
+        targets = V[roots][:, None, :] + sm[:, None, None] * (t[None, :, 0:1] * U[roots][:, None, :]
+                                                              + t[None, :, 1:2] * T[roots][:, None, :])
+        reach = float(np.sqrt((t[:, 0] ** 2 + t[:, 1] ** 2).max()))
+        radius = 1.3 * sm * reach + 1e-12
+        vf_ptr, vf_idx, FF = _adjacency(F, nv)
+        face = np.zeros((M, J), np.int64)
+        bary = np.zeros((M, J, 3))
+        K.foot_points(V, F, vf_ptr, vf_idx, FF.indptr.astype(np.int64), FF.indices.astype(np.int64), roots,
+                      radius, np.ascontiguousarray(targets), face, bary)
+        lam_foot = foot_levels(V, F, lam, grad, face, bary, smooth)
+        z = t[:, 2]
+        zt = (z - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(J)
+        scale_unit = float(np.median(sm)) if M else 1.0
+        d = float(delta) * scale_unit
+        h0 = lift * alpha * d
+        lam_min = lam_foot.min(axis=1) if M else np.zeros(0)
+        # Discretisation error per feather, on the rest pose: how far its triangles' edge midpoints
+        # and centroids lie from its level surface (the same construction at those template points).
+        E = template.edges
+        tri = template.faces
+        extra = np.concatenate([0.5 * (t[E[:, 0]] + t[E[:, 1]]), t[tri].mean(axis=1)])
+        xt = V[roots][:, None, :] + sm[:, None, None] * (extra[None, :, 0:1] * U[roots][:, None, :]
+                                                         + extra[None, :, 1:2] * T[roots][:, None, :])
+        xface = np.zeros((M, len(extra)), np.int64)
+        xbary = np.zeros((M, len(extra), 3))
+        K.foot_points(V, F, vf_ptr, vf_idx, FF.indptr.astype(np.int64), FF.indices.astype(np.int64), roots,
+                      radius, np.ascontiguousarray(xt), xface, xbary)
+        ez = extra[:, 2]
+        ezt = (ez - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(len(extra))
+        hv_ = h0 + alpha * (lam_foot - lam_min[:, None] + theta * d * zt[None, :])
+        hx_ = h0 + alpha * (foot_levels(V, F, lam, grad, xface, xbary, smooth) - lam_min[:, None]
+                            + theta * d * ezt[None, :])
+        rows_ = np.arange(M)
+        ones = np.ones(nv)
+        Pv = np.empty((M, J, 3))
+        Px = np.empty((M, len(extra), 3))
+        K.feathers_kernel(Pv, rows_, V, N, F, face, bary, np.ascontiguousarray(hv_), ones, float(phong))
+        K.feathers_kernel(Px, rows_, V, N, F, xface, xbary, np.ascontiguousarray(hx_), ones, float(phong))
+        chord = np.concatenate([0.5 * (Pv[:, E[:, 0]] + Pv[:, E[:, 1]]), Pv[:, tri].mean(axis=2)], axis=1)
+        # Only the offset across the sheet matters (along it a point just slides in its level set):
+        # measure along the normal of the feather's triangle at that point.
+        tn = np.cross(Pv[:, tri[:, 1]] - Pv[:, tri[:, 0]], Pv[:, tri[:, 2]] - Pv[:, tri[:, 0]])
+        tn /= np.maximum(np.linalg.norm(tn, axis=-1, keepdims=True), 1e-300)
+        edge_face = _edge_faces(E, tri)
+        nrm = np.concatenate([tn[:, edge_face], tn], axis=1)
+        dev = np.abs(np.einsum("mkd,mkd->mk", chord - Px, nrm))
+        if not fan:
+            # Leave the base vertex's own triangles out (measure.feather_pairs(drop_fan=True)).
+            at_base = np.concatenate([(E == template.base).any(axis=1), (tri == template.base).any(axis=1)])
+            dev = dev[:, ~at_base] if (~at_base).any() else dev
+        err = safety * dev.max(axis=1) if M else np.zeros(0)
+        # Conflicts: footprints that share a face or touch faces sharing a vertex.
+        A = sp.csr_matrix((np.ones(M * J), (np.repeat(np.arange(M), J), face.reshape(-1))), shape=(M, len(F)))
+        A.data[:] = 1.0
+        A.sum_duplicates()
+        A.data[:] = 1.0
+        C = (A @ FF @ A.T).tocoo()
+        keep = C.row != C.col
+        nb_ptr, nb_idx = _csr(C.row[keep].astype(np.int64), C.col[keep].astype(np.int64), M)
+        degree = np.diff(nb_ptr)
+        # Level slots: in order of decreasing lambda (ties: lower root vertex first).
+        lam_slot = np.floor(lam_min / d).astype(np.int64)
+        order = np.lexsort((roots, -lam_min)).astype(np.int64)
+        slot = np.zeros(M, np.int64)
+        K.assign_slots(order, lam_slot, nb_ptr, nb_idx, err, alpha * d, float(theta), slot)
+        height = h0 + alpha * (lam_foot - (slot * d)[:, None] + theta * d * zt[None, :])
+        hmax = height.max(axis=1) if M else np.zeros(0)
+        # Patch faces (those of the foot points) for the culling bound; largest height per vertex.
+        pf = np.unique(np.stack([np.repeat(np.arange(M), J), face.reshape(-1)], axis=1), axis=0)
+        pv_ptr, pv_idx = _csr(pf[:, 0], pf[:, 1], M)
+        hv = np.zeros(nv)
+        for corner in range(3):
+            np.maximum.at(hv, F[pf[:, 1], corner], hmax[pf[:, 0]])
+        row_of = np.full(nv, -1, np.int64)
+        row_of[roots] = np.arange(M)
+        plan = cls(roots, row_of, lam, face, bary, height, slot, hmax, pv_ptr, pv_idx, hv, V.copy(),
+                   None, F.copy(), float(alpha), d, degree, float(clearance), float(phong))
+        plan.err = err
+        plan._dev, plan._extra = dev, extra
+        plan.rest_rho = plan.rho(V, N)
+        return plan
+
+    # -- per frame --------------------------------------------------------------------------------
+    def rows(self, roots) -> np.ndarray:
+        roots = np.asarray(roots, np.int64).reshape(-1)
+        if roots.size and (roots.min() < 0 or roots.max() >= len(self.row_of)):
+            raise FarmcoatError(f"levels: root vertices must lie in 0..{len(self.row_of) - 1}")
+        rows = self.row_of[roots]
+        if (rows < 0).any():
+            raise FarmcoatError(f"levels: root vertex {int(roots[rows < 0][0])} is not in the plan "
+                                "(the plan is built once per shot for the coat's placement)")
+        return rows
+
+    def rho(self, V, N) -> np.ndarray:
+        """The clearance factor per surface vertex at vertices ``V`` (unit normals ``N``): 1, or less
+        where another layer of the body lies in front within ``clearance`` times the heights there."""
+        from scipy.spatial import cKDTree
+
+        V = np.ascontiguousarray(V, np.float64)
+        if self.rest_rho is not None and np.array_equal(V, self.rest_vertices):
+            return self.rest_rho
+        reach = self.clearance * self.hv
+        r = float(reach.max(initial=0.0))
+        out = np.full(len(V), np.inf)
+        if r > 0:
+            pairs = cKDTree(V).query_pairs(r, output_type="ndarray")
+            if len(pairs):
+                a, b = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+                d = np.linalg.norm(V[a] - V[b], axis=1)
+                sel = d < reach[a]
+                ptr, idx = _csr(a[sel].astype(np.int64), b[sel].astype(np.int64), len(V))
+                _kernels().clearance_kernel(out, V, np.ascontiguousarray(N, np.float64), ptr, idx, CONE)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(reach > 0, np.minimum(1.0, out / np.where(reach > 0, reach, 1.0)), 1.0)
+        return rho
+
+    def radii(self, vertices, roots) -> np.ndarray:
+        """Radii (M,) of spheres about the roots (at ``vertices``) that hold the feathers."""
+        rows = self.rows(roots)
+        out = np.empty(len(rows))
+        _kernels().radii_kernel(out, rows, np.asarray(roots, np.int64).reshape(-1),
+                                np.ascontiguousarray(vertices, np.float64), self.faces, self.pv_ptr, self.pv_idx,
+                                self.hmax, self.beta)
+        return out
+
+
+def levels_deform(field, template, roots, scale, plan: LevelPlan, surface_vertices, surface_faces) -> np.ndarray:
+    """Feathers (M,J,3) on their level sets, in FIELD.md's output order, at the frame's surface
+    (``surface_vertices``, ``surface_faces``; normals from ``field.N``, or computed when ``field``
+    is None). ``scale`` is accepted for the common signature: a feather's size is the plan's."""
+    from ._kernels import threads
+    from .geometry import area_weighted_normals
+
+    V = np.ascontiguousarray(surface_vertices, np.float64)
+    F = np.ascontiguousarray(surface_faces, np.int64)
+    if F.shape != plan.faces.shape or not np.array_equal(F, plan.faces):
+        raise FarmcoatError("levels: the surface's faces differ from those the plan was built on")
+    if len(template.vertices) != plan.face.shape[1]:
+        raise FarmcoatError("levels: the template differs from the one the plan was built for")
+    N = area_weighted_normals(V, F) if field is None else np.ascontiguousarray(field.N, np.float64)
+    rows = plan.rows(roots)
+    rho = plan.rho(V, N)
+    out = np.empty((len(rows), plan.face.shape[1], 3))
+    with threads():
+        _kernels().feathers_kernel(out, rows, V, N, F, plan.face, plan.bary, plan.height, rho, plan.beta)
+    return out
