@@ -16,6 +16,7 @@ EXTRAS = {
     "jobs": "job files, glTF animation and the command line",
     "render": "rendering (Mitsuba 3, EXR files, HDR-FLIP golden checks)",
     "farm": "the render farm (Celery, Redis, SQLAlchemy)",
+    "usd": "USD export (usd-core)",
 }
 
 

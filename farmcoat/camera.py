@@ -11,7 +11,6 @@ Depth is the distance along the viewing axis (Mitsuba clips at planes ``z = near
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
 from typing import Any
 
 import numpy as np

@@ -30,17 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from farmcoat._extras import require
-
-require("flip_evaluator", "render")
-import flip_evaluator as flip  # noqa: E402 (after the extra's check)
-
 from farmcoat import report
-from farmcoat.results import VERDICTS, CheckReport, FrameResult, Thresholds
+from farmcoat._extras import require
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path, atomic_write_text, file_sha256
-from farmcoat.render.exr import read_exr
 from farmcoat.measure import quality_problems
+from farmcoat.render.exr import read_exr
+from farmcoat.results import VERDICTS, CheckReport, FrameResult, Thresholds
 from farmcoat.rundir import RunDir, exr_files
 
 COLOUR = ("R", "G", "B", "A")
@@ -94,6 +90,14 @@ def flip_exposures(reference: np.ndarray) -> dict:
             "stopExposure": math.log2(_X_MAX / max(median, _FLT_EPS))}
 
 
+def _flip():
+    """NVIDIA's flip_evaluator, imported on first use (and named by its extra when missing)."""
+    require("flip_evaluator", "render")
+    import flip_evaluator
+
+    return flip_evaluator
+
+
 def flip_error(golden_rgb: np.ndarray, new_rgb: np.ndarray) -> tuple[np.ndarray, float]:
     """HDR-FLIP between two linear RGB images (H, W, 3): ``(error map (H, W), mean)``.
 
@@ -108,6 +112,7 @@ def flip_error(golden_rgb: np.ndarray, new_rgb: np.ndarray) -> tuple[np.ndarray,
     if max(peaks) < _FLIP_MIN_PEAK:
         return np.zeros(golden_rgb.shape[:2], np.float32), 0.0
     ref, test = (golden_rgb, new_rgb) if peaks[0] >= _FLIP_MIN_PEAK else (new_rgb, golden_rgb)
+    flip = _flip()
     error, mean, _ = flip.evaluate(ref, test, "HDR", applyMagma=False, parameters=flip_exposures(ref))
     return np.asarray(error, np.float32).reshape(ref.shape[:2]), float(mean)
 

@@ -96,7 +96,7 @@ def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orient
           --template builtin:contour --n1 0.3 --n2 0.03 --out out/spot-coat.ply --arrows out/spot-arrows.ply
     """
     from .animation.static import read_mesh
-    from .coat import CoatSpec, Roots, Surface, grow
+    from .coat import CoatInputs, Roots, Surface, grow
     from .feather import Template
     from .job import load_keys_file
     from .keys import key_vectors_static
@@ -104,7 +104,7 @@ def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orient
     V, F = read_mesh(mesh)
     surface = Surface(V, F, name=str(mesh))
     keys, vectors = key_vectors_static(load_keys_file(keys_path), V, F, frame)
-    spec = CoatSpec(Template.from_spec(template), keys, vectors, n1=n1, n2=n2, k1=k1, k2=k2, b=b,
+    spec = CoatInputs(Template.from_spec(template), keys, vectors, n1=n1, n2=n2, k1=k1, k2=k2, b=b,
                     neighbours=neighbours, roots=Roots.thinned(every, spacing, count), scale=scale,
                     orientation=orientation, deform="rigid" if rigid else "field")
     grown = grow(surface, spec)
@@ -182,10 +182,22 @@ def set_option(fn):
                         help="Override a job value, e.g. --set render.spp=4 --set coats.0.field.n1=0.6.")(fn)
 
 
-def _overrides(settings) -> dict:
+def _overrides(settings, usd: str | None = None) -> dict:
+    """The ``--set`` values, and ``--usd PARTS`` as the job's ``export.usd``."""
     from .job import parse_override
 
-    return dict(parse_override(s) for s in settings)
+    overrides = dict(parse_override(s) for s in settings)
+    if usd is not None:
+        from .usd import check_exports
+
+        overrides["export.usd"] = list(check_exports(usd, "--usd"))
+    return overrides
+
+
+def usd_option(fn):
+    return click.option("--usd", "usd", default=None, metavar="PARTS",
+                        help="Also write each frame as a USD stage of PARTS: any of coats,body,curves "
+                             "(the job's export.usd; `farmcoat assemble` merges them).")(fn)
 
 
 def _frames(frames_text):
@@ -270,7 +282,8 @@ def measure(job_file, frames_text, settings, deform, json_path):
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat as OUT/coats/NAME.####.ply.")
 @click.option("--force", is_flag=True, help="Run frames even when their outputs are up to date.")
 @set_option
-def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
+@usd_option
+def run(job_file, frames_text, workers, out_dir, write_coats, force, settings, usd):
     """Run JOB_FILE's frames locally in worker processes, with progress, and write the manifest.
 
     Frames whose outputs exist with the same inputs are skipped. Ctrl-C stops cleanly: finished
@@ -283,7 +296,7 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
         click.echo(f"\r[{done}/{total}] frame {frame} {status}, ETA {eta:5.1f} s ", nl=False, err=True)
 
     summary = run_job(job_file, frames=_frames(frames_text), workers=workers, out_dir=out_dir,
-                      write_coats=write_coats, progress=progress, force=force, overrides=_overrides(settings))
+                      write_coats=write_coats, progress=progress, force=force, overrides=_overrides(settings, usd))
     click.echo("", err=True)
     click.echo(summary.describe())
     sys.exit(summary.exit_code)
@@ -296,7 +309,8 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings):
               help="Output directory (default: the job's output).")
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
 @set_option
-def frame(job_file, frame, out_dir, write_coats, settings):
+@usd_option
+def frame(job_file, frame, out_dir, write_coats, settings, usd):
     """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...).
 
     Exit 0: done; 2: bad input (the job, its files, an output directory that is not writable);
@@ -304,7 +318,7 @@ def frame(job_file, frame, out_dir, write_coats, settings):
     from .fileio import check_writable
     from .runner import execute_frame, shot_for
 
-    overrides = _overrides(settings)
+    overrides = _overrides(settings, usd)
     if out_dir is not None:
         check_writable(out_dir, "--out")
     else:

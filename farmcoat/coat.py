@@ -60,7 +60,7 @@ class Surface:
         """The unit normals per body vertex (zero for isolated vertices)."""
         return np.where(self.index[:, None] >= 0, self.normals[self.index], 0.0)
 
-    def moved(self, vertices) -> "Surface":
+    def moved(self, vertices) -> Surface:
         """The same surface with the body's vertices moved (same topology), normals recomputed."""
         out = object.__new__(Surface)
         out.__dict__.update(self.__dict__)
@@ -91,7 +91,7 @@ class Roots:
     radius: float | None = None
 
     @classmethod
-    def thinned(cls, every=None, spacing=None, count=None) -> "Roots":
+    def thinned(cls, every=None, spacing=None, count=None) -> Roots:
         """All vertices, or one of the thinning modes (at most one may be given)."""
         given = {k: v for k, v in (("every", every), ("spacing", spacing), ("count", count)) if v is not None}
         if len(given) > 1:
@@ -180,7 +180,7 @@ def farthest_points(points: np.ndarray, count: int) -> np.ndarray:
 
 # -- one coat -------------------------------------------------------------------------------------
 @dataclass
-class CoatSpec:
+class CoatInputs:
     """Everything that defines one coat on a body (FIELD.md's inputs plus placement)."""
 
     template: Template
@@ -207,7 +207,7 @@ class GrownCoat:
     its index in it, so a feather keeps its id (and its colour) whether or not others are culled.
     """
 
-    spec: CoatSpec
+    spec: CoatInputs
     surface: Surface
     tangents: np.ndarray
     scales: np.ndarray
@@ -217,7 +217,7 @@ class GrownCoat:
     placed: int
     ids: np.ndarray
 
-    def coat(self) -> "Coat":
+    def coat(self) -> Coat:
         return Coat.from_feathers(self.feathers, self.spec.template, names=[self.spec.name], ids=self.ids,
                                   placed=self.placed)
 
@@ -238,7 +238,7 @@ class GrownCoat:
         return write_polylines(path, self.field.trace(self.surface.vertices[self.roots], step, count))
 
 
-def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.ndarray, VectorField]:
+def orient_surface(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.ndarray, VectorField]:
     """The orientation field (T, s) of a coat on ``surface`` and the vector field built from it."""
     keys = surface.surface_indices(spec.key_vertices, "key vertex")
     T, s = orientation_field(surface.vertices, surface.faces, keys, spec.key_vectors, method=spec.orientation)
@@ -247,7 +247,7 @@ def orient_surface(surface: Surface, spec: CoatSpec) -> tuple[np.ndarray, np.nda
     return T, s, vf
 
 
-def grow(surface: Surface, spec: CoatSpec, roots=None, cull=None, plan=None) -> GrownCoat:
+def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None) -> GrownCoat:
     """Grow one coat: orientation field, vector field, placement and deformation.
 
     ``roots`` (surface indices) are the spec's placement, computed once for an animation since it
@@ -298,7 +298,7 @@ class Coat:
 
     @classmethod
     def from_feathers(cls, feathers: np.ndarray, template: Template, names=("coat",), ids=None,
-                      placed: int | None = None) -> "Coat":
+                      placed: int | None = None) -> Coat:
         """FIELD.md's output order: feathers in root order, template faces offset per feather.
 
         ``ids`` (M,) are the feathers' ids (default 0..M-1) out of ``placed`` (default M)."""
@@ -311,7 +311,7 @@ class Coat:
                    M if placed is None else int(placed))
 
     @classmethod
-    def concatenate(cls, coats: list) -> "Coat":
+    def concatenate(cls, coats: list) -> Coat:
         """Several coats as one mesh; each coat's ids are offset by the id counts before it."""
         vo = fo = 0
         parts = ([], [], [], [])

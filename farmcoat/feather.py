@@ -191,7 +191,7 @@ class Template:
             raise FarmcoatError(f"{path}: template file not found")
         try:
             mesh = trimesh.load(str(path), process=False, force="mesh")
-        except Exception as exc:  # trimesh raises many types for unreadable files
+        except Exception as exc:  # noqa: BLE001 (trimesh raises many types for unreadable files)
             raise FarmcoatError(f"{path}: cannot read the template mesh ({type(exc).__name__}: {exc})") from None
         if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
             raise FarmcoatError(f"{path}: the template has no faces")

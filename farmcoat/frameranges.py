@@ -46,19 +46,19 @@ class FrameSet(Sequence):
             self._offsets.append(self._offsets[-1] + n)
 
     @classmethod
-    def parse(cls, text) -> "FrameSet":
+    def parse(cls, text) -> FrameSet:
         """The frames of a range string (or an int); see :func:`parse_frames` for the errors."""
         return _parse(text)
 
     @classmethod
-    def of(cls, frames) -> "FrameSet":
+    def of(cls, frames) -> FrameSet:
         """The frames of any iterable of ints (sorted, duplicates removed)."""
         if isinstance(frames, FrameSet):
             return frames
         return cls._from_sorted(np.unique(np.asarray(list(frames), dtype=np.int64)))
 
     @classmethod
-    def _from_sorted(cls, values: np.ndarray) -> "FrameSet":
+    def _from_sorted(cls, values: np.ndarray) -> FrameSet:
         """Runs of consecutive frames of a sorted, unique int array."""
         if len(values) == 0:
             return cls(())

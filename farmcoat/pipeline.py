@@ -18,7 +18,7 @@ import numpy as np
 from ._version import __version__
 from .animation import load_body
 from .camera import Camera, spheres_in_frustum
-from .coat import Coat, CoatSpec, Roots, Surface, grow
+from .coat import Coat, CoatInputs, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
 from .frameranges import FrameSet, format_frames
@@ -82,17 +82,17 @@ class Shot:
             rest = self.body.rest_vertices
             keys, vectors = key_vectors_at(self.curves[coat_index], first, rest, rest, self.body.faces,
                                            self.rest_normals, self.rest_normals)
-            spec = self.coat_spec(coat_index, first, keys, vectors)
+            spec = self.coat_inputs(coat_index, first, keys, vectors)
             T, s, _ = orient_surface(self.surface, spec)
             self._plans[coat_index] = LevelPlan.build(self.surface.vertices, self.surface.faces, self.surface.normals,
                                                       T, s * float(spec.scale), self.root_indices[coat_index],
                                                       self.templates[coat_index])
         return self._plans[coat_index]
 
-    def coat_spec(self, coat_index: int, frame: int, keys, vectors) -> CoatSpec:
+    def coat_inputs(self, coat_index: int, frame: int, keys, vectors) -> CoatInputs:
         """The coat's inputs at ``frame`` with its key vectors there."""
         coat = self.job.coats[coat_index]
-        return CoatSpec(self.templates[coat_index], keys, vectors, **coat.field.at(frame), roots=self.roots[coat_index],
+        return CoatInputs(self.templates[coat_index], keys, vectors, **coat.field.at(frame), roots=self.roots[coat_index],
                         scale=coat.scale_at(frame), orientation=coat.orientation, deform=coat.deform, name=coat.name)
 
     def check_frames(self, frames):
@@ -215,7 +215,7 @@ def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
     out = FrameCoats(frame, V, F)
     for i in range(len(job.coats)):
         keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
-        spec = shot.coat_spec(i, frame, keys, vectors)
+        spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
             out.grown.append(grow(surface, spec, roots=shot.root_indices[i], cull=cull, plan=shot.plan(i)))
         except FarmcoatError as exc:

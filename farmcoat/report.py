@@ -27,7 +27,6 @@ from farmcoat.fileio import atomic_write_text
 from farmcoat.render.preview import tonemap, write_png
 from farmcoat.results import CheckReport, FrameResult
 
-
 THUMB_WIDTH = 480  # embedded images are at most this wide, so many-frame reports stay small
 NONFINITE_RGB = (255, 0, 255)  # NaN/Inf pixels are painted magenta in the new image
 

@@ -4,6 +4,7 @@ A run directory (a job's ``output``, or ``--out``) holds::
 
     frames/NAME.####.exr   (and .png)   the rendered frames
     coats/NAME.####.ply                 the coats, when asked for (or when the job has no render)
+    usd/NAME.####.usd                   the coats and body as USD, when the job's export: asks
     logs/NAME.####.log                  one log per frame
     manifest.json                       the job's hash and versions, and one record per frame
     .manifest.lock                      taken while the manifest is merged
@@ -28,7 +29,8 @@ from .fileio import atomic_write_text, file_lock
 MANIFEST = "manifest.json"
 LOCK = ".manifest.lock"
 #: kind of output -> (folder, extension)
-LAYOUT = {"exr": ("frames", ".exr"), "png": ("frames", ".png"), "coat": ("coats", ".ply"), "log": ("logs", ".log")}
+LAYOUT = {"exr": ("frames", ".exr"), "png": ("frames", ".png"), "coat": ("coats", ".ply"), "log": ("logs", ".log"),
+          "usd": ("usd", ".usd")}
 
 
 def exr_files(folder: Path) -> dict[str, Path]:

@@ -133,6 +133,12 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
             record["quality"] = measure_frame_coats(shot, frame, coats)
             record["quality_seconds"] = round(time.perf_counter() - t0, 4)
             lines.append(f"quality: {record['quality']['summary']} in {record['quality_seconds']} s")
+        if job.export is not None and job.export.usd:
+            from .usd import write_frame_usd
+
+            write_frame_usd(paths["usd"], coats, fps=job.fps, frame=frame, exports=job.export.usd,
+                            root=rundir.root, meters_per_unit=job.export.meters_per_unit)
+            record["outputs"]["usd"] = rundir.relative(paths["usd"])
         if write_coat or job.render is None:
             coats.coat().save(paths["coat"])
             record["outputs"]["coat"] = rundir.relative(paths["coat"])

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ._extras import MissingExtra
+from ._extras import require
 from ._version import __version__
 from .errors import FarmcoatError
 from .fileio import atomic_path
@@ -48,11 +48,8 @@ _FRAME_FILE = re.compile(r"^(?P<name>.+)\.(?P<frame>-?\d+)\.usdc?$")
 @functools.lru_cache(maxsize=1)
 def _pxr() -> Any:
     """The pxr modules used here, or one line naming the install extra that brings it."""
-    try:
-        from pxr import Sdf, Tf, Usd, UsdGeom, Vt
-    except ImportError:
-        raise MissingExtra("pxr is not installed: USD export needs it; install farmcoat[usd] "
-                           "(pip install 'farmcoat[usd]', which brings usd-core)") from None
+    require("pxr", "usd")
+    from pxr import Sdf, Tf, Usd, UsdGeom, Vt
 
     return SimpleNamespace(Sdf=Sdf, Tf=Tf, Usd=Usd, UsdGeom=UsdGeom, Vt=Vt)
 

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from farmcoat.camera import project, spheres_in_frustum
 from farmcoat.errors import FarmcoatError
 from farmcoat.render.scene import Camera
-from farmcoat.camera import project, spheres_in_frustum
 
 W, H = 64, 48
 

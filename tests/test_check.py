@@ -10,11 +10,10 @@ import json
 import math
 import re
 
+import flip_evaluator
 import numpy as np
 import pytest
 from PIL import Image
-
-import flip_evaluator
 
 from farmcoat.check import Thresholds, bless, check_dirs, compare_images, flip_exposures, thresholds_for
 from farmcoat.errors import FarmcoatError

@@ -3,7 +3,7 @@
 import numpy as np
 
 import farmcoat as fc
-from farmcoat.coat import CoatSpec, Roots, Surface, grow
+from farmcoat.coat import CoatInputs, Roots, Surface, grow
 
 from .meshes import load
 
@@ -11,7 +11,7 @@ from .meshes import load
 def test_spot_coat_has_one_feather_per_welded_position():
     V, F = load("spot")
     surface = Surface(V, F, "spot.obj")
-    spec = CoatSpec(fc.Template.builtin("contour"), [0], [[0, 0, -0.05]])
+    spec = CoatInputs(fc.Template.builtin("contour"), [0], [[0, 0, -0.05]])
     grown = grow(surface, spec)
     assert len(grown.roots) == len(np.unique(V, axis=0)) == 2930
     assert len(np.unique(surface.vertices[grown.roots], axis=0)) == len(grown.roots)

@@ -32,15 +32,17 @@ def test_the_coat_library_needs_no_extra():
     assert out.stdout.strip() == "(2, 49, 3)"
 
 
-@pytest.mark.parametrize("module, missing, extra", [
-    ("farmcoat.farm", "celery", "farm"),
-    ("farmcoat.farm", "redis", "farm"),
-    ("farmcoat.render.exr", "OpenEXR", "render"),
-    ("farmcoat.check", "flip_evaluator", "render"),
-    ("farmcoat.job", "pydantic", "jobs"),
+@pytest.mark.parametrize("code, missing, extra", [
+    ("import farmcoat.farm", "celery", "farm"),
+    ("import farmcoat.farm", "redis", "farm"),
+    ("import farmcoat.render.exr", "OpenEXR", "render"),
+    ("import numpy as np; from farmcoat.check import flip_error; flip_error(np.ones((4, 4, 3)), np.ones((4, 4, 3)))",
+     "flip_evaluator", "render"),
+    ("import farmcoat.job", "pydantic", "jobs"),
+    ("from farmcoat.usd import frame_stage; frame_stage(None)", "pxr", "usd"),
 ])
-def test_a_wing_without_its_extra_says_which_extra(module, missing, extra):
-    out = run_without([missing], f"import {module}")
+def test_a_wing_without_its_extra_says_which_extra(code, missing, extra):
+    out = run_without([missing], code)
     assert out.returncode != 0
     last = out.stderr.strip().splitlines()[-1]
     assert f"{missing} is not installed" in last and f"farmcoat[{extra}]" in last

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import farmcoat as fc
-from farmcoat.coat import CoatSpec, Surface, grow
+from farmcoat.coat import CoatInputs, Surface, grow
 from farmcoat.errors import FarmcoatError
 
 from . import reference as ref
@@ -36,5 +36,5 @@ def test_duplicate_and_isolated_vertices_are_handled(blob):
     F2[:5] = np.where(F2[:5] < 10, F2[:5] + len(V), F2[:5])  # some faces use the duplicates
     surface = Surface(V2, F2)
     assert len(surface.vertices) == len(V)
-    grown = grow(surface, CoatSpec(fc.Template.builtin("scale"), [0], [[0, 0, 1.0]]))
+    grown = grow(surface, CoatInputs(fc.Template.builtin("scale"), [0], [[0, 0, 1.0]]))
     assert grown.feathers.shape == (len(V), 71, 3) and np.isfinite(grown.feathers).all()

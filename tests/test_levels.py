@@ -12,14 +12,14 @@ import pytest
 import trimesh
 
 import farmcoat as fc
-from farmcoat.coat import CoatSpec, Roots, Surface, grow
+from farmcoat.coat import CoatInputs, Roots, Surface, grow
 from farmcoat.feather import Template
 from farmcoat.levels import LevelPlan, levels_deform
 
 
 def _coat(V, F, count=160, scale=0.3, template="contour"):
     surface = Surface(V, F)
-    spec = CoatSpec(Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -1.0], [1.0, 0.2, 0.0]]),
+    spec = CoatInputs(Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -1.0], [1.0, 0.2, 0.0]]),
                     n1=0.3, n2=0.05, k1=8, k2=8, b=0.01, roots=Roots("count", count), scale=scale)
     return surface, spec
 
@@ -38,7 +38,7 @@ def bumpy():
 
 
 def _levels(surface, spec, roots=None, cull=None, plan=None):
-    spec = CoatSpec(**{**spec.__dict__, "deform": "levels"})
+    spec = CoatInputs(**{**spec.__dict__, "deform": "levels"})
     return grow(surface, spec, roots=roots, cull=cull, plan=plan)
 
 
@@ -68,7 +68,7 @@ def test_thick_template_no_pairs(sphere):
     from farmcoat.measure import feather_pairs
 
     surface, spec = sphere
-    spec = CoatSpec(**{**spec.__dict__, "template": Template.builtin("scale")})
+    spec = CoatInputs(**{**spec.__dict__, "template": Template.builtin("scale")})
     g = _levels(surface, spec)
     assert len(feather_pairs(g.feathers, spec.template.faces, spec.template.base)) == 0
 
@@ -125,14 +125,14 @@ def test_field_mode_unchanged(sphere):
     g = grow(surface, spec)
     expected = fc.deform(g.field, spec.template, g.roots, g.scales * float(spec.scale))
     assert np.array_equal(g.feathers, expected)
-    rigid = grow(surface, CoatSpec(**{**spec.__dict__, "deform": "rigid"}))
+    rigid = grow(surface, CoatInputs(**{**spec.__dict__, "deform": "rigid"}))
     assert np.array_equal(rigid.feathers, fc.rigid(g.field, spec.template, g.roots, g.scales * float(spec.scale)))
 
 
 def test_unknown_mode_and_foreign_roots(sphere):
     surface, spec = sphere
     with pytest.raises(fc.FarmcoatError, match="field, rigid or levels"):
-        grow(surface, CoatSpec(**{**spec.__dict__, "deform": "bent"}))
+        grow(surface, CoatInputs(**{**spec.__dict__, "deform": "bent"}))
     g, plan = _plan(surface, spec)
     other = np.setdiff1d(np.arange(len(surface.vertices)), g.roots)[:1]
     with pytest.raises(fc.FarmcoatError, match="not in the plan"):

@@ -410,10 +410,10 @@ def test_pairs_do_not_depend_on_feather_order(small_coat):
 
 # -- whole frames ---------------------------------------------------------------------------------------------------
 def _grown(blob, deform="field", name="coat", template="contour"):
-    from farmcoat.coat import CoatSpec, Surface, grow
+    from farmcoat.coat import CoatInputs, Surface, grow
 
     V, F = blob[0], blob[1]
-    spec = CoatSpec(fc.Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -0.8], [0.8, 0.16, 0.0]]),
+    spec = CoatInputs(fc.Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -0.8], [0.8, 0.16, 0.0]]),
                     n1=0.3, n2=0.1, deform=deform, name=name)
     return grow(Surface(V, F), spec)
 

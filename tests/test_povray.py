@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from farmcoat.camera import project
 from farmcoat.errors import EnvironmentFailure, FarmcoatError
 from farmcoat.render import povray
 from farmcoat.render.colours import feather_colours
 from farmcoat.render.exr import read_exr, read_exr_header, write_exr
 from farmcoat.render.renderers import PovRay, render_to_exr
 from farmcoat.render.scene import Camera, Light, Material, MeshItem, Scene
-from farmcoat.camera import project
 
 W, H = 64, 48
 BLOB_CENTRES = np.array([[0.8, 0.5, 0.3], [-0.6, -0.3, -0.5], [0.1, 0.2, 0.0]])

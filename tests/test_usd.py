@@ -15,7 +15,7 @@ from pxr import Sdf, Usd, UsdGeom  # noqa: E402
 
 import farmcoat as fc  # noqa: E402
 from farmcoat import usd  # noqa: E402
-from farmcoat.coat import CoatSpec, Roots, Surface, grow  # noqa: E402
+from farmcoat.coat import CoatInputs, Roots, Surface, grow  # noqa: E402
 from farmcoat.errors import FarmcoatError  # noqa: E402
 from farmcoat.pipeline import FrameCoats  # noqa: E402
 from farmcoat.rundir import RunDir  # noqa: E402
@@ -32,7 +32,7 @@ def body():
 def _grown(body, count, name, template="contour", offset=(0.0, 0.0, 0.0)):
     V, F = body
     surface = Surface(np.asarray(V) + offset, F, "spot.obj")
-    spec = CoatSpec(fc.Template.builtin(template), [0], [[0, 0, -0.05]], roots=Roots.thinned(count=count),
+    spec = CoatInputs(fc.Template.builtin(template), [0], [[0, 0, -0.05]], roots=Roots.thinned(count=count),
                     name=name)
     return grow(surface, spec)
 
@@ -525,3 +525,33 @@ def test_a_frame_of_a_real_job(tmp_path):
     assert len(mesh.GetFaceVertexCountsAttr().Get(2)) == len(coats.coat().faces)
     assert validation_errors(stage) == []
     assert os.path.commonpath([path, job.output]) == str(job.output)
+
+
+# -- through a run ------------------------------------------------------------------------------------------
+def test_run_with_usd_writes_a_stage_per_frame_and_assemble_merges_them(tmp_path):
+    from click.testing import CliRunner
+
+    from farmcoat.cli import main
+    from farmcoat.job import job_hash, load_job
+
+    from .test_cli import GOOD_JOB
+
+    job = tmp_path / "job.yaml"
+    job.write_text(GOOD_JOB)
+    result = CliRunner().invoke(main, ["run", str(job), "--frames", "1-2", "--usd", "coats,body"])
+    assert result.exit_code == 0, result.output
+    manifest = RunDir(tmp_path / "out").read_manifest(required=True)
+    assert [manifest["frames"][f]["outputs"]["usd"] for f in ("1", "2")] == ["usd/shot.0001.usd", "usd/shot.0002.usd"]
+    stage = Usd.Stage.Open(str(tmp_path / "out" / "usd" / "shot.0001.usd"))
+    assert stage.GetPrimAtPath("/Shot/Coats/contour") and stage.GetPrimAtPath("/Shot/Body")
+    assert not stage.GetPrimAtPath("/Shot/Guides")  # curves were not asked for
+    merged = CliRunner().invoke(main, ["assemble", str(tmp_path / "out"), "--usd", "shot.usd"])
+    assert merged.exit_code == 0, merged.output
+    shot = Usd.Stage.Open(str(tmp_path / "out" / "shot.usd"))
+    points = UsdGeom.Mesh(shot.GetPrimAtPath("/Shot/Coats/contour")).GetPointsAttr()
+    assert points.GetTimeSamples() == [1.0, 2.0]
+    # The job file's own sections: a job without export: keeps its hash; --usd is part of it.
+    assert job_hash(load_job(job)) == job_hash(load_job(job, {"export": None}))
+    assert job_hash(load_job(job)) != job_hash(load_job(job, {"export.usd": ["coats"]}))
+    bad = CliRunner().invoke(main, ["run", str(job), "--usd", "coats,fur"])
+    assert bad.exit_code == 2 and "--usd: unknown export 'fur'" in bad.output

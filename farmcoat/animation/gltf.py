@@ -128,7 +128,7 @@ def _parse(path: Path):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pygltflib warns about versions and then fails or not
             gltf = pygltflib.GLTF2().load(str(path))
-    except Exception as exc:  # pygltflib raises many types for malformed files
+    except Exception as exc:  # noqa: BLE001 (pygltflib raises many types for malformed files)
         raise FarmcoatError(f"{path}: glTF: cannot parse ({type(exc).__name__}: {_first_line(exc)})") from None
     if gltf is None:
         raise FarmcoatError(f"{path}: glTF: no JSON chunk")

@@ -36,7 +36,7 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     except (UnicodeError, ModuleNotFoundError):  # trimesh guesses a text encoding, and fails
         raise FarmcoatError(f"{path}: mesh: cannot read (not valid text for a {path.suffix or 'mesh'} "
                             "file: binary data or an unknown encoding)") from None
-    except Exception as exc:  # trimesh raises many types for malformed files
+    except Exception as exc:  # noqa: BLE001 (trimesh raises many types for malformed files)
         message = " ".join(str(exc).split())[:200]
         raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {message})") from None
     if len(faces) == 0:

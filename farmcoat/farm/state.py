@@ -206,7 +206,7 @@ class Store(ABC):
             raise FarmcoatError(f"job id {job_id!r}: unknown job{hint}")
         return job
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (a store with nothing to release need not override it)
         """Release connections."""
 
 

@@ -12,6 +12,13 @@ from pydantic import BaseModel
 from ..fileio import file_sha256
 from .schema import Job
 
+#: Fields added after 0.1.0, by model: hashed only when a job sets them to something other than their
+#: default, so a job written before them keeps its hash (and its finished frames stay up to date).
+LATER_FIELDS = {
+    "Job": {"quality", "export"},
+    "MaterialSpec": {"tip_colour", "tip_length", "bars", "bar_colour", "bar_width", "outline", "barbs", "barb_gap"},
+}
+
 
 def _tag(name: str) -> str:
     """A model's name in the hash: as it was before the schema types were named ``*Spec``, so that
@@ -23,7 +30,9 @@ def _canonical(obj, base: Path):
     """The model as plain JSON values, paths relative to the job file (so moving a job directory
     does not change its hash; file contents are hashed separately)."""
     if isinstance(obj, BaseModel):
-        fields = {name: _canonical(getattr(obj, name), base) for name in type(obj).model_fields}
+        later = LATER_FIELDS.get(type(obj).__name__, ())
+        fields = {name: _canonical(getattr(obj, name), base) for name, info in type(obj).model_fields.items()
+                  if not (name in later and getattr(obj, name) == info.default)}
         return {"@": _tag(type(obj).__name__), **fields}
     if isinstance(obj, (list, tuple)):
         return [_canonical(item, base) for item in obj]

@@ -19,7 +19,6 @@ from .schema import Job, KeysFileSpec
 from .vocabulary import brief
 from .yamltext import parse_yaml
 
-
 #: A job or keys file larger than this is refused before it is read (a job is a few kilobytes).
 MAX_FILE_BYTES = 16 * 2**20
 

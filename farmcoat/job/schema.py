@@ -319,6 +319,16 @@ class CheckSpec(Spec):
 Percent = number(ge=0, le=100)
 
 
+class ExportSpec(Spec):
+    """What each frame writes beside its EXR: ``usd``, any of ``coats``, ``body``, ``curves`` (field
+    lines), as one USD stage per frame (``farmcoat assemble`` merges them); ``meters_per_unit`` is
+    the stage's unit (farmcoat's meshes carry none)."""
+
+    usd: Optional[Annotated[list[Literal["coats", "body", "curves"]], Field(min_length=1),
+                            AfterValidator(_unique)]] = None
+    meters_per_unit: Positive = 1.0
+
+
 class QualitySpec(Spec):
     """Coat quality, measured on every frame with exact tests (:mod:`farmcoat.measure`) and recorded
     in the manifest; ``farmcoat check`` fails a frame whose figures exceed a threshold given here
@@ -345,6 +355,7 @@ class Job(Spec):
     render: Optional[RenderSpec] = None
     check: CheckSpec = CheckSpec()
     quality: Optional[QualitySpec] = None
+    export: Optional[ExportSpec] = None
 
     _path: Optional[Path] = PrivateAttr(None)
     _shown: str = PrivateAttr("job")

@@ -343,7 +343,7 @@ def _open(path, header_only: bool = False):
             channels = {name: np.asarray(ch.pixels, dtype=np.float32) for name, ch in f.channels().items()}
         except FarmcoatError:
             raise
-        except Exception as exc:  # OpenEXR raises RuntimeError/ValueError with multi-line C++ messages
+        except Exception as exc:  # noqa: BLE001 (OpenEXR raises RuntimeError/ValueError with multi-line C++ messages)
             error = exc
         else:
             error = None

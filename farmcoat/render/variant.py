@@ -197,7 +197,8 @@ def choose_variant(requested: str = "auto") -> tuple[str, list[str]]:
         if requested == "llvm_ad_rgb":
             raise FarmcoatError(f"variant: llvm_ad_rgb needs libLLVM >= {MIN_LLVM}; none found (set {ENV})")
     if requested == "auto":
-        warnings.warn("farmcoat: no CUDA GPU and no libLLVM >= 16; rendering with the slow scalar_rgb variant")
+        warnings.warn("farmcoat: no CUDA GPU and no libLLVM >= 16; rendering with the slow scalar_rgb variant",
+                      stacklevel=2)
         reasons.append("fallback: scalar_rgb (single-threaded, slow)")
     return "scalar_rgb", reasons
 

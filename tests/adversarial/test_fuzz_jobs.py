@@ -133,7 +133,6 @@ def _dump(data) -> str:
 
 def cases(rng: random.Random) -> list[dict]:
     """Each: ``{"id", "text", "args": extra CLI args, "path": the field path or None}``."""
-    base = yaml.safe_load(GOOD)
     out = []
 
     def add(kind, text, args=(), path=None):

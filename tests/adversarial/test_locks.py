@@ -116,7 +116,7 @@ def test_temp_file_swapped_for_a_symlink_is_not_chmodded_through(tmp_path, monke
         return fd, name
 
     monkeypatch.setattr(fileio.tempfile, "mkstemp", mkstemp)
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017 (whatever the failed write raised)
         with atomic_path(tmp_path / "g.txt"):
             raise RuntimeError("stop")
     assert stat.S_IMODE(victim.stat().st_mode) == 0o600
