@@ -70,8 +70,9 @@ def bench(kind: str, frames: int, workers: int, tmp: Path) -> dict:
             t0 = time.perf_counter()
             result = submit(job_path, farm=farm)
             t_submit = time.perf_counter() - t0
-            wait(lambda: all(r["state"] == "done" for r in farm.store.frames(result.job_id).values()), 600,
-                 "the frames")
+            wait(
+                lambda: all(r["state"] == "done" for r in farm.store.frames(result.job_id).values()), 600, "the frames"
+            )
             total = time.perf_counter() - t0
         finally:
             for p in procs:
@@ -80,8 +81,14 @@ def bench(kind: str, frames: int, workers: int, tmp: Path) -> dict:
         recs = farm.store.frames(result.job_id).values()
         in_task = [r["finished_at"] - r["started_at"] for r in recs]
         farm.close()
-        return {"broker": kind, "frames": frames, "workers": workers, "per_frame_ms": 1000 * total / frames,
-                "submit_ms": 1000 * t_submit / frames, "in_task_ms": 1000 * statistics.mean(in_task)}
+        return {
+            "broker": kind,
+            "frames": frames,
+            "workers": workers,
+            "per_frame_ms": 1000 * total / frames,
+            "submit_ms": 1000 * t_submit / frames,
+            "in_task_ms": 1000 * statistics.mean(in_task),
+        }
     finally:
         if redis:
             redis.stop()
@@ -104,8 +111,10 @@ def main() -> None:
             rows.append(bench(kind, a.frames, a.workers, Path(tmp)))
     print(f"{'broker':<8} {'frames':>6} {'workers':>7} {'per frame':>10} {'of it: submit':>14} {'claim..record':>14}")
     for r in rows:
-        print(f"{r['broker']:<8} {r['frames']:>6} {r['workers']:>7} {r['per_frame_ms']:>8.1f} ms "
-              f"{r['submit_ms']:>11.1f} ms {r['in_task_ms']:>11.1f} ms")
+        print(
+            f"{r['broker']:<8} {r['frames']:>6} {r['workers']:>7} {r['per_frame_ms']:>8.1f} ms "
+            f"{r['submit_ms']:>11.1f} ms {r['in_task_ms']:>11.1f} ms"
+        )
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ def run_frame(job_path, frame):
     """One frame computed and rendered anew (never skipped as up to date); its record."""
     return execute_frame(job_path, frame, force=True).record
 
+
 JOB = """name: owl
 frames: 1
 output: {out}
@@ -60,8 +61,17 @@ CLOSE = {"origin": [0.6, 1.0, 1.4], "target": [0.0, 0.55, 0.6], "fov": 25}
 
 def write_job(tmp: Path, name: str, visible: bool, camera: dict, args) -> Path:
     path = tmp / f"{name}.yaml"
-    path.write_text(JOB.format(out=tmp / name, mesh=tmp / "owl.obj", width=args.width, height=args.height,
-                               spp=args.spp, visible=str(visible).lower(), **camera))
+    path.write_text(
+        JOB.format(
+            out=tmp / name,
+            mesh=tmp / "owl.obj",
+            width=args.width,
+            height=args.height,
+            spp=args.spp,
+            visible=str(visible).lower(),
+            **camera,
+        )
+    )
     return path
 
 
@@ -105,8 +115,10 @@ def main():
 
         print(f"variant: {set_variant('auto')}; {args.width}x{args.height}, {args.spp} spp; body {len(V)} vertices")
         print(f"feathers: {best['feathers']['contour']['generated']} of 49 vertices")
-        print(f"whole frame:        {best['seconds']:7.2f} s  (coat {best['coat_seconds']:.2f} s, "
-              f"render+write {best['render_seconds']:.2f} s)")
+        print(
+            f"whole frame:        {best['seconds']:7.2f} s  (coat {best['coat_seconds']:.2f} s, "
+            f"render+write {best['render_seconds']:.2f} s)"
+        )
         print(f"bare Mitsuba:       {bare:7.2f} s  (load_dict + render of the same scene dict)")
         print(f"farmcoat overhead:  {100 * (best['seconds'] - bare) / bare:6.1f} %")
         for visible in (False, True):
@@ -114,8 +126,10 @@ def main():
             run_frame(job, 1)
             record = min((run_frame(job, 1) for _ in range(2)), key=lambda r: r["seconds"])
             count = record["feathers"]["contour"]
-            print(f"close-up, visible_only={str(visible):5}: {count['generated']:5d} of {count['placed']} feathers, "
-                  f"coat {record['coat_seconds']:.2f} s, frame {record['seconds']:.2f} s")
+            print(
+                f"close-up, visible_only={str(visible):5}: {count['generated']:5d} of {count['placed']} feathers, "
+                f"coat {record['coat_seconds']:.2f} s, frame {record['seconds']:.2f} s"
+            )
 
 
 if __name__ == "__main__":

@@ -69,12 +69,16 @@ def main():
     t_first, _ = best_of(lambda: fc.deform(field, template, roots[:1], s), repeat=1)
     t_owl, P = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat)
     t_cpu, _ = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat, cpu=True)
-    print(f"body: {len(V)} vertices; template: {len(template.vertices)} vertices, {len(template.layers)} layers; "
-          f"{numba.config.NUMBA_NUM_THREADS} threads")
+    print(
+        f"body: {len(V)} vertices; template: {len(template.vertices)} vertices, {len(template.layers)} layers; "
+        f"{numba.config.NUMBA_NUM_THREADS} threads"
+    )
     print(f"orientation field (vector heat): {t_orient * 1e3:8.1f} ms")
     print(f"vector field (grid):             {t_field * 1e3:8.1f} ms")
     print(f"first deform (compile or cache): {t_first * 1e3:8.1f} ms")
-    print(f"owl coat, 4234 feathers:         {t_owl * 1e3:8.1f} ms   (CPU {t_cpu * 1e3:.1f} ms; paper's prototype: 625 s)")
+    print(
+        f"owl coat, 4234 feathers:         {t_owl * 1e3:8.1f} ms   (CPU {t_cpu * 1e3:.1f} ms; paper's prototype: 625 s)"
+    )
     tracemalloc.start()
     fc.deform(field, template, roots, s)
     peak = tracemalloc.get_traced_memory()[1]
@@ -86,7 +90,9 @@ def main():
         if count > args.max_feathers:
             break
         many = rng.integers(0, len(V), count)
-        t, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=args.repeat if count <= 10_000 else 2)
+        t, _ = best_of(
+            lambda many=many: fc.deform(field, template, many, s), repeat=args.repeat if count <= 10_000 else 2
+        )
         print(f"  {count:7d}  {t:8.3f} s  {t / count * 1e6:7.1f} us")
     if args.max_feathers >= 100_000:
         tracemalloc.start()

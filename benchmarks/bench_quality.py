@@ -56,10 +56,10 @@ from farmcoat import measure, quality
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Table headers (F: deform field, the field-line feathers; R: deform rigid).
-H1 = ("| case | feathers | pairs F | pairs R | in a pair F | inside 3/4 F / R "
-      "| inside all F / R | depth F (L) | bald F |")
-H2 = ("| wing fold, F | feathers | pairs a frame | inside 3/4 | pop max (L) "
-      "| pop p99 (L) | pops > 0.1 L | frames |")
+H1 = (
+    "| case | feathers | pairs F | pairs R | in a pair F | inside 3/4 F / R | inside all F / R | depth F (L) | bald F |"
+)
+H2 = "| wing fold, F | feathers | pairs a frame | inside 3/4 | pop max (L) | pop p99 (L) | pops > 0.1 L | frames |"
 
 
 def first_frame(path: Path) -> int:
@@ -75,14 +75,18 @@ def job_rows(path: Path) -> list[str]:
     rigid = quality.measure_job(path, frames=[frame], deform="rigid")[0]
     rows = []
     for f, r in zip(field.coats, rigid.coats):
-        rows.append(f"| {path.stem} / {f.name} (frame {frame}) | {f.feathers} | {f.pairs} | {r.pairs} | "
-                    f"{f.feathers_in_pair_percent:.1f} % | "
-                    f"{f.outer_inside_percent:.2f} % / {r.outer_inside_percent:.1f} % | "
-                    f"{f.inside_percent:.2f} % / {r.inside_percent:.1f} % | {f.worst_depth:.3f} | "
-                    f"{100 * field.bald:.1f} % |")
+        rows.append(
+            f"| {path.stem} / {f.name} (frame {frame}) | {f.feathers} | {f.pairs} | {r.pairs} | "
+            f"{f.feathers_in_pair_percent:.1f} % | "
+            f"{f.outer_inside_percent:.2f} % / {r.outer_inside_percent:.1f} % | "
+            f"{f.inside_percent:.2f} % / {r.inside_percent:.1f} % | {f.worst_depth:.3f} | "
+            f"{100 * field.bald:.1f} % |"
+        )
     for x, y in zip(field.cross, rigid.cross):
-        rows.append(f"| {path.stem} / {x['a']} x {x['b']} | - | {x['pairs']} ({x['shared_root_pairs']} shared root) | "
-                    f"{y['pairs']} ({y['shared_root_pairs']}) | - | - | - | - | - |")
+        rows.append(
+            f"| {path.stem} / {x['a']} x {x['b']} | - | {x['pairs']} ({x['shared_root_pairs']} shared root) | "
+            f"{y['pairs']} ({y['shared_root_pairs']}) | - | - | - | - | - |"
+        )
     if field.open:
         rows.append(f"| {path.stem}: the body is open ({field.boundary_edges} boundary edges) | | | | | | | | |")
     return rows
@@ -97,18 +101,24 @@ def fold_rows(frames: list[int]) -> list[str]:
         inside = [q.coats[i].outer_inside_percent for q in qs]
         pops = [q.coats[i].pops for q in qs if q.coats[i].pops is not None]
         at = max((q for q in qs if q.coats[i].pops is not None), key=lambda q: q.coats[i].pops.max).frame
-        rows.append(f"| wingfold / {name}, frames {frames[0]}-{frames[-1]} ({len(frames)}) | "
-                    f"{qs[0].coats[i].feathers} | "
-                    f"{min(pairs)}-{max(pairs)} | {min(inside):.2f}-{max(inside):.2f} % | "
-                    f"{max(p.max for p in pops):.3f} (frame {at}) | {max(p.p99 for p in pops):.3f} | "
-                    f"{sum(p.count for p in pops)} | {sum(1 for p in pops if p.count)} |")
+        rows.append(
+            f"| wingfold / {name}, frames {frames[0]}-{frames[-1]} ({len(frames)}) | "
+            f"{qs[0].coats[i].feathers} | "
+            f"{min(pairs)}-{max(pairs)} | {min(inside):.2f}-{max(inside):.2f} % | "
+            f"{max(p.max for p in pops):.3f} (frame {at}) | {max(p.p99 for p in pops):.3f} | "
+            f"{sum(p.count for p in pops)} | {sum(1 for p in pops if p.count)} |"
+        )
     cross = [q.cross[0]["pairs"] for q in qs] if qs[0].cross else []
     if cross:
-        rows.append(f"| wingfold / {qs[0].cross[0]['a']} x {qs[0].cross[0]['b']} | - | "
-                    f"{min(cross)}-{max(cross)} | - | - | - | - | - |")
+        rows.append(
+            f"| wingfold / {qs[0].cross[0]['a']} x {qs[0].cross[0]['b']} | - | "
+            f"{min(cross)}-{max(cross)} | - | - | - | - | - |"
+        )
     bald = [100 * q.bald for q in qs]
-    rows.append(f"| wingfold: bald {min(bald):.1f}-{max(bald):.1f} %; measured in "
-                f"{sum(q.seconds for q in qs) / len(qs):.2f} s a frame | | | | | | | |")
+    rows.append(
+        f"| wingfold: bald {min(bald):.1f}-{max(bald):.1f} %; measured in "
+        f"{sum(q.seconds for q in qs) / len(qs):.2f} s a frame | | | | | | | |"
+    )
     return rows
 
 
@@ -118,7 +128,7 @@ def demo_time(repeat: int = 3) -> tuple[float, int]:
     from farmcoat.pipeline import Shot, frame_coat
 
     coats = frame_coat(Shot(load_job(ROOT / "jobs" / "demo.yaml", {"render": None}), frames=[1]), 1)
-    measure.measure_frame(coats)            # compile, or load the cache
+    measure.measure_frame(coats)  # compile, or load the cache
     best = float("inf")
     for _ in range(repeat):
         t = time.perf_counter()
@@ -152,8 +162,10 @@ def main():
     for row in fold_rows(frames):
         print(row, flush=True)
     print()
-    print(f"measuring the demo coat ({n_demo} feathers, frame 1): {t_demo:.2f} s (best of {1 if args.quick else 3}, "
-          f"after compile); whole benchmark {time.perf_counter() - t0:.0f} s")
+    print(
+        f"measuring the demo coat ({n_demo} feathers, frame 1): {t_demo:.2f} s (best of {1 if args.quick else 3}, "
+        f"after compile); whole benchmark {time.perf_counter() - t0:.0f} s"
+    )
 
 
 if __name__ == "__main__":

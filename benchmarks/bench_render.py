@@ -45,8 +45,13 @@ def coat(feathers: int, rows: int = 7, cols: int = 7, seed: int = 0) -> MeshItem
     quad = np.stack([a, a + cols, a + cols + 1, a, a + cols + 1, a + 1], axis=1).reshape(-1, 3)
     faces = (quad[None] + (np.arange(feathers) * rows * cols)[:, None, None]).reshape(-1, 3)
     ids = np.repeat(np.arange(feathers), len(quad))
-    return MeshItem("coat", vertices, faces, Material("principled", (0.45, 0.3, 0.15), roughness=0.6,
-                                                       variation=0.3, seed=seed), feather_id=ids)
+    return MeshItem(
+        "coat",
+        vertices,
+        faces,
+        Material("principled", (0.45, 0.3, 0.15), roughness=0.6, variation=0.3, seed=seed),
+        feather_id=ids,
+    )
 
 
 def main() -> None:
@@ -74,7 +79,9 @@ def main() -> None:
         [MeshItem("body", body.vertices, body.faces, Material("diffuse", (0.3, 0.2, 0.1))), feathers],
         Camera(np.array([0.0, 0.6, 3.4]), np.array([0.0, 0.0, 0.0]), fov=45.0),
         lights=[Light("constant", radiance=(0.4, 0.45, 0.5)), Light("directional", direction=(-1, -1, -1))],
-        width=args.width, height=args.height, spp=args.spp,
+        width=args.width,
+        height=args.height,
+        spp=args.spp,
         aovs=("depth", "normal", "feather_id") if args.aovs else (),
     )
     triangles = sum(len(m.faces) for m in scene.meshes)
@@ -93,14 +100,18 @@ def main() -> None:
         timings.append(time.perf_counter() - t0)
 
     print(f"variant          {variant} ({dr.thread_count()} threads)")
-    print(f"scene            {args.feathers} feathers + body = {triangles} triangles, "
-          f"{args.width}x{args.height}, {args.spp} spp")
+    print(
+        f"scene            {args.feathers} feathers + body = {triangles} triangles, "
+        f"{args.width}x{args.height}, {args.spp} spp"
+    )
     print(f"variant init     {t_variant:8.3f} s")
     print(f"to_mitsuba_dict  {t_dict:8.3f} s")
     print(f"load_dict        {t_load:8.3f} s")
     print(f"render (1st)     {timings[0]:8.3f} s")
-    print(f"render (2nd)     {timings[1]:8.3f} s   "
-          f"{args.width * args.height * args.spp / timings[1] / 1e6:.2f} M samples/s")
+    print(
+        f"render (2nd)     {timings[1]:8.3f} s   "
+        f"{args.width * args.height * args.spp / timings[1] / 1e6:.2f} M samples/s"
+    )
     print(f"peak memory      {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:8.0f} MiB")
     print(f"coverage         {float((img[..., 3] > 0).mean()):.2f} of pixels")
     if args.aovs:

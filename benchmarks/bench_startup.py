@@ -11,8 +11,10 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     before (every command imported scipy, trimesh and the pipeline through farmcoat/__init__):
         farmcoat --help 1.11-1.20 s; farmcoat validate jobs/demo.yaml 1.17-1.25 s;
         import farmcoat.cli 0.99 s
-    after (lazy public API and lazy imports in the commands):
-        see the figures printed below, recorded in the closing note of the change
+    after (lazy public API, the version in farmcoat/_version.py, lazy imports in the commands):
+        farmcoat --help 0.07-0.085 s; --version 0.068-0.080 s; import farmcoat.cli 0.027-0.041 s;
+        farmcoat validate jobs/demo.yaml 0.88-1.21 s, of which the start-up is the 0.08 s above and the
+        rest is the work itself (pydantic, trimesh and scipy imports, the mesh, the shot's checks)
 """
 
 from __future__ import annotations
@@ -37,8 +39,13 @@ def best_of(command: list[str], repeat: int) -> float:
 
 
 def import_cost() -> float:
-    out = subprocess.run([sys.executable, "-X", "importtime", "-c", "import farmcoat.cli"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stderr
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", "import farmcoat.cli"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stderr
     last = [line for line in out.splitlines() if line.rstrip().endswith("farmcoat.cli")][-1]
     return int(last.split("|")[1]) / 1e6
 
@@ -47,9 +54,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    for name, command in [("farmcoat --help", [str(FARMCOAT), "--help"]),
-                          ("farmcoat --version", [str(FARMCOAT), "--version"]),
-                          ("farmcoat validate jobs/demo.yaml", [str(FARMCOAT), "validate", "jobs/demo.yaml"])]:
+    for name, command in [
+        ("farmcoat --help", [str(FARMCOAT), "--help"]),
+        ("farmcoat --version", [str(FARMCOAT), "--version"]),
+        ("farmcoat validate jobs/demo.yaml", [str(FARMCOAT), "validate", "jobs/demo.yaml"]),
+    ]:
         print(f"{name:36s} {best_of(command, args.repeat):6.3f} s")
     print(f"{'import farmcoat.cli (importtime)':36s} {import_cost():6.3f} s")
 

@@ -15,8 +15,17 @@ from farmcoat.render.preview import contact_sheet, read_rgba, tonemap, write_png
 
 ROOT = Path(__file__).resolve().parents[1]
 #: (job, frame) shown on the sheet, in order.
-SHEET = [("demo", 1), ("wingfold", 21), ("wingfold", 48), ("elephant", 60), ("scales", 1), ("quills", 1),
-         ("cow", 1), ("bunny", 1), ("povray", 1)]
+SHEET = [
+    ("demo", 1),
+    ("wingfold", 21),
+    ("wingfold", 48),
+    ("elephant", 60),
+    ("scales", 1),
+    ("quills", 1),
+    ("cow", 1),
+    ("bunny", 1),
+    ("povray", 1),
+]
 
 
 def frame_image(job: str, frame: int):

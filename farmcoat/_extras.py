@@ -31,5 +31,7 @@ def require(module: str, extra: str) -> None:
     except (ImportError, ValueError):
         found = False
     if not found:
-        raise MissingExtra(f"{module} is not installed: {EXTRAS[extra]} need it; "
-                           f"install farmcoat[{extra}] (pip install 'farmcoat[{extra}]')")
+        raise MissingExtra(
+            f"{module} is not installed: {EXTRAS[extra]} need it; "
+            f"install farmcoat[{extra}] (pip install 'farmcoat[{extra}]')"
+        )

@@ -105,9 +105,21 @@ def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
     start = np.zeros(int(dims.prod()) + 1, dtype=np.int64)
     np.cumsum(np.bincount(ids, minlength=int(dims.prod())), out=start[1:])
     NTU = np.ascontiguousarray(np.concatenate([N, T, U], axis=1)[order])
-    return FieldGrid(lo.copy(), float(h), dims, start, order, rank, np.ascontiguousarray(V[order]), NTU,
-                float(np.abs(V).max() + extent.max()), int(K),
-                np.array([n1, n2, k1, k2, b, eps], dtype=np.float64), _whole(k1), _whole(k2))
+    return FieldGrid(
+        lo.copy(),
+        float(h),
+        dims,
+        start,
+        order,
+        rank,
+        np.ascontiguousarray(V[order]),
+        NTU,
+        float(np.abs(V).max() + extent.max()),
+        int(K),
+        np.array([n1, n2, k1, k2, b, eps], dtype=np.float64),
+        _whole(k1),
+        _whole(k2),
+    )
 
 
 def _typical_distance(V: np.ndarray, K: int, extent: np.ndarray) -> float:
@@ -217,8 +229,9 @@ def _box(p0, p1, p2, radius, grid, bd, bo, bq):
             gy = _gap(p1, origin[1] + iy * h, origin[1] + (iy + 1) * h)
             if gx * gx + gy * gy <= reach * reach:
                 base = (ix * ny + iy) * nz
-                count, limit = _scan(p0, p1, p2, start[base + z0], start[base + z1 + 1], V, order, count, K,
-                                     bd, bo, bq, limit)
+                count, limit = _scan(
+                    p0, p1, p2, start[base + z0], start[base + z1 + 1], V, order, count, K, bd, bo, bq, limit
+                )
 
 
 @njit(**_OPTS)
@@ -256,15 +269,33 @@ def _knn(p0, p1, p2, grid, bd, bo, bq, radius):
                     first, last = max(first, z0), min(last, z1)
                     if first <= last:
                         base = (ix * ny + iy) * nz
-                        count, limit = _scan(p0, p1, p2, start[base + first], start[base + last + 1], V, order,
-                                             count, K, bd, bo, bq, limit)
+                        count, limit = _scan(
+                            p0,
+                            p1,
+                            p2,
+                            start[base + first],
+                            start[base + last + 1],
+                            V,
+                            order,
+                            count,
+                            K,
+                            bd,
+                            bo,
+                            bq,
+                            limit,
+                        )
         if cx - r <= 0 and cy - r <= 0 and cz - r <= 0 and cx + r >= nx - 1 and cy + r >= ny - 1 and cz + r >= nz - 1:
             return
         if count == K:
             # Distance from p to the outside of the shells searched; negative if p lies outside them.
-            bound = min(p0 - (origin[0] + (cx - r) * h), (origin[0] + (cx + r + 1) * h) - p0,
-                        p1 - (origin[1] + (cy - r) * h), (origin[1] + (cy + r + 1) * h) - p1,
-                        p2 - (origin[2] + (cz - r) * h), (origin[2] + (cz + r + 1) * h) - p2)
+            bound = min(
+                p0 - (origin[0] + (cx - r) * h),
+                (origin[0] + (cx + r + 1) * h) - p0,
+                p1 - (origin[1] + (cy - r) * h),
+                (origin[1] + (cy + r + 1) * h) - p1,
+                p2 - (origin[2] + (cz - r) * h),
+                (origin[2] + (cz + r + 1) * h) - p2,
+            )
             if bd[K - 1] < bound - slack:
                 return
         r += 1
@@ -293,7 +324,7 @@ def _all(p0, p1, p2, grid, bd, bo, bq):
 def _power(x, k, ik):
     """x ** k for 0 <= x <= 1: by squaring when k is the whole number ``ik`` (>= 0), else by pow."""
     if ik < 0:
-        return x ** k
+        return x**k
     out = 1.0
     while ik:
         if ik & 1:

@@ -129,13 +129,14 @@ def _coplanar(p1, q1, r1, p2, q2, r2, n1):
     """Coplanar triangles: projected on the axis plane where their area is largest."""
     nx, ny, nz = abs(n1[0]), abs(n1[1]), abs(n1[2])
     if nx > nz and nx >= ny:
-        return tri_tri_2d((q1[2], q1[1]), (p1[2], p1[1]), (r1[2], r1[1]),
-                          (q2[2], q2[1]), (p2[2], p2[1]), (r2[2], r2[1]))
+        return tri_tri_2d(
+            (q1[2], q1[1]), (p1[2], p1[1]), (r1[2], r1[1]), (q2[2], q2[1]), (p2[2], p2[1]), (r2[2], r2[1])
+        )
     if ny > nz and ny >= nx:
-        return tri_tri_2d((q1[0], q1[2]), (p1[0], p1[2]), (r1[0], r1[2]),
-                          (q2[0], q2[2]), (p2[0], p2[2]), (r2[0], r2[2]))
-    return tri_tri_2d((p1[0], p1[1]), (q1[0], q1[1]), (r1[0], r1[1]),
-                      (p2[0], p2[1]), (q2[0], q2[1]), (r2[0], r2[1]))
+        return tri_tri_2d(
+            (q1[0], q1[2]), (p1[0], p1[2]), (r1[0], r1[2]), (q2[0], q2[2]), (p2[0], p2[2]), (r2[0], r2[2])
+        )
+    return tri_tri_2d((p1[0], p1[1]), (q1[0], q1[1]), (r1[0], r1[1]), (p2[0], p2[1]), (q2[0], q2[1]), (r2[0], r2[1]))
 
 
 # -- Guigue-Devillers: the general case (3D) ----------------------------------------------------------
@@ -226,15 +227,20 @@ def tri_tri(p1, q1, r1, p2, q2, r2):
 @njit(**_INLINE)
 def _tri_tri_rows(A, i, B, j):
     """Rows ``A[i]``, ``B[j]`` of (N,9) triangle arrays."""
-    return tri_tri(_point(A, i, 0), _point(A, i, 1), _point(A, i, 2),
-                   _point(B, j, 0), _point(B, j, 1), _point(B, j, 2))
+    return tri_tri(_point(A, i, 0), _point(A, i, 1), _point(A, i, 2), _point(B, j, 0), _point(B, j, 1), _point(B, j, 2))
 
 
 @njit(**_INLINE)
 def _boxes_meet(A, i, B, j):
     """Closed boxes ``A[i]``, ``B[j]`` (rows lo xyz, hi xyz) overlap or touch."""
-    return (A[i, 0] <= B[j, 3] and B[j, 0] <= A[i, 3] and A[i, 1] <= B[j, 4] and B[j, 1] <= A[i, 4]
-            and A[i, 2] <= B[j, 5] and B[j, 2] <= A[i, 5])
+    return (
+        A[i, 0] <= B[j, 3]
+        and B[j, 0] <= A[i, 3]
+        and A[i, 1] <= B[j, 4]
+        and B[j, 1] <= A[i, 4]
+        and A[i, 2] <= B[j, 5]
+        and B[j, 2] <= A[i, 5]
+    )
 
 
 @njit(parallel=True, **_OPTS)
@@ -348,8 +354,12 @@ def _segments_2d(p, q, a, b):
     d3, d4 = _o2(a, b, p), _o2(a, b, q)
     if ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and ((d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0)):
         return True
-    return ((d1 == 0.0 and _on_segment_2d(p, q, a)) or (d2 == 0.0 and _on_segment_2d(p, q, b))
-            or (d3 == 0.0 and _on_segment_2d(a, b, p)) or (d4 == 0.0 and _on_segment_2d(a, b, q)))
+    return (
+        (d1 == 0.0 and _on_segment_2d(p, q, a))
+        or (d2 == 0.0 and _on_segment_2d(p, q, b))
+        or (d3 == 0.0 and _on_segment_2d(a, b, p))
+        or (d4 == 0.0 and _on_segment_2d(a, b, q))
+    )
 
 
 @njit(**_INLINE)
@@ -377,8 +387,13 @@ def seg_tri(p, q, a, b, c):
         n = _cross(_sub(b, a), _sub(c, a))
         axis = 0 if abs(n[0]) >= abs(n[1]) and abs(n[0]) >= abs(n[2]) else (1 if abs(n[1]) >= abs(n[2]) else 2)
         P, Q, A, B, C = _drop(p, axis), _drop(q, axis), _drop(a, axis), _drop(b, axis), _drop(c, axis)
-        return (_in_triangle_2d(P, A, B, C) or _in_triangle_2d(Q, A, B, C) or _segments_2d(P, Q, A, B)
-                or _segments_2d(P, Q, B, C) or _segments_2d(P, Q, C, A))
+        return (
+            _in_triangle_2d(P, A, B, C)
+            or _in_triangle_2d(Q, A, B, C)
+            or _segments_2d(P, Q, A, B)
+            or _segments_2d(P, Q, B, C)
+            or _segments_2d(P, Q, C, A)
+        )
     u, v, w = _o3(p, q, a, b), _o3(p, q, b, c), _o3(p, q, c, a)
     return (u >= 0.0 and v >= 0.0 and w >= 0.0) or (u <= 0.0 and v <= 0.0 and w <= 0.0)
 
@@ -390,14 +405,16 @@ def shared_apex(A, i, ci, B, j, cj):
     the edge opposite the apex of one meets the other triangle."""
     a1, a2 = _point(A, i, (ci + 1) % 3), _point(A, i, (ci + 2) % 3)
     b1, b2 = _point(B, j, (cj + 1) % 3), _point(B, j, (cj + 2) % 3)
-    return (seg_tri(a1, a2, _point(B, j, 0), _point(B, j, 1), _point(B, j, 2))
-            or seg_tri(b1, b2, _point(A, i, 0), _point(A, i, 1), _point(A, i, 2)))
+    return seg_tri(a1, a2, _point(B, j, 0), _point(B, j, 1), _point(B, j, 2)) or seg_tri(
+        b1, b2, _point(A, i, 0), _point(A, i, 1), _point(A, i, 2)
+    )
 
 
 @njit(**_INLINE)
 def _same_corner(A, i, ci, B, j, cj):
-    return (A[i, 3 * ci] == B[j, 3 * cj] and A[i, 3 * ci + 1] == B[j, 3 * cj + 1]
-            and A[i, 3 * ci + 2] == B[j, 3 * cj + 2])
+    return (
+        A[i, 3 * ci] == B[j, 3 * cj] and A[i, 3 * ci + 1] == B[j, 3 * cj + 1] and A[i, 3 * ci + 2] == B[j, 3 * cj + 2]
+    )
 
 
 @njit(**_INLINE)
@@ -422,8 +439,14 @@ def narrow_phase(cand, tri, tbox, tbase, fstart, fbox, out):
             ohi0, ohi1, ohi2 = min(fbox[a, 3], fbox[b, 3]), min(fbox[a, 4], fbox[b, 4]), min(fbox[a, 5], fbox[b, 5])
             hit = False
             for ta in range(fstart[a], fstart[a + 1]):
-                if (tbox[ta, 0] > ohi0 or tbox[ta, 3] < olo0 or tbox[ta, 1] > ohi1 or tbox[ta, 4] < olo1
-                        or tbox[ta, 2] > ohi2 or tbox[ta, 5] < olo2):
+                if (
+                    tbox[ta, 0] > ohi0
+                    or tbox[ta, 3] < olo0
+                    or tbox[ta, 1] > ohi1
+                    or tbox[ta, 4] < olo1
+                    or tbox[ta, 2] > ohi2
+                    or tbox[ta, 5] < olo2
+                ):
                     continue
                 for tb in range(fstart[b], fstart[b + 1]):
                     if _boxes_meet(tbox, ta, tbox, tb) and _meet(tri, tbase, ta, tb):
@@ -734,8 +757,11 @@ def rays_hit(tri, tbox, fstart, order, box, child, first, last, origins, directi
         for r in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
             o = (origins[r, 0], origins[r, 1], origins[r, 2])
             d = (directions[r, 0], directions[r, 1], directions[r, 2])
-            inv = (1.0 / d[0] if d[0] != 0.0 else np.inf, 1.0 / d[1] if d[1] != 0.0 else np.inf,
-                   1.0 / d[2] if d[2] != 0.0 else np.inf)
+            inv = (
+                1.0 / d[0] if d[0] != 0.0 else np.inf,
+                1.0 / d[1] if d[1] != 0.0 else np.inf,
+                1.0 / d[2] if d[2] != 0.0 else np.inf,
+            )
             hit = False
             top = 1
             stack[0] = 0

@@ -56,13 +56,24 @@ def estimate(shot) -> dict:
         template = shot.templates[i]
         feathers = len(shot.root_indices[i])
         vertices, faces = feathers * len(template.vertices), feathers * len(template.faces)
-        per_coat.append({"name": coat.name, "feathers": feathers, "vertices": vertices, "faces": faces,
-                         "bytes": COAT_VERTEX * vertices + COAT_FACE * faces})
+        per_coat.append(
+            {
+                "name": coat.name,
+                "feathers": feathers,
+                "vertices": vertices,
+                "faces": faces,
+                "bytes": COAT_VERTEX * vertices + COAT_FACE * faces,
+            }
+        )
     render = job.render
     pixels = render.width * render.height if render is not None else 0
     channels = sum(AOV_CHANNELS.get(a, 1) for a in render.aovs) if render is not None else 0
-    parts = {"base": BASE, "body": BODY_VERTEX * nv + BODY_FACE * nf,
-             "coats": sum(c["bytes"] for c in per_coat), "image": pixels * (PIXEL + AOV_CHANNEL * channels)}
+    parts = {
+        "base": BASE,
+        "body": BODY_VERTEX * nv + BODY_FACE * nf,
+        "coats": sum(c["bytes"] for c in per_coat),
+        "image": pixels * (PIXEL + AOV_CHANNEL * channels),
+    }
     biggest = max(("body", "coats", "image"), key=parts.get)
     if biggest == "coats":
         i = max(range(len(per_coat)), key=lambda k: per_coat[k]["bytes"])
@@ -71,9 +82,15 @@ def estimate(shot) -> dict:
         largest = ("render", "width")
     else:
         largest = ("body", "mesh")
-    return {"total": sum(parts.values()), **parts, "coat_vertices": sum(c["vertices"] for c in per_coat),
-            "coat_faces": sum(c["faces"] for c in per_coat), "pixels": pixels, "per_coat": per_coat,
-            "largest": largest}
+    return {
+        "total": sum(parts.values()),
+        **parts,
+        "coat_vertices": sum(c["vertices"] for c in per_coat),
+        "coat_faces": sum(c["faces"] for c in per_coat),
+        "pixels": pixels,
+        "per_coat": per_coat,
+        "largest": largest,
+    }
 
 
 def _cgroup_limit() -> int | None:
@@ -111,9 +128,11 @@ def describe(shot) -> str:
     """One line for ``farmcoat info``: the estimate, its parts and the limit."""
     e = estimate(shot)
     limit, what = memory_limit()
-    return (f"memory: about {gib(e['total'])} per frame (coats {e['coat_vertices']:,} vertices and "
-            f"{e['coat_faces']:,} faces: {gib(e['coats'])}; image {gib(e['image'])}; body {gib(e['body'])}; "
-            f"base {gib(e['base'])}), limit {what}")
+    return (
+        f"memory: about {gib(e['total'])} per frame (coats {e['coat_vertices']:,} vertices and "
+        f"{e['coat_faces']:,} faces: {gib(e['coats'])}; image {gib(e['image'])}; body {gib(e['body'])}; "
+        f"base {gib(e['base'])}), limit {what}"
+    )
 
 
 def check_budget(shot) -> dict:
@@ -128,5 +147,7 @@ def check_budget(shot) -> dict:
         raise job.error(
             f"a frame would need about {gib(e['total'])} of memory (coats: {e['coat_vertices']:,} vertices and "
             f"{e['coat_faces']:,} faces: {gib(e['coats'])}; {image}body: {gib(e['body'])}), more than {what}; "
-            f"make it smaller, or for a bigger render node set {ENV} to its memory in GiB", *e["largest"])
+            f"make it smaller, or for a bigger render node set {ENV} to its memory in GiB",
+            *e["largest"],
+        )
     return e

@@ -57,6 +57,7 @@ def validate_camera(camera: Any, source: str = "scene") -> None:
     if not 0 < float(camera.near) < float(camera.far):
         raise FarmcoatError(f"{source}: camera.near: {camera.near!r} must be > 0 and < camera.far ({camera.far!r})")
 
+
 def camera_basis(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Return unit ``(right, up, forward)`` world vectors of a valid ``camera`` (see the module docstring)."""
     validate_camera(camera)
@@ -80,7 +81,9 @@ def _tangents(camera: Camera, width: int, height: int) -> tuple[float, float]:
     return tx, tx * height / width
 
 
-def project(camera: Camera, width: int, height: int, points: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def project(
+    camera: Camera, width: int, height: int, points: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Project (M,3) world points to (M,2) continuous pixel coordinates ``(x, y)`` and (M,) depth.
 
     Pixel coordinates are only meaningful where depth > 0 (in front of the camera); a point at depth
@@ -95,8 +98,9 @@ def project(camera: Camera, width: int, height: int, points: ArrayLike) -> tuple
     return xy, c[:, 2]
 
 
-def spheres_in_frustum(camera: Camera, width: int, height: int, centres: ArrayLike, radii: ArrayLike,
-                       margin: float = 0.0) -> NDArray[np.bool_]:
+def spheres_in_frustum(
+    camera: Camera, width: int, height: int, centres: ArrayLike, radii: ArrayLike, margin: float = 0.0
+) -> NDArray[np.bool_]:
     """(M,) bool: True where a sphere meets the view frustum.
 
     The frustum is bounded by the planes ``z = camera.near`` and ``z = camera.far`` and by four side

@@ -62,6 +62,7 @@ _X_MAX = _aces_x_max()
 # FLT_EPSILON, its start exposure then passing its stop; stay well clear of it.
 _FLIP_MIN_PEAK = 1e-6
 
+
 def _colour_channels(new: dict, golden: dict) -> list[str]:
     return [c for c in COLOUR if c in new and c in golden]
 
@@ -86,8 +87,7 @@ def flip_exposures(reference: np.ndarray) -> dict:
     median = _upper_median(y)
     if median <= 0:
         median = _upper_median(y[y > 0])
-    return {"startExposure": math.log2(_X_MAX / y.max()),
-            "stopExposure": math.log2(_X_MAX / max(median, _FLT_EPS))}
+    return {"startExposure": math.log2(_X_MAX / y.max()), "stopExposure": math.log2(_X_MAX / max(median, _FLT_EPS))}
 
 
 def _flip():
@@ -168,8 +168,9 @@ def compare_images(new: dict, golden: dict, thresholds: Thresholds | None = None
     result.error_map, result.flip = flip_error(g[..., :3], n[..., :3])
 
     if result.percent_fail > th.failpercent:
-        problems.append(f"{result.percent_fail:.3g}% of pixels differ by more than {th.fail:g} "
-                        f"(allowed {th.failpercent:g}%)")
+        problems.append(
+            f"{result.percent_fail:.3g}% of pixels differ by more than {th.fail:g} (allowed {th.failpercent:g}%)"
+        )
     hard = int(np.count_nonzero(pixel > th.hardfail))
     if hard:
         problems.append(f"{hard} pixels differ by more than hardfail {th.hardfail:g} (max {result.max_diff:.3g})")
@@ -177,8 +178,9 @@ def compare_images(new: dict, golden: dict, thresholds: Thresholds | None = None
         problems.append(f"FLIP mean {result.flip:.4f} exceeds {th.flip:g}")
     warnings = []
     if result.percent_warn > th.warnpercent:
-        warnings.append(f"{result.percent_warn:.3g}% of pixels differ by more than warn {th.warn:g} "
-                        f"(allowed {th.warnpercent:g}%)")
+        warnings.append(
+            f"{result.percent_warn:.3g}% of pixels differ by more than warn {th.warn:g} (allowed {th.warnpercent:g}%)"
+        )
     return _finish(result, problems, warnings)
 
 
@@ -243,8 +245,11 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
         raise FarmcoatError(f"{frames_dir}: frames: no EXR frames here nor in {golden_dir}; nothing to check")
 
     manifest = RunDir(out_dir).read_manifest()
-    measured = {Path(r["outputs"]["exr"]).name: r["quality"] for r in manifest.get("frames", {}).values()
-                if isinstance(r, dict) and "exr" in r.get("outputs", {}) and isinstance(r.get("quality"), dict)}
+    measured = {
+        Path(r["outputs"]["exr"]).name: r["quality"]
+        for r in manifest.get("frames", {}).values()
+        if isinstance(r, dict) and "exr" in r.get("outputs", {}) and isinstance(r.get("quality"), dict)
+    }
     results = []
     for name in sorted(set(new_files) | set(golden_files)):
         new, new_problem = _load(new_files.get(name))
@@ -345,8 +350,11 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
         dst = golden_dir / src.name
         with atomic_path(dst) as tmp:
             shutil.copyfile(src, tmp)
-        previous[dst.name] = {"frame": int(key) if key.isdigit() else key,
-                              "job_hash": manifest.get("job_hash"), "sha256": file_sha256(dst)}
+        previous[dst.name] = {
+            "frame": int(key) if key.isdigit() else key,
+            "job_hash": manifest.get("job_hash"),
+            "sha256": file_sha256(dst),
+        }
         written.append(dst)
     record = {k: manifest.get(k) for k in ("job", "job_hash", "farmcoat", "variant", "spp", "seed")}
     # The variant is recorded per frame (each worker picks its own); name those blessed.

@@ -12,8 +12,10 @@ from pathlib import Path
 try:
     import click
 except ImportError:  # the core library installs without the command line's extra
-    sys.exit("farmcoat: error: click is not installed: the command line needs it; "
-             "install farmcoat[jobs] (pip install 'farmcoat[jobs]')")
+    sys.exit(
+        "farmcoat: error: click is not installed: the command line needs it; "
+        "install farmcoat[jobs] (pip install 'farmcoat[jobs]')"
+    )
 
 from ._version import __version__
 from .errors import EnvironmentFailure, FarmcoatError
@@ -65,29 +67,76 @@ def field_options(fn):
 
 @main.command()
 @click.argument("mesh", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--keys", "keys_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="YAML file with a keys: list, in a job's key syntax (vertex or near, curve).")
+@click.option(
+    "--keys",
+    "keys_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="YAML file with a keys: list, in a job's key syntax (vertex or near, curve).",
+)
 @click.option("--frame", type=int, default=None, help="Frame at which to evaluate keyframed keys (default: first).")
-@click.option("--template", default="builtin:contour", show_default=True,
-              help="builtin:NAME (contour, flight, scale, quill, clump) or a mesh file.")
+@click.option(
+    "--template",
+    default="builtin:contour",
+    show_default=True,
+    help="builtin:NAME (contour, flight, scale, quill, clump) or a mesh file.",
+)
 @field_options
-@click.option("--orientation", type=click.Choice(["heat", "diffusion"]), default="heat", show_default=True,
-              help="How keys are extended over the surface (diffusion: the paper's, for comparison).")
+@click.option(
+    "--orientation",
+    type=click.Choice(["heat", "diffusion"]),
+    default="heat",
+    show_default=True,
+    help="How keys are extended over the surface (diffusion: the paper's, for comparison).",
+)
 @click.option("--rigid", is_flag=True, help="Lay feathers rigidly on the tangent planes (the paper's Figure 4a).")
 @click.option("--every", type=int, default=None, help="Place a feather on every k-th vertex only.")
 @click.option("--spacing", type=float, default=None, help="Thin roots so that no two are closer than this.")
 @click.option("--count", type=int, default=None, help="Pick this many well-spread roots.")
 @click.option("--scale", type=float, default=1.0, show_default=True, help="Multiply every feather's size.")
-@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Coat mesh to write (.ply keeps feather ids; .obj, .glb, .stl).")
-@click.option("--arrows", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the orientation field as arrows (a mesh, like the paper's Figure 2a).")
-@click.option("--field-lines", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write field lines from the roots as OBJ polylines (Figure 2b).")
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Coat mesh to write (.ply keeps feather ids; .obj, .glb, .stl).",
+)
+@click.option(
+    "--arrows",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the orientation field as arrows (a mesh, like the paper's Figure 2a).",
+)
+@click.option(
+    "--field-lines",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write field lines from the roots as OBJ polylines (Figure 2b).",
+)
 @click.option("--line-step", type=float, default=None, help="Field-line step (default: mean feather size / 10).")
 @click.option("--line-count", type=int, default=20, show_default=True, help="Points per field line.")
-def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orientation, rigid, every, spacing,
-         count, scale, out, arrows, field_lines, line_step, line_count):
+def coat(
+    mesh,
+    keys_path,
+    frame,
+    template,
+    n1,
+    n2,
+    k1,
+    k2,
+    b,
+    neighbours,
+    orientation,
+    rigid,
+    every,
+    spacing,
+    count,
+    scale,
+    out,
+    arrows,
+    field_lines,
+    line_step,
+    line_count,
+):
     """Grow one coat on MESH and write it to --out.
 
     \b
@@ -104,9 +153,21 @@ def coat(mesh, keys_path, frame, template, n1, n2, k1, k2, b, neighbours, orient
     V, F = read_mesh(mesh)
     surface = Surface(V, F, name=str(mesh))
     keys, vectors = key_vectors_static(load_keys_file(keys_path), V, F, frame)
-    spec = CoatInputs(Template.from_spec(template), keys, vectors, n1=n1, n2=n2, k1=k1, k2=k2, b=b,
-                    neighbours=neighbours, roots=Roots.thinned(every, spacing, count), scale=scale,
-                    orientation=orientation, deform="rigid" if rigid else "field")
+    spec = CoatInputs(
+        Template.from_spec(template),
+        keys,
+        vectors,
+        n1=n1,
+        n2=n2,
+        k1=k1,
+        k2=k2,
+        b=b,
+        neighbours=neighbours,
+        roots=Roots.thinned(every, spacing, count),
+        scale=scale,
+        orientation=orientation,
+        deform="rigid" if rigid else "field",
+    )
     grown = grow(surface, spec)
     if arrows:
         grown.write_arrows(arrows)
@@ -142,11 +203,19 @@ def _shape_options(fn):
 
 @main.command()
 @click.argument("name", required=False)
-@click.option("--family", type=click.Choice(["contour", "covert", "primary", "secondary", "rectrix", "down"]),
-              default=None, help="A vaned feather of this family (with uv), shaped by the options below.")
+@click.option(
+    "--family",
+    type=click.Choice(["contour", "covert", "primary", "secondary", "rectrix", "down"]),
+    default=None,
+    help="A vaned feather of this family (with uv), shaped by the options below.",
+)
 @_shape_options
-@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Mesh file to write (.obj keeps the polygons and the uv; .ply, ...).")
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Mesh file to write (.obj keeps the polygons and the uv; .ply, ...).",
+)
 def template(name, family, out, **shape):
     """Write the built-in template NAME (contour, flight, scale, quill, clump, vane_contour, covert,
     primary, secondary, rectrix, down), or a vaned feather of a --family with its shape options,
@@ -165,21 +234,32 @@ def template(name, family, out, **shape):
     from .templates import family as build_family
 
     vertices, faces, uv = build_family(family, **given)
-    label = f"family {family}" + "".join(f" {k}={v:g}" if not isinstance(v, str) else f" {k}={v}"
-                                         for k, v in given.items())
+    label = f"family {family}" + "".join(
+        f" {k}={v:g}" if not isinstance(v, str) else f" {k}={v}" for k, v in given.items()
+    )
     Template(vertices, faces, name=label, uv=uv).save(out)
     click.echo(f"{out}: {label}, {len(vertices)} vertices")
 
 
 # -- jobs -----------------------------------------------------------------------------------------------
 def frames_option(fn):
-    return click.option("--frames", "frames_text", default=None, metavar="RANGE",
-                        help="Frames to run instead of the job's (1-48, 1-48x2, 1,5,10-20).")(fn)
+    return click.option(
+        "--frames",
+        "frames_text",
+        default=None,
+        metavar="RANGE",
+        help="Frames to run instead of the job's (1-48, 1-48x2, 1,5,10-20).",
+    )(fn)
 
 
 def set_option(fn):
-    return click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
-                        help="Override a job value, e.g. --set render.spp=4 --set coats.0.field.n1=0.6.")(fn)
+    return click.option(
+        "--set",
+        "settings",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="Override a job value, e.g. --set render.spp=4 --set coats.0.field.n1=0.6.",
+    )(fn)
 
 
 def _overrides(settings, usd: str | None = None) -> dict:
@@ -195,9 +275,14 @@ def _overrides(settings, usd: str | None = None) -> dict:
 
 
 def usd_option(fn):
-    return click.option("--usd", "usd", default=None, metavar="PARTS",
-                        help="Also write each frame as a USD stage of PARTS: any of coats,body,curves "
-                             "(the job's export.usd; `farmcoat assemble` merges them).")(fn)
+    return click.option(
+        "--usd",
+        "usd",
+        default=None,
+        metavar="PARTS",
+        help="Also write each frame as a USD stage of PARTS: any of coats,body,curves "
+        "(the job's export.usd; `farmcoat assemble` merges them).",
+    )(fn)
 
 
 def _frames(frames_text):
@@ -225,8 +310,10 @@ def validate(job_file, frames_text, settings):
     from .runner import prepare_shot
 
     shot = prepare_shot(job_file, _overrides(settings), _frames(frames_text))
-    click.echo(f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats, "
-               f"about {gib(estimate(shot)['total'])} a frame)")
+    click.echo(
+        f"{job_file}: ok ({len(shot.frames)} frames, {len(shot.job.coats)} coats, "
+        f"about {gib(estimate(shot)['total'])} a frame)"
+    )
 
 
 @main.command()
@@ -249,10 +336,19 @@ def info(job_file, frames_text, settings):
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
 @set_option
-@click.option("--deform", type=click.Choice(["field", "rigid", "levels"]), default=None,
-              help="Measure every coat in this deform mode instead of the job's.")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write every figure as JSON.")
+@click.option(
+    "--deform",
+    type=click.Choice(["field", "rigid", "levels"]),
+    default=None,
+    help="Measure every coat in this deform mode instead of the job's.",
+)
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write every figure as JSON.",
+)
 def measure(job_file, frames_text, settings, deform, json_path):
     """Measure coat quality with exact tests: intersecting feather pairs, vertices inside the body,
     penetration depth, bald fraction and pops, per frame and coat (the full coat: no camera culling).
@@ -275,10 +371,21 @@ def measure(job_file, frames_text, settings, deform, json_path):
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
-@click.option("-j", "--workers", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Frames computed at once, each in its own spawned process.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output directory (default: the job's output).")
+@click.option(
+    "-j",
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Frames computed at once, each in its own spawned process.",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory (default: the job's output).",
+)
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat as OUT/coats/NAME.####.ply.")
 @click.option("--force", is_flag=True, help="Run frames even when their outputs are up to date.")
 @set_option
@@ -295,8 +402,16 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings, u
     def progress(done, total, frame, eta, status):
         click.echo(f"\r[{done}/{total}] frame {frame} {status}, ETA {eta:5.1f} s ", nl=False, err=True)
 
-    summary = run_job(job_file, frames=_frames(frames_text), workers=workers, out_dir=out_dir,
-                      write_coats=write_coats, progress=progress, force=force, overrides=_overrides(settings, usd))
+    summary = run_job(
+        job_file,
+        frames=_frames(frames_text),
+        workers=workers,
+        out_dir=out_dir,
+        write_coats=write_coats,
+        progress=progress,
+        force=force,
+        overrides=_overrides(settings, usd),
+    )
     click.echo("", err=True)
     click.echo(summary.describe())
     sys.exit(summary.exit_code)
@@ -305,8 +420,13 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings, u
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--frame", type=int, required=True, help="The frame to compute.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output directory (default: the job's output).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory (default: the job's output).",
+)
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
 @set_option
 @usd_option
@@ -323,8 +443,9 @@ def frame(job_file, frame, out_dir, write_coats, settings, usd):
         check_writable(out_dir, "--out")
     else:
         check_writable(shot_for(job_file, overrides).job.output, "output")  # cached: execute_frame reuses it
-    record = execute_frame(job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=overrides,
-                           force=True).record
+    record = execute_frame(
+        job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=overrides, force=True
+    ).record
     click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
     if record["status"] != "done":
         click.echo(f"farmcoat: error: {record['error']}", err=True)
@@ -371,22 +492,41 @@ def preview(out_dir, png, sheet, columns, gif, fps):
 # -- golden images --------------------------------------------------------------------------------------
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--golden", "golden_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Directory of golden EXRs (same file names).")
+@click.option(
+    "--golden",
+    "golden_dir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory of golden EXRs (same file names).",
+)
 @click.option("--fail", type=float, default=None, help="Per-pixel difference that counts as failing.")
 @click.option("--failpercent", type=float, default=None, help="Percent of pixels allowed over --fail.")
 @click.option("--hardfail", type=float, default=None, help="Any pixel over this fails the frame.")
 @click.option("--warn", type=float, default=None, help="Per-pixel difference that counts as a warning.")
 @click.option("--warnpercent", type=float, default=None, help="Percent of pixels allowed over --warn.")
 @click.option("--flip", type=float, default=None, help="Largest allowed HDR-FLIP mean.")
-@click.option("--report", "report_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Where the HTML report and diff images go (default: OUT_DIR/check).")
+@click.option(
+    "--report",
+    "report_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where the HTML report and diff images go (default: OUT_DIR/check).",
+)
 def check(out_dir, golden_dir, fail, failpercent, hardfail, warn, warnpercent, flip, report_dir):
     """Compare a run's frames with golden images. Exit 0: pass, 1: a frame failed, 2: bad input."""
     from . import check as golden
 
-    thresholds = golden.thresholds_for(out_dir, {"fail": fail, "failpercent": failpercent, "hardfail": hardfail,
-                                                 "warn": warn, "warnpercent": warnpercent, "flip": flip})
+    thresholds = golden.thresholds_for(
+        out_dir,
+        {
+            "fail": fail,
+            "failpercent": failpercent,
+            "hardfail": hardfail,
+            "warn": warn,
+            "warnpercent": warnpercent,
+            "flip": flip,
+        },
+    )
     report = golden.check_dirs(out_dir, golden_dir, thresholds, report_dir=report_dir)
     click.echo("\n".join(report.lines()))
     click.echo(report.summary())
@@ -396,8 +536,13 @@ def check(out_dir, golden_dir, fail, failpercent, hardfail, warn, warnpercent, f
 
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--golden", "golden_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Directory to hold the golden EXRs.")
+@click.option(
+    "--golden",
+    "golden_dir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory to hold the golden EXRs.",
+)
 @frames_option
 def bless(out_dir, golden_dir, frames_text):
     """Accept a run's frames as the new goldens (refusing frames that did not render cleanly)."""
@@ -410,61 +555,132 @@ def bless(out_dir, golden_dir, frames_text):
 # -- the farm -------------------------------------------------------------------------------------------
 def farm_options(fn):
     """Where the farm is: --broker (or FARMCOAT_BROKER) and --farm-dir (or FARMCOAT_FARM_DIR)."""
-    fn = click.option("--farm-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-                      help="Farm directory (default: $FARMCOAT_FARM_DIR or ~/.local/share/farmcoat/farm).")(fn)
-    return click.option("--broker", default=None, metavar="URL",
-                        help="redis://[:PASSWORD@]HOST:PORT/DB or rediss://... (default: $FARMCOAT_BROKER, "
-                             "else the embedded SQLite broker in the farm directory).")(fn)
+    fn = click.option(
+        "--farm-dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=None,
+        help="Farm directory (default: $FARMCOAT_FARM_DIR or ~/.local/share/farmcoat/farm).",
+    )(fn)
+    return click.option(
+        "--broker",
+        default=None,
+        metavar="URL",
+        help="redis://[:PASSWORD@]HOST:PORT/DB or rediss://... (default: $FARMCOAT_BROKER, "
+        "else the embedded SQLite broker in the farm directory).",
+    )(fn)
 
 
 def allow_root_option(fn):
-    return click.option("--allow-root", "allow_roots", multiple=True, metavar="DIR",
-                        type=click.Path(file_okay=False, path_type=Path),
-                        help="A directory under which jobs' inputs and outputs must lie (repeatable; default "
-                             "$FARMCOAT_ALLOW_ROOTS, else for the embedded farm your home and the temporary "
-                             "directory; a Redis farm needs one).")(fn)
+    return click.option(
+        "--allow-root",
+        "allow_roots",
+        multiple=True,
+        metavar="DIR",
+        type=click.Path(file_okay=False, path_type=Path),
+        help="A directory under which jobs' inputs and outputs must lie (repeatable; default "
+        "$FARMCOAT_ALLOW_ROOTS, else for the embedded farm your home and the temporary "
+        "directory; a Redis farm needs one).",
+    )(fn)
 
 
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @frames_option
 @set_option
-@click.option("--priority", type=click.IntRange(0, 9), default=0, show_default=True,
-              help="Higher runs first (Redis brokers).")
+@click.option(
+    "--priority", type=click.IntRange(0, 9), default=0, show_default=True, help="Higher runs first (Redis brokers)."
+)
 @click.option("--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output directory (default: the job's output).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory (default: the job's output).",
+)
 @click.option("--queue", default=None, help="Queue to send the tasks to (default: farmcoat).")
-@click.option("--max-attempts", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Attempts per frame before it is marked failed.")
-@click.option("--backoff", type=click.FloatRange(min=0), default=10.0, show_default=True,
-              help="Seconds before the first retry; doubled at each attempt.")
+@click.option(
+    "--max-attempts",
+    type=click.IntRange(min=1),
+    default=3,
+    show_default=True,
+    help="Attempts per frame before it is marked failed.",
+)
+@click.option(
+    "--backoff",
+    type=click.FloatRange(min=0),
+    default=10.0,
+    show_default=True,
+    help="Seconds before the first retry; doubled at each attempt.",
+)
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
-@click.option("--dispatch-lease", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
-              help="Seconds a frame's message has to be claimed before the farm sends it again.")
+@click.option(
+    "--dispatch-lease",
+    type=click.FloatRange(min=0, min_open=True),
+    default=60.0,
+    show_default=True,
+    help="Seconds a frame's message has to be claimed before the farm sends it again.",
+)
 @allow_root_option
 @farm_options
-def submit(job_file, frames_text, settings, priority, chunk, out_dir, queue, max_attempts, backoff, write_coats,
-           dispatch_lease, allow_roots, broker, farm_dir):
+def submit(
+    job_file,
+    frames_text,
+    settings,
+    priority,
+    chunk,
+    out_dir,
+    queue,
+    max_attempts,
+    backoff,
+    write_coats,
+    dispatch_lease,
+    allow_roots,
+    broker,
+    farm_dir,
+):
     """Enqueue JOB_FILE's frames on the farm (one task per frame or chunk); prints the job id.
 
     Frames already done or in flight are not enqueued again. The job file, its inputs and the
     output directory must lie under the farm's roots (--allow-root)."""
     from . import farm
 
-    submitted = farm.submit(job_file, frames=_frames(frames_text), priority=priority, chunk=chunk, out_dir=out_dir,
-                            queue=queue, max_attempts=max_attempts, backoff=backoff, write_coats=write_coats,
-                            overrides=_overrides(settings), broker=broker, farm_dir=farm_dir,
-                            allow_roots=list(allow_roots) or None, dispatch_lease=dispatch_lease)
+    submitted = farm.submit(
+        job_file,
+        frames=_frames(frames_text),
+        priority=priority,
+        chunk=chunk,
+        out_dir=out_dir,
+        queue=queue,
+        max_attempts=max_attempts,
+        backoff=backoff,
+        write_coats=write_coats,
+        overrides=_overrides(settings),
+        broker=broker,
+        farm_dir=farm_dir,
+        allow_roots=list(allow_roots) or None,
+        dispatch_lease=dispatch_lease,
+    )
     click.echo(submitted.describe())
 
 
 @main.command()
-@click.option("-c", "--concurrency", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Worker processes (frames rendered at once); cores are divided among them.")
+@click.option(
+    "-c",
+    "--concurrency",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Worker processes (frames rendered at once); cores are divided among them.",
+)
 @click.option("-Q", "--queues", default=None, help="Comma-separated queues to serve (default: farmcoat).")
-@click.option("--lease", type=click.FloatRange(min=1), default=60.0, show_default=True,
-              help="Seconds a frame stays claimed without a heartbeat before it is put back.")
+@click.option(
+    "--lease",
+    type=click.FloatRange(min=1),
+    default=60.0,
+    show_default=True,
+    help="Seconds a frame stays claimed without a heartbeat before it is put back.",
+)
 @click.option("--name", default=None, help="Worker name shown in status (default: host and pid).")
 @click.option("--loglevel", default="INFO", show_default=True, help="Celery log level.")
 @allow_root_option
@@ -475,9 +691,18 @@ def worker(concurrency, queues, lease, name, loglevel, allow_roots, broker, farm
     They render only jobs whose files and output lie under the farm's roots (--allow-root)."""
     from .farm.worker import run_worker
 
-    sys.exit(run_worker(concurrency=concurrency, queues=queues.split(",") if queues else None, broker=broker,
-                        farm_dir=farm_dir, lease=lease, name=name, loglevel=loglevel,
-                        allow_roots=list(allow_roots) or None))
+    sys.exit(
+        run_worker(
+            concurrency=concurrency,
+            queues=queues.split(",") if queues else None,
+            broker=broker,
+            farm_dir=farm_dir,
+            lease=lease,
+            name=name,
+            loglevel=loglevel,
+            allow_roots=list(allow_roots) or None,
+        )
+    )
 
 
 @main.command()
@@ -529,19 +754,38 @@ def logs(job_id, frame, broker, farm_dir):
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--slurm", "manager", flag_value="slurm", help="A SLURM array-job script (OUT/NAME.sbatch).")
 @click.option("--opencue", "manager", flag_value="opencue", help="An OpenCue job spec (OUT/NAME.cue.xml).")
-@click.option("--deadline", "manager", flag_value="deadline",
-              help="An Open Job Description template for Deadline Cloud (OUT/NAME.template.yaml).")
-@click.option("--script", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="File to write (default: in the output directory, named by the manager).")
+@click.option(
+    "--deadline",
+    "manager",
+    flag_value="deadline",
+    help="An Open Job Description template for Deadline Cloud (OUT/NAME.template.yaml).",
+)
+@click.option(
+    "--script",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="File to write (default: in the output directory, named by the manager).",
+)
 @frames_option
 @set_option
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Output directory (default: the job's output).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory (default: the job's output).",
+)
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
-@click.option("--chunk", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Frames per task (OpenCue, Deadline).")
-@click.option("--sbatch", "sbatch_options", multiple=True, metavar="KEY=VALUE",
-              help="An #SBATCH option, e.g. --sbatch time=00:30:00 --sbatch partition=render.")
+@click.option(
+    "--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task (OpenCue, Deadline)."
+)
+@click.option(
+    "--sbatch",
+    "sbatch_options",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="An #SBATCH option, e.g. --sbatch time=00:30:00 --sbatch partition=render.",
+)
 def export(job_file, manager, script, frames_text, settings, out_dir, write_coats, chunk, sbatch_options):
     """Write a job for a farm manager whose tasks run `farmcoat frame` (SLURM, OpenCue, Deadline)."""
     if manager is None:
@@ -571,8 +815,9 @@ def export(job_file, manager, script, frames_text, settings, out_dir, write_coat
 
 @main.command()
 @farm_options
-@click.option("--host", default="127.0.0.1", show_default=True,
-              help="Address to serve on (default: this machine only).")
+@click.option(
+    "--host", default="127.0.0.1", show_default=True, help="Address to serve on (default: this machine only)."
+)
 @click.option("--port", type=click.IntRange(min=0, max=65535), default=8025, show_default=True)
 def dashboard(broker, farm_dir, host, port):
     """Serve a live page of the farm: jobs, frames by state, thumbnails, logs, cancel and retry.
@@ -588,8 +833,13 @@ def dashboard(broker, farm_dir, host, port):
 
 @main.command()
 @click.argument("out_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
-@click.option("--usd", "usd_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="The stage to write (relative: inside OUT_DIR).")
+@click.option(
+    "--usd",
+    "usd_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The stage to write (relative: inside OUT_DIR).",
+)
 @click.option("--name", default=None, help="The job whose frames to take (when OUT_DIR holds several).")
 @frames_option
 def assemble(out_dir, usd_path, name, frames_text):

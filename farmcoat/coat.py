@@ -110,7 +110,8 @@ class Roots:
             mask = np.asarray(self.value).reshape(-1)
             if mask.shape != (surface.body_count,):
                 raise FarmcoatError(
-                    f"roots.mask: needs one value per body vertex ({surface.body_count}), got {mask.size}")
+                    f"roots.mask: needs one value per body vertex ({surface.body_count}), got {mask.size}"
+                )
             hit = np.flatnonzero(mask.astype(bool))
             roots = np.unique(surface.index[hit][surface.index[hit] >= 0])
         elif self.mode == "spacing":
@@ -119,7 +120,8 @@ class Roots:
             roots = farthest_points(surface.rest_vertices, _positive_int(self.value, "roots.count"))
         else:
             raise FarmcoatError(
-                f"roots: unknown mode {self.mode!r} (choose all, every, indices, mask, spacing or count)")
+                f"roots: unknown mode {self.mode!r} (choose all, every, indices, mask, spacing or count)"
+            )
         return roots[self._in_region(surface, roots)]
 
     def _in_region(self, surface: Surface, roots: np.ndarray) -> np.ndarray:
@@ -160,7 +162,7 @@ def thin_by_spacing(points: np.ndarray, spacing: float) -> np.ndarray:
     starts = np.searchsorted(hi, np.arange(len(points) + 1))
     kept = np.zeros(len(points), dtype=bool)
     for i in range(len(points)):
-        kept[i] = not kept[lo[starts[i]:starts[i + 1]]].any()
+        kept[i] = not kept[lo[starts[i] : starts[i + 1]]].any()
     return np.flatnonzero(kept)
 
 
@@ -218,8 +220,9 @@ class GrownCoat:
     ids: np.ndarray
 
     def coat(self) -> Coat:
-        return Coat.from_feathers(self.feathers, self.spec.template, names=[self.spec.name], ids=self.ids,
-                                  placed=self.placed)
+        return Coat.from_feathers(
+            self.feathers, self.spec.template, names=[self.spec.name], ids=self.ids, placed=self.placed
+        )
 
     def write_arrows(self, path) -> Path:
         """The orientation field as arrows of length s (times the coat's scale), one per vertex."""
@@ -242,8 +245,7 @@ def orient_surface(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.n
     """The orientation field (T, s) of a coat on ``surface`` and the vector field built from it."""
     keys = surface.surface_indices(spec.key_vertices, "key vertex")
     T, s = orientation_field(surface.vertices, surface.faces, keys, spec.key_vectors, method=spec.orientation)
-    vf = VectorField(surface.vertices, surface.normals, T, spec.n1, spec.n2, spec.k1, spec.k2, spec.b,
-                     spec.neighbours)
+    vf = VectorField(surface.vertices, surface.normals, T, spec.n1, spec.n2, spec.k1, spec.k2, spec.b, spec.neighbours)
     return T, s, vf
 
 
@@ -269,8 +271,7 @@ def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None) -
 
         plan = LevelPlan.build(surface.vertices, surface.faces, surface.normals, T, scales, roots, spec.template)
     if cull is not None:
-        radii = (plan.radii(surface.vertices, roots) if spec.deform == "levels"
-                 else scales[roots] * spec.template.radius)
+        radii = plan.radii(surface.vertices, roots) if spec.deform == "levels" else scales[roots] * spec.template.radius
         ids = np.flatnonzero(cull(surface.vertices[roots], radii))
         roots = roots[ids]
     if spec.deform == "levels":
@@ -297,8 +298,9 @@ class Coat:
     id_count: int = 0
 
     @classmethod
-    def from_feathers(cls, feathers: np.ndarray, template: Template, names=("coat",), ids=None,
-                      placed: int | None = None) -> Coat:
+    def from_feathers(
+        cls, feathers: np.ndarray, template: Template, names=("coat",), ids=None, placed: int | None = None
+    ) -> Coat:
         """FIELD.md's output order: feathers in root order, template faces offset per feather.
 
         ``ids`` (M,) are the feathers' ids (default 0..M-1) out of ``placed`` (default M)."""
@@ -307,8 +309,14 @@ class Coat:
         tri = template.faces
         faces = (tri[None, :, :] + (J * np.arange(M))[:, None, None]).reshape(-1, 3)
         fid = np.repeat(ids, len(tri))
-        return cls(feathers.reshape(-1, 3), faces, fid, np.zeros(len(faces), dtype=np.int64), list(names),
-                   M if placed is None else int(placed))
+        return cls(
+            feathers.reshape(-1, 3),
+            faces,
+            fid,
+            np.zeros(len(faces), dtype=np.int64),
+            list(names),
+            M if placed is None else int(placed),
+        )
 
     @classmethod
     def concatenate(cls, coats: list) -> Coat:

@@ -7,10 +7,14 @@ every feather and every vertex of a layer in one vectorised step.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import FarmcoatError
 from .field import VectorField
@@ -26,16 +30,16 @@ class Layer:
     ``pairs_slot[p]`` is the position of ``pairs_parent[p]`` in ``parents``.
     """
 
-    vertices: np.ndarray
-    parents: np.ndarray
-    pairs_child: np.ndarray
-    pairs_parent: np.ndarray
-    pairs_slot: np.ndarray
-    starts: np.ndarray
-    counts: np.ndarray
+    vertices: NDArray[np.int64]
+    parents: NDArray[np.int64]
+    pairs_child: NDArray[np.int64]
+    pairs_parent: NDArray[np.int64]
+    pairs_slot: NDArray[np.int64]
+    starts: NDArray[np.int64]
+    counts: NDArray[np.int64]
 
 
-def _polygons(faces) -> list[np.ndarray]:
+def _polygons(faces: NDArray[Any] | Iterable[ArrayLike]) -> list[NDArray[np.int64]]:
     if isinstance(faces, np.ndarray) and faces.ndim == 2:
         return list(faces.astype(np.int64))
     return [np.asarray(f, dtype=np.int64).reshape(-1) for f in faces]
@@ -53,7 +57,13 @@ class Template:
     see :mod:`farmcoat.templates`). They never change :func:`deform` or :func:`rigid`.
     """
 
-    def __init__(self, vertices, faces, name: str = "template", uv=None):
+    def __init__(
+        self,
+        vertices: ArrayLike,
+        faces: NDArray[Any] | Iterable[ArrayLike],
+        name: str = "template",
+        uv: ArrayLike | None = None,
+    ) -> None:
         self.name = name
         try:
             V = np.array(vertices, dtype=np.float64)
@@ -73,15 +83,16 @@ class Template:
             if p.min() < 0 or p.max() >= len(V):
                 bad = int(p.max() if p.max() >= len(V) else p.min())
                 raise FarmcoatError(f"{name}: face {i} indexes vertex {bad}, outside 0..{len(V) - 1}")
-        self.uv = None
+        self.uv: NDArray[np.float64] | None = None
         if uv is not None:
             try:
                 uv = np.array(uv, dtype=np.float64)
             except (TypeError, ValueError) as exc:
                 raise FarmcoatError(f"{name}: uv must be numeric ({exc})") from None
             if uv.shape != (len(V), 2) or not np.isfinite(uv).all():
-                raise FarmcoatError(f"{name}: uv must be ({len(V)}, 2) finite values, one pair per vertex, "
-                                    f"got shape {uv.shape}")
+                raise FarmcoatError(
+                    f"{name}: uv must be ({len(V)}, 2) finite values, one pair per vertex, got shape {uv.shape}"
+                )
             self.uv = uv
         self.vertices = V
         self.polygons = polys
@@ -94,18 +105,18 @@ class Template:
 
     # -- construction ---------------------------------------------------------------------------
     @staticmethod
-    def _triangulate(polys) -> np.ndarray:
+    def _triangulate(polys: list[NDArray[np.int64]]) -> NDArray[np.int64]:
         tris = [np.stack([np.full(len(p) - 2, p[0]), p[1:-1], p[2:]], axis=1) for p in polys]
         return np.concatenate(tris).astype(np.int64)
 
     @staticmethod
-    def _edges(polys) -> np.ndarray:
+    def _edges(polys: list[NDArray[np.int64]]) -> NDArray[np.int64]:
         e = np.concatenate([np.stack([p, np.roll(p, -1)], axis=1) for p in polys])
         e = np.sort(e, axis=1)
         e = e[e[:, 0] != e[:, 1]]
         return np.unique(e, axis=0)
 
-    def _layer_numbers(self) -> np.ndarray:
+    def _layer_numbers(self) -> NDArray[np.int64]:
         n = len(self.vertices)
         layer = np.full(n, -1, dtype=np.int64)
         layer[self.base] = 0
@@ -123,7 +134,8 @@ class Template:
         if unreachable:
             raise FarmcoatError(
                 f"{self.name}: {unreachable} of {n} template vertices are not connected to the base "
-                f"vertex {self.base} over mesh edges")
+                f"vertex {self.base} over mesh edges"
+            )
         return layer
 
     def _layers(self) -> list[Layer]:
@@ -144,7 +156,7 @@ class Template:
             layers.append(Layer(verts, parents, c, p, slot.reshape(-1), starts, counts))
         return layers
 
-    def _reach(self) -> np.ndarray:
+    def _reach(self) -> NDArray[np.float64]:
         """FIELD.md's bound h_j per vertex: |P_j - v_w| <= s h_j for every field."""
         t = self.vertices
         h = np.zeros(len(t))
@@ -159,7 +171,7 @@ class Template:
         """Radius (per unit scale) of a sphere around the root holding every deformed vertex."""
         return float(self.reach.max())
 
-    def save(self, path) -> Path:
+    def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the template (triangulated) to any mesh format trimesh writes, atomically; an
         ``.obj`` of a template with ``uv`` keeps its polygons and writes the uv as ``vt`` lines
         (one per vertex, in vertex order, so :meth:`load` reads them back)."""
@@ -177,12 +189,13 @@ class Template:
             return path
         with atomic_path(path) as tmp:
             trimesh.Trimesh(self.vertices, self.faces, process=False).export(
-                str(tmp), file_type=path.suffix.lstrip(".").lower())
+                str(tmp), file_type=path.suffix.lstrip(".").lower()
+            )
         return path
 
     # -- sources ----------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path) -> Template:
+    def load(cls, path: str | os.PathLike[str]) -> Template:
         """Load a template from any mesh file trimesh reads (vertex order kept as in the file)."""
         import trimesh
 
@@ -190,7 +203,7 @@ class Template:
         if not path.is_file():
             raise FarmcoatError(f"{path}: template file not found")
         try:
-            mesh = trimesh.load(str(path), process=False, force="mesh")
+            mesh: Any = trimesh.load(str(path), process=False, force="mesh")
         except Exception as exc:  # noqa: BLE001 (trimesh raises many types for unreadable files)
             raise FarmcoatError(f"{path}: cannot read the template mesh ({type(exc).__name__}: {exc})") from None
         if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
@@ -211,7 +224,7 @@ class Template:
         return cls(built[0], built[1], name=f"builtin:{name}", uv=built[2] if len(built) > 2 else None)
 
     @classmethod
-    def from_spec(cls, spec: str, base_dir=None) -> Template:
+    def from_spec(cls, spec: str, base_dir: str | os.PathLike[str] | None = None) -> Template:
         """``builtin:NAME``, a bare built-in name, or a path (relative to ``base_dir``)."""
         from .templates import BUILTINS
 
@@ -227,7 +240,9 @@ class Template:
 
 
 # -- placing feathers -------------------------------------------------------------------------------
-def _roots_and_scales(field: VectorField, roots, scale) -> tuple[np.ndarray, np.ndarray]:
+def _roots_and_scales(
+    field: VectorField, roots: ArrayLike, scale: ArrayLike
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     try:
         roots = np.asarray(roots, dtype=np.int64).reshape(-1)
     except (TypeError, ValueError):
@@ -248,38 +263,63 @@ def _roots_and_scales(field: VectorField, roots, scale) -> tuple[np.ndarray, np.
     return roots, s
 
 
-def root_frames(field: VectorField, roots) -> np.ndarray:
+def root_frames(field: VectorField, roots: NDArray[np.integer[Any]]) -> NDArray[np.float64]:
     """Root frames R_w (M,3,3) with rows U_w, T_w, N_w."""
     return np.stack([field.U[roots], field.T[roots], field.N[roots]], axis=1)
 
 
-def rigid(field: VectorField, template: Template, roots, scale) -> np.ndarray:
+def rigid(field: VectorField, template: Template, roots: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
     """Feathers (M,J,3) laid rigidly on each root's tangent frame (the paper's Figure 4a)."""
     roots, s = _roots_and_scales(field, roots, scale)
     R = root_frames(field, roots)
-    return field.V[roots][:, None, :] + s[:, None, None] * np.einsum("jc,mcd->mjd", template.vertices, R)
+    return cast(
+        "NDArray[np.float64]",
+        field.V[roots][:, None, :] + s[:, None, None] * np.einsum("jc,mcd->mjd", template.vertices, R),
+    )
 
 
-def _layer_tables(template: Template) -> tuple:
+def _layer_tables(
+    template: Template,
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+]:
     """The template's base vertex and layers as the flat tables of ``_kernels.deform_kernel``."""
     t, layers = template.vertices, template.layers
 
-    def joined(name):
+    def joined(name: str) -> NDArray[np.int64]:
         return np.concatenate([np.zeros(0, dtype=np.int64)] + [getattr(x, name) for x in layers]).astype(np.int64)
 
-    def offsets(sizes):
+    def offsets(sizes: ArrayLike) -> NDArray[np.int64]:
         return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
     child, parent = joined("pairs_child"), joined("pairs_parent")
     # Each vertex's first assigned neighbour: its search starts from that one's neighbours.
     source = np.full(len(t), -1, dtype=np.int64)
     source[child[::-1]] = parent[::-1]
-    return (t[template.base].copy(), joined("parents"), offsets([len(x.parents) for x in layers]),
-            joined("vertices"), offsets([len(x.vertices) for x in layers]), offsets(joined("counts")),
-            parent, joined("pairs_slot"), t[child] - t[parent], source)
+    return (
+        t[template.base].copy(),
+        joined("parents"),
+        offsets([len(x.parents) for x in layers]),
+        joined("vertices"),
+        offsets([len(x.vertices) for x in layers]),
+        offsets(joined("counts")),
+        parent,
+        joined("pairs_slot"),
+        t[child] - t[parent],
+        source,
+    )
 
 
-def deform(field: VectorField, template: Template, roots, scale) -> np.ndarray:
+def deform(field: VectorField, template: Template, roots: ArrayLike, scale: ArrayLike) -> NDArray[np.float64]:
     """Feathers (M,J,3) deformed layer by layer along the field's frames (Algorithm 2); each
     feather runs start to finish in compiled code (``VectorField.deform_into``)."""
     roots, s = _roots_and_scales(field, roots, scale)

@@ -27,8 +27,9 @@ def _compiled() -> ModuleType:
     return _kernels
 
 
-def _check_parameters(n1: float, n2: float, k1: float, k2: float, b: float,
-                      neighbours: int) -> tuple[float, float, float, float, float, int]:
+def _check_parameters(
+    n1: float, n2: float, k1: float, k2: float, b: float, neighbours: int
+) -> tuple[float, float, float, float, float, int]:
     values = {"n1": n1, "n2": n2, "k1": k1, "k2": k2, "b": b}
     for name, value in values.items():
         try:
@@ -55,8 +56,18 @@ class VectorField:
     ``neighbours`` (K) the number of nearest vertices summed (``K >= len(V)`` sums all of them).
     """
 
-    def __init__(self, V: ArrayLike, N: ArrayLike, T: ArrayLike, n1: float, n2: float, k1: float, k2: float,
-                 b: float, neighbours: int = 10) -> None:
+    def __init__(
+        self,
+        V: ArrayLike,
+        N: ArrayLike,
+        T: ArrayLike,
+        n1: float,
+        n2: float,
+        k1: float,
+        k2: float,
+        b: float,
+        neighbours: int = 10,
+    ) -> None:
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.N = np.ascontiguousarray(N, dtype=np.float64)
         self.T = np.ascontiguousarray(T, dtype=np.float64)
@@ -64,19 +75,20 @@ class VectorField:
             raise FarmcoatError(f"field: vertices must be a non-empty (N, 3) array, got shape {self.V.shape}")
         if self.N.shape != self.V.shape or self.T.shape != self.V.shape:
             raise FarmcoatError(
-                f"field: normals {self.N.shape} and tangents {self.T.shape} must match vertices {self.V.shape}")
+                f"field: normals {self.N.shape} and tangents {self.T.shape} must match vertices {self.V.shape}"
+            )
         for name, array in (("vertices", self.V), ("normals", self.N), ("tangents", self.T)):
             if not np.isfinite(array).all():
                 raise FarmcoatError(f"field: {(~np.isfinite(array).all(axis=1)).sum()} {name} are NaN or infinite")
-        self.n1, self.n2, self.k1, self.k2, self.b, self.neighbours = _check_parameters(
-            n1, n2, k1, k2, b, neighbours)
+        self.n1, self.n2, self.k1, self.k2, self.b, self.neighbours = _check_parameters(n1, n2, k1, k2, b, neighbours)
         self.U = np.cross(self.T, self.N)
         self.eps = 1e-7 * bounding_diagonal(self.V)
         if not self.eps > 0:
             raise FarmcoatError("field: the vertices are all at one point (bounding box diagonal 0)")
         self.K = min(self.neighbours, len(self.V))
-        self._grid = _compiled().build_grid(self.V, self.N, self.T, self.U, self.K,
-                                            self.n1, self.n2, self.k1, self.k2, self.b, self.eps)
+        self._grid = _compiled().build_grid(
+            self.V, self.N, self.T, self.U, self.K, self.n1, self.n2, self.k1, self.k2, self.b, self.eps
+        )
 
     def _points(self, P: ArrayLike) -> NDArray[np.float64]:
         Q = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
@@ -114,11 +126,11 @@ class VectorField:
         dist = np.empty((len(P), self.K))
         rows = max(1, (1 << 20) // len(self.V))
         for s in range(0, len(P), rows):
-            diff = P[s:s + rows, None, :] - self.V[None, :, :]
+            diff = P[s : s + rows, None, :] - self.V[None, :, :]
             d = np.sqrt((diff * diff).sum(axis=-1))
             # Columns are in index order, so a stable sort breaks ties by the lower index.
-            index[s:s + rows] = np.argsort(d, axis=1, kind="stable")
-            dist[s:s + rows] = np.take_along_axis(d, index[s:s + rows], axis=1)
+            index[s : s + rows] = np.argsort(d, axis=1, kind="stable")
+            dist[s : s + rows] = np.take_along_axis(d, index[s : s + rows], axis=1)
         return index, dist
 
     # -- equations (1) to (3) and frames --------------------------------------------------------
@@ -136,8 +148,14 @@ class VectorField:
         """Unit length directions f = F/|F| (M,3) at points ``P``."""
         return self._run(P, _compiled().DIRECTIONS)
 
-    def deform_into(self, out: NDArray[np.float64], roots: NDArray[np.int64], s: NDArray[np.float64], base: int,
-                    layers: tuple[Any, ...]) -> None:
+    def deform_into(
+        self,
+        out: NDArray[np.float64],
+        roots: NDArray[np.int64],
+        s: NDArray[np.float64],
+        base: int,
+        layers: tuple[Any, ...],
+    ) -> None:
         """FIELD.md's Algorithm 2 into ``out`` (M,J,3) in one compiled pass, for roots ``roots`` with
         scales ``s``; :func:`farmcoat.feather.deform` validates the arguments and flattens the
         template's layers into ``base`` and ``layers``."""

@@ -15,6 +15,7 @@ import hashlib
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from .errors import EnvironmentFailure, FarmcoatError
@@ -24,14 +25,14 @@ from .errors import EnvironmentFailure, FarmcoatError
 _LOCK_FLAGS = os.O_CREAT | os.O_WRONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
 
 
-def write_failure(path, exc: OSError) -> EnvironmentFailure:
+def write_failure(path: str | os.PathLike[str], exc: OSError) -> EnvironmentFailure:
     """The one-line error for a write to ``path`` that the system refused."""
     reason = exc.strerror or str(exc) or type(exc).__name__
     return EnvironmentFailure(f"{path}: cannot write ({reason})")
 
 
 @contextlib.contextmanager
-def atomic_path(path, suffix: str | None = None):
+def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds.
 
     The temporary name keeps the target's extension (or ``suffix``) so that libraries choosing a
@@ -66,7 +67,7 @@ def atomic_path(path, suffix: str | None = None):
         raise
 
 
-def check_writable(folder, what: str = "output") -> Path:
+def check_writable(folder: str | os.PathLike[str], what: str = "output") -> Path:
     """Create ``folder`` if missing and prove that a file can be made in it (and removed), else a
     one-line :class:`FarmcoatError` (read-only file system, no permission, not a directory)."""
     folder = Path(folder)
@@ -81,18 +82,18 @@ def check_writable(folder, what: str = "output") -> Path:
     return folder
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
         Path(tmp).write_bytes(data)
 
 
-def atomic_write_text(path, text: str) -> None:
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def file_sha256(path) -> str:
+def file_sha256(path: str | os.PathLike[str]) -> str:
     """sha256 (hex) of a file's bytes, read in 1 MiB blocks."""
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -102,7 +103,7 @@ def file_sha256(path) -> str:
 
 
 @contextlib.contextmanager
-def file_lock(path):
+def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """An exclusive advisory lock (flock) on ``path``, held for the block: several processes that
     read, merge and rewrite one file take turns instead of dropping each other's changes."""
     path = Path(path)
@@ -129,8 +130,9 @@ def _open_lock(path: Path) -> int:
         fd = os.open(path, _LOCK_FLAGS, 0o644)
     except OSError as exc:
         if exc.errno == errno.ELOOP or path.is_symlink():
-            raise FarmcoatError(f"{path}: lock: is a symbolic link; refusing to follow it "
-                                f"(remove it, farmcoat creates the lock itself)") from None
+            raise FarmcoatError(
+                f"{path}: lock: is a symbolic link; refusing to follow it (remove it, farmcoat creates the lock itself)"
+            ) from None
         if exc.errno == errno.ENXIO:
             raise FarmcoatError(f"{path}: lock: is a FIFO, not a regular file (remove it)") from None
         if exc.errno == errno.EISDIR:

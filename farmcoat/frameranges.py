@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import bisect
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from typing import Any, overload
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import FarmcoatError
 
@@ -30,7 +32,7 @@ MIN_FRAME, MAX_FRAME = -(2**31), 2**31 - 1
 _ITEM = re.compile(r"(-?[0-9]+)(?:-(-?[0-9]+)(?:[xX](-?[0-9]+))?)?")
 
 
-class FrameSet(Sequence):
+class FrameSet(Sequence[int]):
     """Frames named by a range, held as runs ``(start, step, count)``: storage, ``len``, ``in``,
     indexing and :meth:`text` cost O(runs), not O(frames); iterating gives the frames, ascending.
 
@@ -38,27 +40,27 @@ class FrameSet(Sequence):
 
     __slots__ = ("_runs", "_offsets", "_starts")
 
-    def __init__(self, runs):
-        self._runs = tuple((int(a), int(s), int(n)) for a, s, n in runs if n > 0)
-        self._starts = [a for a, _, _ in self._runs]
-        self._offsets = [0]
+    def __init__(self, runs: Iterable[tuple[int, int, int]]) -> None:
+        self._runs: tuple[tuple[int, int, int], ...] = tuple((int(a), int(s), int(n)) for a, s, n in runs if n > 0)
+        self._starts: list[int] = [a for a, _, _ in self._runs]
+        self._offsets: list[int] = [0]
         for _, _, n in self._runs:
             self._offsets.append(self._offsets[-1] + n)
 
     @classmethod
-    def parse(cls, text) -> FrameSet:
+    def parse(cls, text: object) -> FrameSet:
         """The frames of a range string (or an int); see :func:`parse_frames` for the errors."""
         return _parse(text)
 
     @classmethod
-    def of(cls, frames) -> FrameSet:
+    def of(cls, frames: Iterable[int]) -> FrameSet:
         """The frames of any iterable of ints (sorted, duplicates removed)."""
         if isinstance(frames, FrameSet):
             return frames
         return cls._from_sorted(np.unique(np.asarray(list(frames), dtype=np.int64)))
 
     @classmethod
-    def _from_sorted(cls, values: np.ndarray) -> FrameSet:
+    def _from_sorted(cls, values: NDArray[np.int64]) -> FrameSet:
         """Runs of consecutive frames of a sorted, unique int array."""
         if len(values) == 0:
             return cls(())
@@ -68,22 +70,28 @@ class FrameSet(Sequence):
         return cls(zip(values[starts].tolist(), [1] * len(starts), counts.tolist()))
 
     @property
-    def runs(self) -> tuple:
+    def runs(self) -> tuple[tuple[int, int, int], ...]:
         """``((start, step, count), ...)``, ascending and disjoint."""
         return self._runs
 
     def __len__(self) -> int:
         return self._offsets[-1]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[int]:
         for a, s, n in self._runs:
             yield from range(a, a + s * n, s)
 
-    def __reversed__(self):
+    def __reversed__(self) -> Iterator[int]:
         for a, s, n in reversed(self._runs):
             yield from range(a + s * (n - 1), a - 1, -s)
 
-    def __getitem__(self, i):
+    @overload
+    def __getitem__(self, i: int) -> int: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[int]: ...
+
+    def __getitem__(self, i: int | slice) -> int | list[int]:
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
         n = len(self)
@@ -95,7 +103,7 @@ class FrameSet(Sequence):
         a, s, _ = self._runs[r]
         return a + s * (i - self._offsets[r])
 
-    def __contains__(self, frame) -> bool:
+    def __contains__(self, frame: Any) -> bool:
         try:
             f = int(frame)
         except (TypeError, ValueError, OverflowError):
@@ -108,24 +116,24 @@ class FrameSet(Sequence):
         a, s, n = self._runs[r]
         return (f - a) % s == 0 and (f - a) // s < n
 
-    def index(self, frame, start=0, stop=None) -> int:
+    def index(self, frame: Any, start: int = 0, stop: int | None = None) -> int:
         if frame not in self:
             raise ValueError(f"{frame} is not in the frames")
         r = bisect.bisect_right(self._starts, int(frame)) - 1
         a, s, _ = self._runs[r]
         return self._offsets[r] + (int(frame) - a) // s
 
-    def count(self, frame) -> int:
+    def count(self, frame: Any) -> int:
         return 1 if frame in self else 0
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if isinstance(other, FrameSet):
             return self._runs == other._runs or list(self) == list(other)
         if isinstance(other, (list, tuple, range)):
             return len(other) == len(self) and all(a == b for a, b in zip(self, other))
         return NotImplemented
 
-    def __hash__(self):
+    def __hash__(self) -> int:
         return hash(self._runs)
 
     def __repr__(self) -> str:
@@ -147,9 +155,9 @@ class FrameSet(Sequence):
             parts.append(str(a) if n == 1 else f"{a},{b}" if n == 2 else f"{a}-{b}" + (f"x{s}" if s > 1 else ""))
         return ",".join(parts)
 
-    def around(self, x) -> list[int]:
+    def around(self, x: float) -> list[int]:
         """The frames of the set nearest ``x`` from below and from above (one or two of them)."""
-        out = []
+        out: list[int] = []
         lo = bisect.bisect_right(self._starts, np.floor(x)) - 1
         for r in {max(lo, 0), min(lo + 1, len(self._runs) - 1)}:
             a, s, n = self._runs[r]
@@ -174,12 +182,11 @@ def _number(digits: str, where: str) -> int:
     # int() (Python refuses to convert more than 4300 digits).
     if len(digits.lstrip("-").lstrip("0")) > 10 or not MIN_FRAME <= int(digits) <= MAX_FRAME:
         shown = digits if len(digits) <= 24 else digits[:21] + "..."
-        raise FarmcoatError(f"{where}: {shown} is out of range (frame numbers and steps are "
-                            f"{MIN_FRAME}..{MAX_FRAME})")
+        raise FarmcoatError(f"{where}: {shown} is out of range (frame numbers and steps are {MIN_FRAME}..{MAX_FRAME})")
     return int(digits)
 
 
-def _parse(text) -> FrameSet:
+def _parse(text: object) -> FrameSet:
     if isinstance(text, bool) or not isinstance(text, (int, str)):
         raise FarmcoatError(f"{text!r:.60}: a frame range must be text such as 1-48 or a frame number")
     if isinstance(text, int):
@@ -221,7 +228,7 @@ def _parse(text) -> FrameSet:
     return FrameSet._from_sorted(values)
 
 
-def parse_frames(text) -> list[int]:
+def parse_frames(text: object) -> list[int]:
     """The frames named by ``text`` (a range string as above, or an int), sorted and unique.
 
     Raises :class:`FarmcoatError` naming the text and what is wrong with it, e.g.
@@ -231,7 +238,7 @@ def parse_frames(text) -> list[int]:
     return list(_parse(text))
 
 
-def format_frames(frames) -> str:
+def format_frames(frames: Iterable[int]) -> str:
     """The shortest-by-runs range string for ``frames``; ``parse_frames(format_frames(f))`` gives
     ``sorted(set(f))``.
 

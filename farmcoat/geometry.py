@@ -33,8 +33,10 @@ def coordinate_problem(points: ArrayLike, what: str = "vertices") -> str | None:
     huge = (np.abs(rows) > MAX_COORDINATE).any(axis=1)
     if huge.any():
         first = int(np.argmax(huge))
-        return (f"{int(huge.sum())} {what} have a coordinate beyond +-{MAX_COORDINATE:g} (first: {first}, "
-                f"{float(np.abs(rows[first]).max()):.3g}), where squared distances overflow")
+        return (
+            f"{int(huge.sum())} {what} have a coordinate beyond +-{MAX_COORDINATE:g} (first: {first}, "
+            f"{float(np.abs(rows[first]).max()):.3g}), where squared distances overflow"
+        )
     return None
 
 
@@ -111,7 +113,9 @@ def referenced(faces: ArrayLike, count: int) -> NDArray[np.bool_]:
     return mask
 
 
-def check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "mesh") -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def check_mesh(
+    vertices: ArrayLike, faces: ArrayLike, name: str = "mesh"
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Validate a triangle mesh for the coat; return ``(V, F)`` as float64 / int64 arrays.
 
     Rejects (with one line naming ``name``): non-finite vertices or coordinates beyond
@@ -129,7 +133,8 @@ def check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "mesh") -> tup
     bad = ~np.isfinite(V).all(axis=1)
     if bad.any():
         raise FarmcoatError(
-            f"{name}: {int(bad.sum())} vertices are NaN or infinite (first: vertex {int(np.argmax(bad))})")
+            f"{name}: {int(bad.sum())} vertices are NaN or infinite (first: vertex {int(np.argmax(bad))})"
+        )
     problem = coordinate_problem(V)
     if problem:
         raise FarmcoatError(f"{name}: {problem}")
@@ -147,7 +152,8 @@ def check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "mesh") -> tup
     if degenerate.any():
         raise FarmcoatError(
             f"{name}: {int(degenerate.sum())} degenerate faces (a repeated vertex or zero area; "
-            f"first: face {int(np.argmax(degenerate))})")
+            f"first: face {int(np.argmax(degenerate))})"
+        )
     edges = np.sort(np.concatenate([Fw[:, [0, 1]], Fw[:, [1, 2]], Fw[:, [2, 0]]]), axis=1)
     unique_edges, counts = np.unique(edges, axis=0, return_counts=True)
     over = counts > 2
@@ -155,7 +161,8 @@ def check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str = "mesh") -> tup
         a, b = unique_edges[np.argmax(over)]
         raise FarmcoatError(
             f"{name}: {int(over.sum())} non-manifold edges shared by more than two faces "
-            f"(first: between vertices {int(w.first[a])} and {int(w.first[b])})")
+            f"(first: between vertices {int(w.first[a])} and {int(w.first[b])})"
+        )
     return V, F
 
 

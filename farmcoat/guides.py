@@ -27,8 +27,15 @@ def arrow_mesh(points, tangents, normals, lengths, width: float = 0.15) -> tuple
     along = T * L
     shaft = 0.3 * width
     # Shaft quad (0..3) then head triangle (4..6) per arrow.
-    corners = [P - shaft * side, P + shaft * side, P + 0.7 * along + shaft * side, P + 0.7 * along - shaft * side,
-               P + 0.7 * along - width * side, P + 0.7 * along + width * side, P + along]
+    corners = [
+        P - shaft * side,
+        P + shaft * side,
+        P + 0.7 * along + shaft * side,
+        P + 0.7 * along - shaft * side,
+        P + 0.7 * along - width * side,
+        P + 0.7 * along + width * side,
+        P + along,
+    ]
     verts = np.stack(corners, axis=1).reshape(-1, 3)
     local = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]])
     faces = (local[None] + 7 * np.arange(len(P))[:, None, None]).reshape(-1, 3)

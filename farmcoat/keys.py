@@ -85,12 +85,7 @@ def interpolate(frames, values, t, mode: str = "linear") -> np.ndarray:
     m = _tangents(x, y)
     h = (x[k + 1] - x[k]).reshape(s.shape)
     s2, s3 = s * s, s * s * s
-    return (
-        (2 * s3 - 3 * s2 + 1) * y0
-        + (s3 - 2 * s2 + s) * h * m[k]
-        + (3 * s2 - 2 * s3) * y1
-        + (s3 - s2) * h * m[k + 1]
-    )
+    return (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * m[k] + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * m[k + 1]
 
 
 @dataclass(kw_only=True)
@@ -121,8 +116,10 @@ class KeyCurve:
             if not np.isfinite(self.near).all():
                 raise FarmcoatError(f"{self.label}: near {self.near.tolist()} must be finite")
             if np.abs(self.near).max() > MAX_COORDINATE:
-                raise FarmcoatError(f"{self.label}: near {self.near.tolist()} has a coordinate beyond "
-                                    f"+-{MAX_COORDINATE:g}, where squared distances overflow")
+                raise FarmcoatError(
+                    f"{self.label}: near {self.near.tolist()} has a coordinate beyond "
+                    f"+-{MAX_COORDINATE:g}, where squared distances overflow"
+                )
         if self.space not in SPACES:
             raise FarmcoatError(f"{self.label}: space must be one of {', '.join(SPACES)}")
         if self.interpolation not in MODES:
@@ -172,8 +169,7 @@ def resolve_key_vertices(curves, rest_vertices) -> np.ndarray:
         vertex = values[counts > 1][0]
         a, b = np.flatnonzero(out == vertex)[:2]
         raise FarmcoatError(
-            f"{curves[b].label}: resolves to vertex {vertex}, the same as {curves[a].label}; "
-            "one vertex takes one key"
+            f"{curves[b].label}: resolves to vertex {vertex}, the same as {curves[a].label}; one vertex takes one key"
         )
     return out
 

@@ -43,14 +43,14 @@ from scipy.sparse.linalg import spsolve
 from .errors import FarmcoatError
 
 #: Defaults, in units of the coat's median feather scale where they are lengths.
-ALPHA = 0.3        # rise of a feather per unit of lambda (its slope off the skin)
-DELTA = 0.02       # level gap between conflicting feathers (times the median scale)
-THETA = 0.2        # share of the level gap a feather's thickness may use
-LIFT = 0.25        # h0, the lowest height, as a share of alpha * delta
-CLEARANCE = 2.0    # heights stay below clearance / CLEARANCE in front of another layer
-SAFETY = 1.5       # margin on the measured discretisation error
-PHONG = 0.75      # Phong tessellation's blend for the foot points (0: the flat faces)
-CONE = 0.5         # "in front" of a vertex: within acos(CONE) of its normal
+ALPHA = 0.3  # rise of a feather per unit of lambda (its slope off the skin)
+DELTA = 0.02  # level gap between conflicting feathers (times the median scale)
+THETA = 0.2  # share of the level gap a feather's thickness may use
+LIFT = 0.25  # h0, the lowest height, as a share of alpha * delta
+CLEARANCE = 2.0  # heights stay below clearance / CLEARANCE in front of another layer
+SAFETY = 1.5  # margin on the measured discretisation error
+PHONG = 0.75  # Phong tessellation's blend for the foot points (0: the flat faces)
+CONE = 0.5  # "in front" of a vertex: within acos(CONE) of its normal
 
 
 def _kernels():
@@ -178,9 +178,25 @@ class LevelPlan:
     beta: float = PHONG
 
     @classmethod
-    def build(cls, vertices, faces, normals, tangents, scales, roots, template, alpha=ALPHA, delta=DELTA,
-              theta=THETA, lift=LIFT, clearance=CLEARANCE, smooth=True, phong=PHONG, safety=SAFETY,
-              fan=True) -> LevelPlan:
+    def build(
+        cls,
+        vertices,
+        faces,
+        normals,
+        tangents,
+        scales,
+        roots,
+        template,
+        alpha=ALPHA,
+        delta=DELTA,
+        theta=THETA,
+        lift=LIFT,
+        clearance=CLEARANCE,
+        smooth=True,
+        phong=PHONG,
+        safety=SAFETY,
+        fan=True,
+    ) -> LevelPlan:
         """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
         (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
         already times the coat's scale). ``delta`` is in units of the median feather scale."""
@@ -205,15 +221,27 @@ class LevelPlan:
         sm = s[roots]
         lam, grad = level_function(V, F, T)
         # Footprints: the template in the root's tangent frame, projected onto the own patch.
-        targets = V[roots][:, None, :] + sm[:, None, None] * (t[None, :, 0:1] * U[roots][:, None, :]
-                                                              + t[None, :, 1:2] * T[roots][:, None, :])
+        targets = V[roots][:, None, :] + sm[:, None, None] * (
+            t[None, :, 0:1] * U[roots][:, None, :] + t[None, :, 1:2] * T[roots][:, None, :]
+        )
         reach = float(np.sqrt((t[:, 0] ** 2 + t[:, 1] ** 2).max()))
         radius = 1.3 * sm * reach + 1e-12
         vf_ptr, vf_idx, FF = _adjacency(F, nv)
         face = np.zeros((M, J), np.int64)
         bary = np.zeros((M, J, 3))
-        K.foot_points(V, F, vf_ptr, vf_idx, FF.indptr.astype(np.int64), FF.indices.astype(np.int64), roots,
-                      radius, np.ascontiguousarray(targets), face, bary)
+        K.foot_points(
+            V,
+            F,
+            vf_ptr,
+            vf_idx,
+            FF.indptr.astype(np.int64),
+            FF.indices.astype(np.int64),
+            roots,
+            radius,
+            np.ascontiguousarray(targets),
+            face,
+            bary,
+        )
         lam_foot = foot_levels(V, F, lam, grad, face, bary, smooth)
         z = t[:, 2]
         zt = (z - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(J)
@@ -226,17 +254,30 @@ class LevelPlan:
         E = template.edges
         tri = template.faces
         extra = np.concatenate([0.5 * (t[E[:, 0]] + t[E[:, 1]]), t[tri].mean(axis=1)])
-        xt = V[roots][:, None, :] + sm[:, None, None] * (extra[None, :, 0:1] * U[roots][:, None, :]
-                                                         + extra[None, :, 1:2] * T[roots][:, None, :])
+        xt = V[roots][:, None, :] + sm[:, None, None] * (
+            extra[None, :, 0:1] * U[roots][:, None, :] + extra[None, :, 1:2] * T[roots][:, None, :]
+        )
         xface = np.zeros((M, len(extra)), np.int64)
         xbary = np.zeros((M, len(extra), 3))
-        K.foot_points(V, F, vf_ptr, vf_idx, FF.indptr.astype(np.int64), FF.indices.astype(np.int64), roots,
-                      radius, np.ascontiguousarray(xt), xface, xbary)
+        K.foot_points(
+            V,
+            F,
+            vf_ptr,
+            vf_idx,
+            FF.indptr.astype(np.int64),
+            FF.indices.astype(np.int64),
+            roots,
+            radius,
+            np.ascontiguousarray(xt),
+            xface,
+            xbary,
+        )
         ez = extra[:, 2]
         ezt = (ez - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(len(extra))
         hv_ = h0 + alpha * (lam_foot - lam_min[:, None] + theta * d * zt[None, :])
-        hx_ = h0 + alpha * (foot_levels(V, F, lam, grad, xface, xbary, smooth) - lam_min[:, None]
-                            + theta * d * ezt[None, :])
+        hx_ = h0 + alpha * (
+            foot_levels(V, F, lam, grad, xface, xbary, smooth) - lam_min[:, None] + theta * d * ezt[None, :]
+        )
         rows_ = np.arange(M)
         ones = np.ones(nv)
         Pv = np.empty((M, J, 3))
@@ -280,8 +321,27 @@ class LevelPlan:
             np.maximum.at(hv, F[pf[:, 1], corner], hmax[pf[:, 0]])
         row_of = np.full(nv, -1, np.int64)
         row_of[roots] = np.arange(M)
-        plan = cls(roots, row_of, lam, face, bary, height, slot, hmax, pv_ptr, pv_idx, hv, V.copy(),
-                   None, F.copy(), float(alpha), d, degree, float(clearance), float(phong))
+        plan = cls(
+            roots,
+            row_of,
+            lam,
+            face,
+            bary,
+            height,
+            slot,
+            hmax,
+            pv_ptr,
+            pv_idx,
+            hv,
+            V.copy(),
+            None,
+            F.copy(),
+            float(alpha),
+            d,
+            degree,
+            float(clearance),
+            float(phong),
+        )
         plan.err = err
         plan._dev, plan._extra = dev, extra
         plan.rest_rho = plan.rho(V, N)
@@ -294,8 +354,10 @@ class LevelPlan:
             raise FarmcoatError(f"levels: root vertices must lie in 0..{len(self.row_of) - 1}")
         rows = self.row_of[roots]
         if (rows < 0).any():
-            raise FarmcoatError(f"levels: root vertex {int(roots[rows < 0][0])} is not in the plan "
-                                "(the plan is built once per shot for the coat's placement)")
+            raise FarmcoatError(
+                f"levels: root vertex {int(roots[rows < 0][0])} is not in the plan "
+                "(the plan is built once per shot for the coat's placement)"
+            )
         return rows
 
     def rho(self, V, N) -> np.ndarray:
@@ -325,9 +387,17 @@ class LevelPlan:
         """Radii (M,) of spheres about the roots (at ``vertices``) that hold the feathers."""
         rows = self.rows(roots)
         out = np.empty(len(rows))
-        _kernels().radii_kernel(out, rows, np.asarray(roots, np.int64).reshape(-1),
-                                np.ascontiguousarray(vertices, np.float64), self.faces, self.pv_ptr, self.pv_idx,
-                                self.hmax, self.beta)
+        _kernels().radii_kernel(
+            out,
+            rows,
+            np.asarray(roots, np.int64).reshape(-1),
+            np.ascontiguousarray(vertices, np.float64),
+            self.faces,
+            self.pv_ptr,
+            self.pv_idx,
+            self.hmax,
+            self.beta,
+        )
         return out
 
 

@@ -36,8 +36,9 @@ def _worker_init(threads: int) -> None:
 def _worker_frame(args: tuple[Any, ...]) -> tuple[int, dict[str, Any], bool]:
     job_path, frame, out_dir, write_coat, threads, overrides = args
     try:
-        outcome = execute_frame(job_path, frame, out_dir, write_coat=write_coat, threads=threads,
-                                overrides=overrides, force=True)
+        outcome = execute_frame(
+            job_path, frame, out_dir, write_coat=write_coat, threads=threads, overrides=overrides, force=True
+        )
         return frame, outcome.record, True
     except FarmcoatError as exc:
         return frame, {"status": "failed", "failure": "input", "error": str(exc), "outputs": {}}, False
@@ -45,8 +46,11 @@ def _worker_frame(args: tuple[Any, ...]) -> tuple[int, dict[str, Any], bool]:
         return frame, {"status": "failed", "failure": "environment", "error": str(exc), "outputs": {}}, False
     except Exception as exc:  # a bug must not take the pool down: record it against the frame
         log.exception("frame %s", frame)
-        return frame, {"status": "failed", "failure": "environment", "error": f"{type(exc).__name__}: {exc}",
-                       "outputs": {}}, False
+        return (
+            frame,
+            {"status": "failed", "failure": "environment", "error": f"{type(exc).__name__}: {exc}", "outputs": {}},
+            False,
+        )
 
 
 @dataclass
@@ -73,8 +77,10 @@ class RunSummary:
         return 1 if self.failed or self.manifest_error else 0
 
     def describe(self) -> str:
-        lines = [f"{len(self.done)} frames done, {len(self.skipped)} up to date, {len(self.failed)} failed "
-                 f"in {self.seconds:.1f} s; manifest: {self.manifest}"]
+        lines = [
+            f"{len(self.done)} frames done, {len(self.skipped)} up to date, {len(self.failed)} failed "
+            f"in {self.seconds:.1f} s; manifest: {self.manifest}"
+        ]
         lines += [f"  frame {f} failed ({self.failures.get(f, 'environment')}): {self.errors[f]}" for f in self.failed]
         if self.manifest_error:
             lines.append(f"  manifest not fully written: {self.manifest_error}")
@@ -83,9 +89,16 @@ class RunSummary:
         return "\n".join(lines)
 
 
-def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int = 1, out_dir: str | Path | None = None,
-            write_coats: bool = False, progress: Callable[[int, int, int, float], None] | None = None,
-            force: bool = False, overrides: dict[str, Any] | None = None) -> RunSummary:
+def run_job(
+    job_path: str | Path,
+    frames: list[int] | None = None,
+    workers: int = 1,
+    out_dir: str | Path | None = None,
+    write_coats: bool = False,
+    progress: Callable[[int, int, int, float], None] | None = None,
+    force: bool = False,
+    overrides: dict[str, Any] | None = None,
+) -> RunSummary:
     """Run a job's frames in ``workers`` spawned processes.
 
     Frames already done with the same input hash are skipped unless ``force``. ``progress(finished,
@@ -114,7 +127,7 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
     ctx = multiprocessing.get_context("spawn")
     pool = ctx.Pool(workers, initializer=_worker_init, initargs=(threads,)) if todo else None
     try:
-        for frame, record, recorded in (pool.imap_unordered(_worker_frame, args) if pool else []):
+        for frame, record, recorded in pool.imap_unordered(_worker_frame, args) if pool else []:
             if not recorded:
                 try:
                     record_shot(shot, rundir, {frame: record})
@@ -140,5 +153,13 @@ def run_job(job_path: str | Path, frames: list[int] | None = None, workers: int 
     finally:
         if pool:
             pool.join()
-    return RunSummary(sorted(done), skipped, sorted(failed), time.perf_counter() - started, rundir.manifest_path,
-                      errors, failures, manifest_error)
+    return RunSummary(
+        sorted(done),
+        skipped,
+        sorted(failed),
+        time.perf_counter() - started,
+        rundir.manifest_path,
+        errors,
+        failures,
+        manifest_error,
+    )

@@ -168,14 +168,14 @@ def soup(coats, drop_fan: bool = False) -> Soup:
         if F.size and (F.min() < 0 or F.max() >= V.shape[1]):
             raise FarmcoatError(f"coat {g}: faces index vertices outside 0..{V.shape[1] - 1}")
         M, T = V.shape[0], len(F)
-        P = V[:, F, :]                                              # (M,T,3,3)
+        P = V[:, F, :]  # (M,T,3,3)
         tris.append(P.reshape(-1, 9))
         starts.append(offset + T * np.arange(M, dtype=np.int64))
         offset += M * T
         if T:
             used = np.unique(F)
             boxes.append(np.concatenate([V[:, used].min(axis=1), V[:, used].max(axis=1)], axis=1))
-        else:   # nothing left to test: a box that meets nothing
+        else:  # nothing left to test: a box that meets nothing
             boxes.append(np.tile([np.inf] * 3 + [-np.inf] * 3, (M, 1)))
         groups.append(np.full(M, g, dtype=np.int64))
         locals_.append(np.arange(M, dtype=np.int64))
@@ -184,8 +184,15 @@ def soup(coats, drop_fan: bool = False) -> Soup:
         return Soup(np.zeros((0, 9)), np.zeros((0, 6)), e, np.zeros(1, np.int64), np.zeros((0, 6)), e, e)
     tri = np.ascontiguousarray(np.concatenate(tris))
     start = np.concatenate(starts + [np.array([offset], dtype=np.int64)])
-    return Soup(tri, _boxes(tri), np.concatenate(corners), start, np.ascontiguousarray(np.concatenate(boxes)),
-                np.concatenate(groups), np.concatenate(locals_))
+    return Soup(
+        tri,
+        _boxes(tri),
+        np.concatenate(corners),
+        start,
+        np.ascontiguousarray(np.concatenate(boxes)),
+        np.concatenate(groups),
+        np.concatenate(locals_),
+    )
 
 
 # -- feather pairs --------------------------------------------------------------------------------------
@@ -206,7 +213,7 @@ def _grid(fbox: np.ndarray):
     box = np.where(valid[:, None], fbox, np.concatenate([lo, lo])[None, :])
     lo_cell = np.clip(np.floor((box[:, :3] - lo) / h), 0, dims - 1).astype(np.int64)
     hi_cell = np.clip(np.floor((box[:, 3:] - lo) / h), 0, dims - 1).astype(np.int64)
-    hi_cell[~valid] = lo_cell[~valid] - 1     # no cells at all
+    hi_cell[~valid] = lo_cell[~valid] - 1  # no cells at all
     return dims, np.ascontiguousarray(lo_cell), np.ascontiguousarray(hi_cell)
 
 
@@ -230,8 +237,18 @@ def candidates(s: Soup, cross_only: bool = False) -> np.ndarray:
         per_run = np.zeros(len(run_start) - 1, dtype=np.int64)
         k.candidate_counts(run_start, cell, item, s.fbox, lo_cell, dims, s.group, cross_only, per_run)
         out = np.empty((int(per_run.sum()), 2), dtype=np.int64)
-        k.candidate_fill(run_start, cell, item, s.fbox, lo_cell, dims, s.group, cross_only,
-                         np.concatenate([[0], np.cumsum(per_run)[:-1]]).astype(np.int64), out)
+        k.candidate_fill(
+            run_start,
+            cell,
+            item,
+            s.fbox,
+            lo_cell,
+            dims,
+            s.group,
+            cross_only,
+            np.concatenate([[0], np.cumsum(per_run)[:-1]]).astype(np.int64),
+            out,
+        )
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
@@ -254,8 +271,9 @@ def feather_pairs(vertices, faces, exclude_vertex=None, drop_fan: bool = False) 
     return soup_pairs(soup([(vertices, faces, exclude_vertex)], drop_fan))
 
 
-def cross_pairs(a_vertices, a_faces, b_vertices, b_faces, a_exclude=None, b_exclude=None,
-                drop_fan: bool = False) -> np.ndarray:
+def cross_pairs(
+    a_vertices, a_faces, b_vertices, b_faces, a_exclude=None, b_exclude=None, drop_fan: bool = False
+) -> np.ndarray:
     """Intersecting pairs (i, j) of feather i of coat a and feather j of coat b, sorted (P,2);
     ``a_exclude``, ``b_exclude``, ``drop_fan`` as for :func:`feather_pairs`."""
     s = soup([(a_vertices, a_faces, a_exclude), (b_vertices, b_faces, b_exclude)], drop_fan)
@@ -285,8 +303,9 @@ def body_tree(vertices, faces) -> BodyTree:
     tri = np.ascontiguousarray(V[F].reshape(-1, 9))
     box = _boxes(tri)
     k = _compiled()
-    order, nbox, child, first, last = k.build_bvh(np.ascontiguousarray(box[:, :3]),
-                                                  np.ascontiguousarray(box[:, 3:]), k.LEAF)
+    order, nbox, child, first, last = k.build_bvh(
+        np.ascontiguousarray(box[:, :3]), np.ascontiguousarray(box[:, 3:]), k.LEAF
+    )
     return BodyTree(tri, order, nbox, child, first, last, k.dipoles(tri, order, child, first, last))
 
 
@@ -310,8 +329,19 @@ def winding_numbers(vertices, faces, points, exact: bool = False, tree: BodyTree
             k.winding_exact(tree.tri, P, out)
         else:
             again = np.zeros(len(P), dtype=np.bool_)
-            k.winding_fast(tree.tri, tree.order, tree.child, tree.first, tree.last, tree.dipole,
-                           WINDING_BETA, WINDING_MARGIN, P, out, again)
+            k.winding_fast(
+                tree.tri,
+                tree.order,
+                tree.child,
+                tree.first,
+                tree.last,
+                tree.dipole,
+                WINDING_BETA,
+                WINDING_MARGIN,
+                P,
+                out,
+                again,
+            )
     return out
 
 
@@ -374,10 +404,10 @@ def bald_fraction(vertices, faces, coats, bound: float) -> float:
     fbox = s.fbox[valid]
     hit = np.zeros(len(origins), dtype=np.bool_)
     with _threads():
-        order, nbox, child, first, last = k.build_bvh(np.ascontiguousarray(fbox[:, :3]),
-                                                      np.ascontiguousarray(fbox[:, 3:]), k.LEAF)
-        k.rays_hit(s.tri, s.tbox, s.start, valid[order], nbox, child, first, last, origins, dirs,
-                   float(bound), hit)
+        order, nbox, child, first, last = k.build_bvh(
+            np.ascontiguousarray(fbox[:, :3]), np.ascontiguousarray(fbox[:, 3:]), k.LEAF
+        )
+        k.rays_hit(s.tri, s.tbox, s.start, valid[order], nbox, child, first, last, origins, dirs, float(bound), hit)
     bald = np.zeros(len(F), dtype=np.bool_)
     bald[np.flatnonzero(good)[~hit]] = True
     return float(area[bald].sum() / total)
@@ -429,8 +459,9 @@ def pops(prev_local_tips, local_tips_, threshold: float = POP_THRESHOLD) -> Pops
     moves = np.linalg.norm(b - a, axis=1)
     if not len(moves):
         return Pops(moves, 0.0, 0.0, 0, float(threshold))
-    return Pops(moves, float(moves.max()), float(np.percentile(moves, 99)), int((moves > threshold).sum()),
-                float(threshold))
+    return Pops(
+        moves, float(moves.max()), float(np.percentile(moves, 99)), int((moves > threshold).sum()), float(threshold)
+    )
 
 
 def match_ids(prev_ids, ids) -> tuple[np.ndarray, np.ndarray]:
@@ -477,22 +508,37 @@ class CoatQuality:
 
     def as_dict(self) -> dict:
         """JSON-ready figures (percentages to 3 decimals, lengths to 4)."""
-        out = {"name": self.name, "feathers": self.feathers, "triangles_per_feather": self.triangles,
-               "pairs": self.pairs, "feathers_in_pair": self.feathers_in_pair,
-               "feathers_in_pair_percent": _r(self.feathers_in_pair_percent, 3),
-               "inside_percent": _r(self.inside_percent, 3), "inside_outer_percent": _r(self.outer_inside_percent, 3),
-               "inside_vertices": self.inside, "worst_depth": _r(self.worst_depth), "worst_feather": self.worst_feather,
-               "longest_feather": _r(self.length)}
+        out = {
+            "name": self.name,
+            "feathers": self.feathers,
+            "triangles_per_feather": self.triangles,
+            "pairs": self.pairs,
+            "feathers_in_pair": self.feathers_in_pair,
+            "feathers_in_pair_percent": _r(self.feathers_in_pair_percent, 3),
+            "inside_percent": _r(self.inside_percent, 3),
+            "inside_outer_percent": _r(self.outer_inside_percent, 3),
+            "inside_vertices": self.inside,
+            "worst_depth": _r(self.worst_depth),
+            "worst_feather": self.worst_feather,
+            "longest_feather": _r(self.length),
+        }
         if self.pops is not None:
-            out["pops"] = {"max": _r(self.pops.max), "p99": _r(self.pops.p99), "count": self.pops.count,
-                           "threshold": self.pops.threshold, "matched": int(len(self.pops.moves))}
+            out["pops"] = {
+                "max": _r(self.pops.max),
+                "p99": _r(self.pops.p99),
+                "count": self.pops.count,
+                "threshold": self.pops.threshold,
+                "matched": int(len(self.pops.moves)),
+            }
         return out
 
     def summary(self) -> str:
-        s = (f"{self.name}: {self.feathers} feathers, {self.pairs} pairs "
-             f"({self.feathers_in_pair_percent:.1f} % in a pair), "
-             f"inside {self.inside_percent:.2f} % (outer 3/4 {self.outer_inside_percent:.2f} %), "
-             f"worst depth {self.worst_depth:.3f} L")
+        s = (
+            f"{self.name}: {self.feathers} feathers, {self.pairs} pairs "
+            f"({self.feathers_in_pair_percent:.1f} % in a pair), "
+            f"inside {self.inside_percent:.2f} % (outer 3/4 {self.outer_inside_percent:.2f} %), "
+            f"worst depth {self.worst_depth:.3f} L"
+        )
         if self.pops is not None:
             s += f", pops max {self.pops.max:.3f} L, {self.pops.count} over {self.pops.threshold:g}"
         return s
@@ -521,26 +567,37 @@ class FrameQuality:
 
     def as_dict(self) -> dict:
         """JSON-ready figures."""
-        return {"frame": self.frame, "pairs": self.pairs,
-                "feathers_in_pair_percent": _r(self.feathers_in_pair_percent, 3),
-                "bald_percent": _r(100.0 * self.bald, 3), "bald_bound": _r(self.bald_bound),
-                "body": {"open": self.open, "boundary_edges": self.boundary_edges,
-                         "nonmanifold_edges": self.nonmanifold_edges},
-                "coats": [c.as_dict() for c in self.coats], "cross": [dict(c) for c in self.cross],
-                "seconds": _r(self.seconds, 3)}
+        return {
+            "frame": self.frame,
+            "pairs": self.pairs,
+            "feathers_in_pair_percent": _r(self.feathers_in_pair_percent, 3),
+            "bald_percent": _r(100.0 * self.bald, 3),
+            "bald_bound": _r(self.bald_bound),
+            "body": {
+                "open": self.open,
+                "boundary_edges": self.boundary_edges,
+                "nonmanifold_edges": self.nonmanifold_edges,
+            },
+            "coats": [c.as_dict() for c in self.coats],
+            "cross": [dict(c) for c in self.cross],
+            "seconds": _r(self.seconds, 3),
+        }
 
     def summary(self) -> str:
         """One line: the frame's worst figures."""
         parts = [f"frame {self.frame}:"]
         for c in self.coats:
-            parts.append(f"{c.name} {c.pairs} pairs ({c.feathers_in_pair_percent:.1f} %), "
-                         f"inside {c.inside_percent:.2f} %/{c.outer_inside_percent:.2f} % outer"
-                         + (f", pops max {c.pops.max:.3f} ({c.pops.count} > {c.pops.threshold:g})" if c.pops else "")
-                         + ";")
+            parts.append(
+                f"{c.name} {c.pairs} pairs ({c.feathers_in_pair_percent:.1f} %), "
+                f"inside {c.inside_percent:.2f} %/{c.outer_inside_percent:.2f} % outer"
+                + (f", pops max {c.pops.max:.3f} ({c.pops.count} > {c.pops.threshold:g})" if c.pops else "")
+                + ";"
+            )
         for x in self.cross:
             parts.append(f"{x['a']}x{x['b']} {x['pairs']} pairs ({x['shared_root_pairs']} shared-root);")
-        parts.append(f"bald {100 * self.bald:.1f} %"
-                     + (f"; body open ({self.boundary_edges} edges)" if self.open else ""))
+        parts.append(
+            f"bald {100 * self.bald:.1f} %" + (f"; body open ({self.boundary_edges} edges)" if self.open else "")
+        )
         return " ".join(parts)
 
 
@@ -558,8 +615,14 @@ def frame_tips(frame_coats) -> dict:
     return {i: _coat_tips(g) for i, g in enumerate(frame_coats.grown)}
 
 
-def measure_frame(frame_coats, previous=None, pop_threshold: float = POP_THRESHOLD,
-                  bald_bound: float | None = None, outer: float = 0.75, drop_fan: bool = False) -> FrameQuality:
+def measure_frame(
+    frame_coats,
+    previous=None,
+    pop_threshold: float = POP_THRESHOLD,
+    bald_bound: float | None = None,
+    outer: float = 0.75,
+    drop_fan: bool = False,
+) -> FrameQuality:
     """Measure a :class:`~farmcoat.pipeline.FrameCoats` (the body at the frame and its grown coats).
 
     ``previous`` (the previous frame's :class:`FrameQuality`, :class:`FrameCoats` or
@@ -592,8 +655,9 @@ def measure_frame(frame_coats, previous=None, pop_threshold: float = POP_THRESHO
     for i, (g, (t, length)) in enumerate(zip(grown, infos)):
         M, J = g.feathers.shape[:2]
         mine = pairs[(ga == i) & (gb == i)]
-        local = (np.stack([s.local[mine[:, 0]], s.local[mine[:, 1]]], axis=1) if len(mine)
-                 else np.zeros((0, 2), np.int64))
+        local = (
+            np.stack([s.local[mine[:, 0]], s.local[mine[:, 1]]], axis=1) if len(mine) else np.zeros((0, 2), np.int64)
+        )
         keep = np.ones(J, dtype=bool)
         keep[t.base] = False
         outer_mask = outer_vertices(t.layer_of, outer)
@@ -609,34 +673,65 @@ def measure_frame(frame_coats, previous=None, pop_threshold: float = POP_THRESHO
         if previous is not None and i in previous:
             pi, pj = match_ids(previous[i][0], tips[i][0])
             p = pops(previous[i][1][pi], tips[i][1][pj], pop_threshold)
-        coats.append(CoatQuality(
-            name=g.spec.name, feathers=M, triangles=len(kept_faces(t.faces, t.base if drop_fan else None)),
-            pairs=len(mine),
-            feathers_in_pair=int(len(np.unique(local))), vertices=int(ins.size), inside=int(ins.sum()),
-            outer_vertices=int(M * outer_mask.sum()), outer_inside=int(ins[:, outer_mask[keep]].sum()),
-            worst_depth=worst, worst_feather=worst_f, length=float(length.max()) if M else 0.0,
-            pops=p, pair_array=local))
+        coats.append(
+            CoatQuality(
+                name=g.spec.name,
+                feathers=M,
+                triangles=len(kept_faces(t.faces, t.base if drop_fan else None)),
+                pairs=len(mine),
+                feathers_in_pair=int(len(np.unique(local))),
+                vertices=int(ins.size),
+                inside=int(ins.sum()),
+                outer_vertices=int(M * outer_mask.sum()),
+                outer_inside=int(ins[:, outer_mask[keep]].sum()),
+                worst_depth=worst,
+                worst_feather=worst_f,
+                length=float(length.max()) if M else 0.0,
+                pops=p,
+                pair_array=local,
+            )
+        )
     cross = []
     for a in range(len(grown)):
         for b in range(a + 1, len(grown)):
             sel = pairs[(ga == a) & (gb == b)]
             ra, rb = grown[a].roots[s.local[sel[:, 0]]], grown[b].roots[s.local[sel[:, 1]]]
-            cross.append({"a": grown[a].spec.name, "b": grown[b].spec.name, "pairs": int(len(sel)),
-                          "shared_root_pairs": int((ra == rb).sum())})
+            cross.append(
+                {
+                    "a": grown[a].spec.name,
+                    "b": grown[b].spec.name,
+                    "pairs": int(len(sel)),
+                    "shared_root_pairs": int((ra == rb).sum()),
+                }
+            )
     bound = bald_bound if bald_bound is not None else max((c.length for c in coats), default=0.0)
     full = soup(entries) if drop_fan else s
     bald = bald_fraction(BV, BF, full, bound) if len(full.tri) else 1.0
     total = len(s.fbox)
     in_pair = len(np.unique(pairs)) if len(pairs) else 0
-    return FrameQuality(int(frame_coats.frame), coats, cross, int(len(pairs)),
-                        100.0 * in_pair / total if total else 0.0, bald, float(bound), boundary, nonmanifold,
-                        time.perf_counter() - started, tips)
+    return FrameQuality(
+        int(frame_coats.frame),
+        coats,
+        cross,
+        int(len(pairs)),
+        100.0 * in_pair / total if total else 0.0,
+        bald,
+        float(bound),
+        boundary,
+        nonmanifold,
+        time.perf_counter() - started,
+        tips,
+    )
 
 
 # -- thresholds ---------------------------------------------------------------------------------------------
 #: the thresholds of a job's quality: section and the frame figure each one bounds
-LIMITS = {"max_pairs": "pairs", "max_inside_percent": "inside_percent", "max_pop": "pop",
-          "max_bald_percent": "bald_percent"}
+LIMITS = {
+    "max_pairs": "pairs",
+    "max_inside_percent": "inside_percent",
+    "max_pop": "pop",
+    "max_bald_percent": "bald_percent",
+}
 
 
 def quality_problems(figures: dict[str, Any], limits: dict[str, Any]) -> list[str]:

@@ -44,14 +44,17 @@ def _any_perpendicular(n: NDArray[np.float64]) -> NDArray[np.float64]:
     return _unit(np.cross(n, axis))[0]
 
 
-def project_tangent(vectors: NDArray[np.float64], normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def project_tangent(
+    vectors: NDArray[np.float64], normals: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Unit projections of ``vectors`` onto the planes normal to ``normals``, and their lengths."""
     p = vectors - (vectors * normals).sum(axis=1, keepdims=True) * normals
     return _unit(p)
 
 
-def check_keys(key_vertices: ArrayLike, key_vectors: ArrayLike, count: int,
-               normals: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def check_keys(
+    key_vertices: ArrayLike, key_vectors: ArrayLike, count: int, normals: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Validate keys against a body of ``count`` vertices; return ``(indices (K,), vectors (K,3))``."""
     try:
         idx = np.asarray(key_vertices, dtype=np.int64).reshape(-1)
@@ -77,13 +80,15 @@ def check_keys(key_vertices: ArrayLike, key_vectors: ArrayLike, count: int,
         k = int(np.argmax(parallel))
         raise FarmcoatError(
             f"keys: key vector {k} (vertex {int(idx[k])}) is parallel to the surface normal, so it gives no "
-            f"direction in the tangent plane")
+            f"direction in the tangent plane"
+        )
     # Several keys on one vertex (or on welded copies) are ambiguous; the last one given wins.
     return idx, vec
 
 
-def orientation_field(V: ArrayLike, F: ArrayLike, key_vertices: ArrayLike, key_vectors: ArrayLike,
-                      method: str = "heat") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def orientation_field(
+    V: ArrayLike, F: ArrayLike, key_vertices: ArrayLike, key_vectors: ArrayLike, method: str = "heat"
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Unit tangents T (N,3) with T . N = 0 and positive scales s (N,) from key vectors.
 
     ``key_vertices`` index ``V``; each key vector gives a direction (projected into the tangent
@@ -125,7 +130,14 @@ def orientation_field(V: ArrayLike, F: ArrayLike, key_vertices: ArrayLike, key_v
     return np.asarray(w.scatter(Tw), dtype=np.float64), np.asarray(w.scatter(sw), dtype=np.float64)
 
 
-def _heat(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], ks: NDArray[np.int64], key_dir: NDArray[np.float64], key_len: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _heat(
+    V: NDArray[np.float64],
+    F: NDArray[np.int64],
+    N: NDArray[np.float64],
+    ks: NDArray[np.int64],
+    key_dir: NDArray[np.float64],
+    key_len: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vector heat transport of the key directions and extension of their lengths (potpourri3d)."""
     try:
         solver = pp3d.MeshVectorHeatSolver(V, F)
@@ -134,8 +146,10 @@ def _heat(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], 
         key = (len(V), F.tobytes()[:4096])
         if key not in _REFUSED:
             _REFUSED.add(key)
-            log.warning("orientation: the mesh solver refused this mesh (%s); using the point cloud solver",
-                        str(exc).splitlines()[0][-120:])
+            log.warning(
+                "orientation: the mesh solver refused this mesh (%s); using the point cloud solver",
+                str(exc).splitlines()[0][-120:],
+            )
         solver = pp3d.PointCloudHeatSolver(V)
     bx, by, _ = solver.get_tangent_frames()
     local = np.stack([(key_dir * bx[ks]).sum(axis=1), (key_dir * by[ks]).sum(axis=1)], axis=1)
@@ -147,7 +161,14 @@ def _heat(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], 
     return T, s
 
 
-def _diffusion(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float64], ks: NDArray[np.int64], key_dir: NDArray[np.float64], key_len: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _diffusion(
+    V: NDArray[np.float64],
+    F: NDArray[np.int64],
+    N: NDArray[np.float64],
+    ks: NDArray[np.int64],
+    key_dir: NDArray[np.float64],
+    key_len: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The paper's iterative diffusion: repeated tangent-plane averaging of neighbours, keys fixed.
 
     Kept for comparison: its result depends on the iteration count (DIFFUSION_ITERATIONS), which is
@@ -174,7 +195,9 @@ def _diffusion(V: NDArray[np.float64], F: NDArray[np.int64], N: NDArray[np.float
     return T, s
 
 
-def _fill_unreached(V: NDArray[np.float64], N: NDArray[np.float64], T: NDArray[np.float64], s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _fill_unreached(
+    V: NDArray[np.float64], N: NDArray[np.float64], T: NDArray[np.float64], s: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vertices the solver could not reach (a component with no key) copy the nearest reached one."""
     bad = ~(np.isfinite(T).all(axis=1) & np.isfinite(s) & (s > 0))
     if not bad.any():

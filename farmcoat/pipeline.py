@@ -42,8 +42,9 @@ class Shot:
         b = job.body
         sequence = None if b.sequence is None else str(b.sequence)
         try:
-            self.body = load_body(b.mesh, animation=b.animation, sequence=sequence, rest_frame=b.rest_frame,
-                                  fps=job.fps)
+            self.body = load_body(
+                b.mesh, animation=b.animation, sequence=sequence, rest_frame=b.rest_frame, fps=job.fps
+            )
             self.surface = Surface(self.body.rest_vertices, self.body.faces, name=str(b.mesh))
         except FarmcoatError as exc:
             raise job.error(str(exc), "body", "mesh") from None
@@ -80,20 +81,36 @@ class Shot:
 
             first = self.job.frame_set().first
             rest = self.body.rest_vertices
-            keys, vectors = key_vectors_at(self.curves[coat_index], first, rest, rest, self.body.faces,
-                                           self.rest_normals, self.rest_normals)
+            keys, vectors = key_vectors_at(
+                self.curves[coat_index], first, rest, rest, self.body.faces, self.rest_normals, self.rest_normals
+            )
             spec = self.coat_inputs(coat_index, first, keys, vectors)
             T, s, _ = orient_surface(self.surface, spec)
-            self._plans[coat_index] = LevelPlan.build(self.surface.vertices, self.surface.faces, self.surface.normals,
-                                                      T, s * float(spec.scale), self.root_indices[coat_index],
-                                                      self.templates[coat_index])
+            self._plans[coat_index] = LevelPlan.build(
+                self.surface.vertices,
+                self.surface.faces,
+                self.surface.normals,
+                T,
+                s * float(spec.scale),
+                self.root_indices[coat_index],
+                self.templates[coat_index],
+            )
         return self._plans[coat_index]
 
     def coat_inputs(self, coat_index: int, frame: int, keys, vectors) -> CoatInputs:
         """The coat's inputs at ``frame`` with its key vectors there."""
         coat = self.job.coats[coat_index]
-        return CoatInputs(self.templates[coat_index], keys, vectors, **coat.field.at(frame), roots=self.roots[coat_index],
-                        scale=coat.scale_at(frame), orientation=coat.orientation, deform=coat.deform, name=coat.name)
+        return CoatInputs(
+            self.templates[coat_index],
+            keys,
+            vectors,
+            **coat.field.at(frame),
+            roots=self.roots[coat_index],
+            scale=coat.scale_at(frame),
+            orientation=coat.orientation,
+            deform=coat.deform,
+            name=coat.name,
+        )
 
     def check_frames(self, frames):
         """Refuse frames outside the animation; for a mesh sequence, read each frame's file now."""
@@ -106,8 +123,10 @@ class Shot:
             low, high = min(frames), max(frames)
         if low < span[0] or high > span[1]:
             first = next(f for f in frames if not span[0] <= f <= span[1])
-            raise self.job.error(f"frame {first} is outside the animation of {self.body.source.name} "
-                                 f"(frames {span[0]}..{span[1]})", "frames")
+            raise self.job.error(
+                f"frame {first} is outside the animation of {self.body.source.name} (frames {span[0]}..{span[1]})",
+                "frames",
+            )
         if self.job.body.sequence is not None:
             # Read every frame now: a missing file or a topology change stops the job before it starts.
             for frame in frames:
@@ -145,8 +164,12 @@ class Shot:
                     break
         if hits:
             frame, origin = hits[0]
-            raise self.job.error(f"the camera at {np.round(origin, 4).tolist()} is inside the body "
-                                 f"at frame {frame}", "render", "camera", "origin")
+            raise self.job.error(
+                f"the camera at {np.round(origin, 4).tolist()} is inside the body at frame {frame}",
+                "render",
+                "camera",
+                "origin",
+            )
 
     def _check_vertices(self, vertices, coat_index: int, what: str):
         try:
@@ -159,15 +182,22 @@ class Shot:
         mode = r.mode
         value = {"every": r.every, "indices": r.indices, "spacing": r.spacing, "count": r.count}.get(mode)
         if mode == "mask_file":
-            mode, value = "mask", read_mask(r.mask_file, self.surface.body_count,
-                                            self.job.where("coats", i, "roots", "mask_file"))
+            mode, value = (
+                "mask",
+                read_mask(r.mask_file, self.surface.body_count, self.job.where("coats", i, "roots", "mask_file")),
+            )
         if mode == "indices":
             self._check_vertices(value, i, "roots")
         region = r.region
         if region is not None and region.indices:
             self._check_vertices(region.indices, i, "roots")
-        return Roots(mode, value, region=tuple(region.indices) if region and region.indices else None,
-                     centre=region.near if region else None, radius=region.radius if region else None)
+        return Roots(
+            mode,
+            value,
+            region=tuple(region.indices) if region and region.indices else None,
+            centre=region.near if region else None,
+            radius=region.radius if region else None,
+        )
 
     def frame_hash(self, frame: int) -> str:
         """The input hash of one frame: the job (and its files), the frame and farmcoat's version."""
@@ -198,8 +228,9 @@ def _cull_for(shot: Shot, frame: int):
     if render is None or not render.visible_only:
         return None
     camera = shot.camera(frame)
-    return lambda centres, radii: spheres_in_frustum(camera, render.width, render.height, centres, radii,
-                                                     margin=render.visible_margin)
+    return lambda centres, radii: spheres_in_frustum(
+        camera, render.width, render.height, centres, radii, margin=render.visible_margin
+    )
 
 
 def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
@@ -227,18 +258,24 @@ def describe(shot: Shot) -> str:
     """A job's frames, body and per coat: template, placement and the feather count at rest."""
     job, body = shot.job, shot.body
     span = "static" if body.frame_range is None else f"animation frames {body.frame_range[0]}..{body.frame_range[1]}"
-    lines = [f"job {job.name}: frames {format_frames(shot.frames)} ({len(shot.frames)}) at {job.fps:g} fps",
-             f"body: {job.body.mesh.name}, {len(body.rest_vertices)} vertices, {len(shot.surface.vertices)} welded, "
-             f"{len(body.faces)} faces, {span}"]
+    lines = [
+        f"job {job.name}: frames {format_frames(shot.frames)} ({len(shot.frames)}) at {job.fps:g} fps",
+        f"body: {job.body.mesh.name}, {len(body.rest_vertices)} vertices, {len(shot.surface.vertices)} welded, "
+        f"{len(body.faces)} faces, {span}",
+    ]
     for i, coat in enumerate(job.coats):
         roots = shot.root_indices[i]
         tpl = shot.templates[i]
         where = " within a region" if shot.roots[i].region is not None or shot.roots[i].centre is not None else ""
-        lines.append(f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}{where}: "
-                     f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys")
+        lines.append(
+            f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}{where}: "
+            f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys"
+        )
     if job.render is not None:
         r = job.render
-        lines.append(f"render: {r.renderer} {r.width}x{r.height} {r.spp} spp, variant {r.variant}"
-                     f"{', visible only' if r.visible_only else ''}")
+        lines.append(
+            f"render: {r.renderer} {r.width}x{r.height} {r.spp} spp, variant {r.variant}"
+            f"{', visible only' if r.visible_only else ''}"
+        )
     lines.append(f"output: {job.output}")
     return "\n".join(lines)

@@ -54,8 +54,14 @@ def measure_frame_coats(shot: Shot, frame: int, coats: Any) -> dict[str, Any]:
     return assessed(measure_frame(coats, previous, pop_threshold=threshold), spec)
 
 
-def measure_job(job_path: str | Path, frames: list[int] | None = None, overrides: dict[str, Any] | None = None,
-                deform: str | None = None, full_coat: bool = True, **options: Any) -> list[FrameQuality]:
+def measure_job(
+    job_path: str | Path,
+    frames: list[int] | None = None,
+    overrides: dict[str, Any] | None = None,
+    deform: str | None = None,
+    full_coat: bool = True,
+    **options: Any,
+) -> list[FrameQuality]:
     """Measure frames of a job (default: the job's frames).
 
     ``overrides`` are ``--set`` values; ``deform`` (``field``, ``rigid``, ``levels``) sets every coat's
@@ -80,8 +86,14 @@ def frame_figures(q: FrameQuality) -> dict[str, Any]:
     coats = [c.as_dict() for c in q.coats]
     inside = max((c["inside_percent"] for c in coats), default=0.0)
     pop = max((c["pops"]["max"] for c in coats if "pops" in c), default=None)
-    return {"pairs": q.pairs, "inside_percent": inside, "pop": pop, "bald_percent": round(100.0 * q.bald, 3),
-            **q.as_dict(), "summary": q.summary()}
+    return {
+        "pairs": q.pairs,
+        "inside_percent": inside,
+        "pop": pop,
+        "bald_percent": round(100.0 * q.bald, 3),
+        **q.as_dict(),
+        "summary": q.summary(),
+    }
 
 
 def assessed(q: FrameQuality, spec: Any) -> dict[str, Any]:
@@ -92,8 +104,12 @@ def assessed(q: FrameQuality, spec: Any) -> dict[str, Any]:
     return figures
 
 
-def assess_job(job_path: str | Path, frames: list[int] | None = None, overrides: dict[str, Any] | None = None,
-               deform: str | None = None) -> list[dict[str, Any]]:
+def assess_job(
+    job_path: str | Path,
+    frames: list[int] | None = None,
+    overrides: dict[str, Any] | None = None,
+    deform: str | None = None,
+) -> list[dict[str, Any]]:
     """Measure frames of a job (:func:`measure_job`) and hold each to the job's ``quality:``
     thresholds: per frame its figures, a one-line ``summary`` and its ``problems``."""
     from .job import load_job

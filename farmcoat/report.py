@@ -30,14 +30,27 @@ from farmcoat.results import CheckReport, FrameResult
 THUMB_WIDTH = 480  # embedded images are at most this wide, so many-frame reports stay small
 NONFINITE_RGB = (255, 0, 255)  # NaN/Inf pixels are painted magenta in the new image
 
-_MAGMA = np.array([
-    (0.0015, 0.0005, 0.0139), (0.0396, 0.0311, 0.1335), (0.1131, 0.0655, 0.2768),
-    (0.2117, 0.0620, 0.4186), (0.3167, 0.0717, 0.4854), (0.4147, 0.1104, 0.5047),
-    (0.5128, 0.1482, 0.5076), (0.6136, 0.1818, 0.4985), (0.7164, 0.2150, 0.4753),
-    (0.8169, 0.2559, 0.4365), (0.9043, 0.3196, 0.3881), (0.9609, 0.4183, 0.3596),
-    (0.9867, 0.5356, 0.3822), (0.9961, 0.6537, 0.4462), (0.9969, 0.7696, 0.5349),
-    (0.9924, 0.8843, 0.6401), (0.9871, 0.9914, 0.7495),
-])
+_MAGMA = np.array(
+    [
+        (0.0015, 0.0005, 0.0139),
+        (0.0396, 0.0311, 0.1335),
+        (0.1131, 0.0655, 0.2768),
+        (0.2117, 0.0620, 0.4186),
+        (0.3167, 0.0717, 0.4854),
+        (0.4147, 0.1104, 0.5047),
+        (0.5128, 0.1482, 0.5076),
+        (0.6136, 0.1818, 0.4985),
+        (0.7164, 0.2150, 0.4753),
+        (0.8169, 0.2559, 0.4365),
+        (0.9043, 0.3196, 0.3881),
+        (0.9609, 0.4183, 0.3596),
+        (0.9867, 0.5356, 0.3822),
+        (0.9961, 0.6537, 0.4462),
+        (0.9969, 0.7696, 0.5349),
+        (0.9924, 0.8843, 0.6401),
+        (0.9871, 0.9914, 0.7495),
+    ]
+)
 _MAGMA_AT = np.append(np.arange(0, 256, 16), 255) / 255.0
 _LUT = np.round(
     255 * np.stack([np.interp(np.arange(256) / 255.0, _MAGMA_AT, _MAGMA[:, k]) for k in range(3)], axis=1)
@@ -113,12 +126,20 @@ def _fmt(value, spec: str) -> str:
 
 
 def _metrics_cells(f: FrameResult) -> str:
-    cells = [_fmt(f.flip, ".4f"), _fmt(f.rmse, ".3g"), _fmt(f.max_diff, ".3g"),
-             _fmt(f.percent_fail, ".3g"), _fmt(f.percent_warn, ".3g"), str(f.nonfinite)]
+    cells = [
+        _fmt(f.flip, ".4f"),
+        _fmt(f.rmse, ".3g"),
+        _fmt(f.max_diff, ".3g"),
+        _fmt(f.percent_fail, ".3g"),
+        _fmt(f.percent_warn, ".3g"),
+        str(f.nonfinite),
+    ]
     return "".join(f"<td>{c}</td>" for c in cells)
 
 
-_METRIC_HEADS = "<th>FLIP mean</th><th>RMSE</th><th>max diff</th><th>% &gt; fail</th><th>% &gt; warn</th><th>NaN/Inf px</th>"
+_METRIC_HEADS = (
+    "<th>FLIP mean</th><th>RMSE</th><th>max diff</th><th>% &gt; fail</th><th>% &gt; warn</th><th>NaN/Inf px</th>"
+)
 
 
 def _badge(verdict: str) -> str:
@@ -160,14 +181,15 @@ def render_html(report: CheckReport) -> str:
     )
     legend = _data_uri(png_bytes(np.repeat(magma(np.linspace(0, 1, 256))[None], 12, axis=0)))
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>farmcoat check: {esc(report.summary())}</title><style>{_CSS}</style></head><body>"
         f"<h1>{_badge(verdict)}farmcoat check</h1>"
         f"<p><b>{esc(report.summary())}</b></p>"
-        f"<p>new: <code>{esc(str(report.out_dir))}</code> &middot; golden: <code>{esc(str(report.golden_dir))}</code></p>"
+        f"<p>new: <code>{esc(str(report.out_dir))}</code> &middot; "
+        f"golden: <code>{esc(str(report.golden_dir))}</code></p>"
         f"<p>thresholds: {esc(thresholds)}</p>"
         f'<p class="legend">FLIP error: 0 <img alt="magma colour scale" src="{legend}"> 1</p>'
-        f'<table><tr><th>frame (worst first)</th>{_METRIC_HEADS}</tr>{overview}</table>'
+        f"<table><tr><th>frame (worst first)</th>{_METRIC_HEADS}</tr>{overview}</table>"
         + "".join(_frame_section(i, f) for i, f in enumerate(report.frames))
         + "</body></html>\n"
     )

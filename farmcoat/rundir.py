@@ -21,7 +21,7 @@ import json
 import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from .errors import FarmcoatError
 from .fileio import atomic_write_text, file_lock
@@ -29,8 +29,13 @@ from .fileio import atomic_write_text, file_lock
 MANIFEST = "manifest.json"
 LOCK = ".manifest.lock"
 #: kind of output -> (folder, extension)
-LAYOUT = {"exr": ("frames", ".exr"), "png": ("frames", ".png"), "coat": ("coats", ".ply"), "log": ("logs", ".log"),
-          "usd": ("usd", ".usd")}
+LAYOUT = {
+    "exr": ("frames", ".exr"),
+    "png": ("frames", ".png"),
+    "coat": ("coats", ".ply"),
+    "log": ("logs", ".log"),
+    "usd": ("usd", ".usd"),
+}
 
 
 def exr_files(folder: Path) -> dict[str, Path]:
@@ -75,8 +80,10 @@ class RunDir:
         for kind, path in paths.items():
             real = path.resolve()
             if not real.is_relative_to(root):
-                raise FarmcoatError(f"{source}: output: frame {frame}'s {kind} file {path} resolves to {real}, "
-                                    f"outside the output directory {root}")
+                raise FarmcoatError(
+                    f"{source}: output: frame {frame}'s {kind} file {path} resolves to {real}, "
+                    f"outside the output directory {root}"
+                )
         return paths
 
     def relative(self, path: Path) -> str:
@@ -102,15 +109,19 @@ class RunDir:
 
     def records(self) -> dict[str, dict[str, Any]]:
         """The per-frame records of the manifest, by frame number as text."""
-        return self.read_manifest().get("frames", {})
+        return cast("dict[str, dict[str, Any]]", self.read_manifest().get("frames", {}))
 
     def record(self, frame: int) -> dict[str, Any] | None:
         """Frame ``frame``'s record, read under the manifest's lock (so never half-merged)."""
         with file_lock(self.root / LOCK):
             return self.records().get(str(frame))
 
-    def merge(self, header: Mapping[str, Any], records: Mapping[int, dict[str, Any]],
-              keep: Callable[[int, dict[str, Any]], bool] | None = None) -> dict[str, Any]:
+    def merge(
+        self,
+        header: Mapping[str, Any],
+        records: Mapping[int, dict[str, Any]],
+        keep: Callable[[int, dict[str, Any]], bool] | None = None,
+    ) -> dict[str, Any]:
         """Merge per-frame ``records`` into the manifest under its lock and write it atomically.
 
         ``header`` replaces the manifest's job-level fields; earlier records for which ``keep(frame,
@@ -136,8 +147,11 @@ class RunDir:
         a manifest, every ``frames/*.exr``."""
         records = self.records()
         if records:
-            paths = [self.root / r["outputs"]["exr"] for r in records.values()
-                     if r.get("status") == "done" and "exr" in r.get("outputs", {})]
+            paths = [
+                self.root / r["outputs"]["exr"]
+                for r in records.values()
+                if r.get("status") == "done" and "exr" in r.get("outputs", {})
+            ]
         else:
             paths = list(exr_files(self.frames_dir).values())
         if not paths:
@@ -146,8 +160,9 @@ class RunDir:
 
     def stale_temps(self, paths: Mapping[str, Path]) -> list[Path]:
         """Temporary files that a killed earlier attempt at writing ``paths`` left."""
-        return [tmp for path in paths.values() if path.parent.is_dir()
-                for tmp in path.parent.glob(f".{path.name}.*.tmp*")]
+        return [
+            tmp for path in paths.values() if path.parent.is_dir() for tmp in path.parent.glob(f".{path.name}.*.tmp*")
+        ]
 
     def remove_partial(self) -> None:
         """Remove the temporaries of every write killed mid-way (after Ctrl-C of a run)."""

@@ -43,8 +43,9 @@ def check_renderer(shot: Shot) -> None:
         raise shot.job.error(str(exc), "render", "renderer") from None
 
 
-def prepare_shot(job_path: str | Path, overrides: dict[str, Any] | None = None,
-                 frames: list[int] | None = None) -> Shot:
+def prepare_shot(
+    job_path: str | Path, overrides: dict[str, Any] | None = None, frames: list[int] | None = None
+) -> Shot:
     """Load and check a job for a run of ``frames`` (default: the job's): the shot, every check
     done, its renderer present."""
     shot = Shot(load_job(job_path, overrides), frames=frames)
@@ -84,22 +85,34 @@ def _versions() -> dict[str, str | None]:
 def manifest_header(shot: Shot) -> dict[str, Any]:
     """What the manifest records of the job as a whole: hash, versions, check thresholds, render settings."""
     job = shot.job
-    header: dict[str, Any] = {"job": job.name, "job_file": str(job.path), "overrides": job.overrides,
-                              "job_hash": shot.hash, "farmcoat": __version__, "versions": _versions(),
-                              "check": job.check.model_dump()}
+    header: dict[str, Any] = {
+        "job": job.name,
+        "job_file": str(job.path),
+        "overrides": job.overrides,
+        "job_hash": shot.hash,
+        "farmcoat": __version__,
+        "versions": _versions(),
+        "check": job.check.model_dump(),
+    }
     if job.quality is not None:
         header["quality"] = job.quality.model_dump()
     if job.render is not None:
-        header.update(renderer=job.render.renderer, spp=job.render.spp, seed=job.seed,
-                      width=job.render.width, height=job.render.height)
+        header.update(
+            renderer=job.render.renderer,
+            spp=job.render.spp,
+            seed=job.seed,
+            width=job.render.width,
+            height=job.render.height,
+        )
     return header
 
 
 def record_shot(shot: Shot, rundir: RunDir, records: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Merge ``records`` into the manifest with the shot's header; records of another version of the
     job (another input hash) describe files this run replaces, and are dropped."""
-    return rundir.merge(manifest_header(shot), records or {},
-                        keep=lambda f, r: r.get("input_hash") == shot.frame_hash(f))
+    return rundir.merge(
+        manifest_header(shot), records or {}, keep=lambda f, r: r.get("input_hash") == shot.frame_hash(f)
+    )
 
 
 def is_up_to_date(shot: Shot, frame: int, rundir: RunDir, record: dict[str, Any] | None) -> bool:
@@ -108,8 +121,9 @@ def is_up_to_date(shot: Shot, frame: int, rundir: RunDir, record: dict[str, Any]
 
 
 # -- one frame -----------------------------------------------------------------------------------------
-def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path], write_coat: bool = False,
-                  threads: int | None = None) -> dict[str, Any]:
+def compute_frame(
+    shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path], write_coat: bool = False, threads: int | None = None
+) -> dict[str, Any]:
     """Compute (and render, when the job has a ``render:`` section) one frame into ``paths``; return
     its record: status, outputs (relative to the run directory), feather counts, timings and the
     frame's input hash. Bad input (``failure: input``) and a failed environment (``failure:
@@ -136,8 +150,15 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
         if job.export is not None and job.export.usd:
             from .usd import write_frame_usd
 
-            write_frame_usd(paths["usd"], coats, fps=job.fps, frame=frame, exports=job.export.usd,
-                            root=rundir.root, meters_per_unit=job.export.meters_per_unit)
+            write_frame_usd(
+                paths["usd"],
+                coats,
+                fps=job.fps,
+                frame=frame,
+                exports=job.export.usd,
+                root=rundir.root,
+                meters_per_unit=job.export.meters_per_unit,
+            )
             record["outputs"]["usd"] = rundir.relative(paths["usd"])
         if write_coat or job.render is None:
             coats.coat().save(paths["coat"])
@@ -146,8 +167,9 @@ def compute_frame(shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path]
             from .render.frame import render_frame_coats
 
             t0 = time.perf_counter()
-            info = render_frame_coats(job, coats, shot.camera(frame), paths, threads=threads,
-                                      metadata={"job_hash": shot.hash})
+            info = render_frame_coats(
+                job, coats, shot.camera(frame), paths, threads=threads, metadata={"job_hash": shot.hash}
+            )
             record["render_seconds"] = round(time.perf_counter() - t0, 4)
             record.update(info)
             record["outputs"]["exr"] = rundir.relative(paths["exr"])
@@ -179,9 +201,16 @@ class FrameOutcome:
     skipped: bool = False
 
 
-def execute_frame(job_path: str | Path, frame: int, out_dir: str | Path | None = None, write_coat: bool = False,
-                  threads: int | None = None, overrides: dict[str, Any] | None = None, force: bool = False,
-                  checked: bool = False) -> FrameOutcome:
+def execute_frame(
+    job_path: str | Path,
+    frame: int,
+    out_dir: str | Path | None = None,
+    write_coat: bool = False,
+    threads: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    force: bool = False,
+    checked: bool = False,
+) -> FrameOutcome:
     """Compute frame ``frame`` of the job at ``job_path`` into its run directory and record it.
 
     Skips the work when the frame's outputs are up to date (unless ``force``). ``checked``: every

@@ -12,14 +12,24 @@ the rachis, barb stripes, the alpha outline); they never change the deformation.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
+from typing import Any, NoReturn, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import FarmcoatError
 
 
-def _vane(rows: int, cols: int, width, cup: float, length: float = 1.0, z=None):
+def _vane(
+    rows: int,
+    cols: int,
+    width: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    cup: float,
+    length: float = 1.0,
+    z: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """A single-sheet vane: a base vertex at the origin, then ``rows`` x ``cols`` grid rows along y.
 
     ``width(y)`` is the half width at height y in (0, 1]; ``cup`` bends the vane across its width
@@ -40,7 +50,7 @@ def _vane(rows: int, cols: int, width, cup: float, length: float = 1.0, z=None):
     return verts, np.asarray(faces, dtype=np.int64)
 
 
-def _grid_uv(rows: int, cols: int) -> np.ndarray:
+def _grid_uv(rows: int, cols: int) -> NDArray[np.float64]:
     """The uv of :func:`_vane`'s vertices: the base (0.5, 0), then the grid row by row."""
     v = np.linspace(0, 1, rows + 1)[1:]
     u = np.linspace(0, 1, cols)
@@ -48,13 +58,13 @@ def _grid_uv(rows: int, cols: int) -> np.ndarray:
     return np.concatenate([[[0.5, 0.0]], grid])
 
 
-def contour() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def contour() -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """A body (contour) feather: a rounded, slightly cupped vane; 49 vertices like the paper's owl."""
     v, f = _vane(6, 8, lambda y: 0.06 + 0.34 * np.sin(np.pi * np.clip(y, 0, 1) ** 0.8), cup=0.15)
     return v, f, _grid_uv(6, 8)
 
 
-def flight() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def flight() -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """A flight (remex) feather: long and narrow, with a slightly asymmetric vane."""
     v, f = _vane(16, 4, lambda y: 0.03 + 0.11 * np.sin(np.pi * np.clip(y, 0, 1) ** 0.6), cup=0.3)
     return v, f, _grid_uv(16, 4)
@@ -99,7 +109,8 @@ class FeatherShape:
 
     def check(self) -> FeatherShape:
         """Raise :class:`FarmcoatError` naming the first parameter out of range."""
-        def bad(name, rule):
+
+        def bad(name: str, rule: str) -> NoReturn:
             raise FarmcoatError(f"template: {name} = {getattr(self, name)!r} must be {rule}")
 
         if not self.length > 0:
@@ -128,21 +139,23 @@ class FeatherShape:
         return self
 
 
-def _profile(name: str, v: np.ndarray) -> np.ndarray:
+def _profile(name: str, v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Relative width (max 1) at height v in [0, 1] along the feather."""
     if name == "round":
         w = np.sin(np.pi * np.clip(v, 0, 1) ** 0.8)
     elif name == "blade":
-        w = np.clip(1.6 * v ** 0.5, 0, 1) * np.sqrt(np.clip(1 - v ** 6, 0, 1))
+        w = np.clip(1.6 * v**0.5, 0, 1) * np.sqrt(np.clip(1 - v**6, 0, 1))
     else:  # fan
-        w = np.sin(0.5 * np.pi * np.clip(v, 0, 1) ** 0.7) * np.sqrt(np.clip(1 - v ** 4, 0, 1))
-    return w / max(w.max(), 1e-12) if w.size > 1 else w
+        w = np.sin(0.5 * np.pi * np.clip(v, 0, 1) ** 0.7) * np.sqrt(np.clip(1 - v**4, 0, 1))
+    return cast("NDArray[np.float64]", w / max(w.max(), 1e-12) if w.size > 1 else w)
 
 
 PROFILES = ("round", "blade", "fan")
 
 
-def feather(shape: FeatherShape | None = None, **params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def feather(
+    shape: FeatherShape | None = None, **params: Any
+) -> tuple[NDArray[np.float64], list[list[int]], NDArray[np.float64]]:
     """A vaned feather: ``(vertices, quad faces, uv)`` of a ``rows`` x ``cols`` grid over the two
     vanes and the rachis between them, plus the base vertex at the origin (FIELD.md: length +y,
     width x, thickness z; every vertex reachable from the base). ``params`` override ``shape``'s.
@@ -164,9 +177,11 @@ def feather(shape: FeatherShape | None = None, **params) -> tuple[np.ndarray, np
         teeth = 0.5 * (1 - np.cos(np.pi * shape.split * (u + 1)))  # 0 at each point, 1 mid-notch
         Y = Y * (1 - shape.split_depth * (teeth[None, :] * v[:, None] ** 6))
     centre = np.abs(u) < 1e-9
-    Z = (shape.cup * X**2 / max(0.5 * shape.width, 1e-9)
-         + shape.rachis * L * (1 - v[:, None]) * centre[None, :]
-         - shape.arch * L * v[:, None] ** 2)
+    Z = (
+        shape.cup * X**2 / max(0.5 * shape.width, 1e-9)
+        + shape.rachis * L * (1 - v[:, None]) * centre[None, :]
+        - shape.arch * L * v[:, None] ** 2
+    )
     X = X + shape.curvature * L * v[:, None] ** 2
     verts = np.concatenate([[[0.0, 0.0, 0.0]], np.stack([X, Y, Z], -1).reshape(-1, 3)])
     grid = 1 + np.arange(rows * cols).reshape(rows, cols)
@@ -174,31 +189,64 @@ def feather(shape: FeatherShape | None = None, **params) -> tuple[np.ndarray, np
     a, b = grid[:-1, :-1].ravel(), grid[:-1, 1:].ravel()
     c, d = grid[1:, 1:].ravel(), grid[1:, :-1].ravel()
     faces = fan + np.stack([a, b, c, d], 1).tolist()
-    uv = np.concatenate([[[0.5, 0.0]], np.stack(np.broadcast_arrays(0.5 * (u[None, :] + 1), v[:, None]), -1)
-                         .reshape(-1, 2)])
+    uv = np.concatenate(
+        [[[0.5, 0.0]], np.stack(np.broadcast_arrays(0.5 * (u[None, :] + 1), v[:, None]), -1).reshape(-1, 2)]
+    )
     return verts, faces, uv
 
 
 #: Presets of :func:`feather` for a bird's feathers (each also a built-in template, by name).
 FAMILIES = {
     "contour": FeatherShape(width=0.7, profile="round", base_width=0.2, cup=0.1, arch=0.04, rows=7, cols=9),
-    "covert": FeatherShape(width=0.55, profile="round", base_width=0.25, cup=0.08, arch=0.05, asymmetry=0.1,
-                           rows=8, cols=9),
-    "primary": FeatherShape(width=0.2, profile="blade", base_width=0.3, curvature=0.05, arch=0.06, cup=0.02,
-                            asymmetry=0.5, notch=0.3, split=0, rachis=0.006, rows=16, cols=7),
-    "secondary": FeatherShape(width=0.26, profile="blade", base_width=0.3, arch=0.05, cup=0.03, asymmetry=0.3,
-                              split=1, split_depth=0.06, rachis=0.006, rows=14, cols=7),
-    "rectrix": FeatherShape(width=0.22, profile="blade", base_width=0.35, arch=0.03, cup=0.02, asymmetry=0.05,
-                            rachis=0.006, rows=14, cols=7),
-    "down": FeatherShape(width=0.9, profile="fan", base_width=0.05, cup=0.25, split=4, split_depth=0.3,
-                         rachis=0.0, rows=4, cols=9),
+    "covert": FeatherShape(
+        width=0.55, profile="round", base_width=0.25, cup=0.08, arch=0.05, asymmetry=0.1, rows=8, cols=9
+    ),
+    "primary": FeatherShape(
+        width=0.2,
+        profile="blade",
+        base_width=0.3,
+        curvature=0.05,
+        arch=0.06,
+        cup=0.02,
+        asymmetry=0.5,
+        notch=0.3,
+        split=0,
+        rachis=0.006,
+        rows=16,
+        cols=7,
+    ),
+    "secondary": FeatherShape(
+        width=0.26,
+        profile="blade",
+        base_width=0.3,
+        arch=0.05,
+        cup=0.03,
+        asymmetry=0.3,
+        split=1,
+        split_depth=0.06,
+        rachis=0.006,
+        rows=14,
+        cols=7,
+    ),
+    "rectrix": FeatherShape(
+        width=0.22, profile="blade", base_width=0.35, arch=0.03, cup=0.02, asymmetry=0.05, rachis=0.006, rows=14, cols=7
+    ),
+    "down": FeatherShape(
+        width=0.9, profile="fan", base_width=0.05, cup=0.25, split=4, split_depth=0.3, rachis=0.0, rows=4, cols=9
+    ),
 }
 #: Template names of the family presets (``builtin:vane_contour``, ``builtin:primary``, ...).
-FAMILY_BUILTINS = {"vane_contour": "contour", "covert": "covert", "primary": "primary",
-                   "secondary": "secondary", "rectrix": "rectrix", "down": "down"}
+FAMILY_BUILTINS = {
+    "vane_contour": "contour",
+    "covert": "covert",
+    "primary": "primary",
+    "secondary": "secondary",
+    "rectrix": "rectrix",
+    "down": "down",
+}
 
 
-def family(name: str, **params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def family(name: str, **params: Any) -> tuple[NDArray[np.float64], list[list[int]], NDArray[np.float64]]:
     """The preset ``name`` of :data:`FAMILIES` with ``params`` (fields of :class:`FeatherShape`)
     on top."""
     if name not in FAMILIES:
@@ -210,7 +258,13 @@ def family(name: str, **params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return feather(FAMILIES[name], **params)
 
 
-def _tube(radius, rings: int, sides: int, length: float = 1.0, bend=lambda y: 0.0 * y):
+def _tube(
+    radius: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    rings: int,
+    sides: int,
+    length: float = 1.0,
+    bend: Callable[[NDArray[np.float64]], NDArray[np.float64]] = lambda y: 0.0 * y,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """A closed tube along +y: base vertex at the origin, ``rings`` rings of ``sides`` vertices whose
     radius is ``radius(y)``, and a tip vertex at y = length (displaced in z by ``bend``)."""
     y = length * np.linspace(0, 1, rings + 2)[1:-1]
@@ -231,23 +285,33 @@ def _tube(radius, rings: int, sides: int, length: float = 1.0, bend=lambda y: 0.
     return verts, np.asarray(faces, dtype=np.int64)
 
 
-def quill() -> tuple[np.ndarray, np.ndarray]:
+def quill() -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """A porcupine quill: a thick, tapering closed tube (real thickness, not a sheet)."""
     return _tube(lambda y: 0.035 * (1 - y) ** 0.7 + 0.004, rings=10, sides=6)
 
 
-def clump() -> tuple[np.ndarray, np.ndarray]:
+def clump() -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """A fur clump: a fat tuft that tapers to a point and curls a little towards +z."""
-    return _tube(lambda y: 0.12 * np.sin(np.pi * (0.15 + 0.85 * y)) ** 0.8 * (1 - y) ** 0.3 + 0.005,
-                 rings=7, sides=7, bend=lambda y: 0.08 * y**2)
+    return _tube(
+        lambda y: 0.12 * np.sin(np.pi * (0.15 + 0.85 * y)) ** 0.8 * (1 - y) ** 0.3 + 0.005,
+        rings=7,
+        sides=7,
+        bend=lambda y: 0.08 * y**2,
+    )
 
 
-def scale() -> tuple[np.ndarray, np.ndarray]:
+def scale() -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """A fish or pine-cone scale: a rounded, domed plate with a thick (closed) edge."""
     rows, cols = 5, 7
     width = lambda y: 0.5 * np.sqrt(np.clip(1 - (1 - y) ** 2, 0, 1)) * (1.0 - 0.3 * y) + 0.05  # noqa: E731
-    top_v, top_f = _vane(rows, cols, width, cup=0.0, length=1.0,
-                         z=lambda X, Y: 0.06 + 0.08 * (1 - (X / 0.5) ** 2).clip(0) * np.sin(np.pi * Y))
+    top_v, top_f = _vane(
+        rows,
+        cols,
+        width,
+        cup=0.0,
+        length=1.0,
+        z=lambda X, Y: 0.06 + 0.08 * (1 - (X / 0.5) ** 2).clip(0) * np.sin(np.pi * Y),
+    )
     bot_v, bot_f = _vane(rows, cols, width, cup=0.0, length=1.0, z=lambda X, Y: 0.0 * X)
     n = len(top_v)
     # Bottom sheet shares the base vertex; its other vertices follow the top's, faces reversed.
@@ -265,5 +329,25 @@ def scale() -> tuple[np.ndarray, np.ndarray]:
 
 
 #: Name -> builder of every built-in template.
-BUILTINS = {"contour": contour, "flight": flight, "scale": scale, "quill": quill, "clump": clump,
-            **{name: (lambda preset=preset: family(preset)) for name, preset in FAMILY_BUILTINS.items()}}
+BUILTINS: dict[
+    str,
+    Callable[
+        [],
+        tuple[NDArray[np.float64], NDArray[np.int64]]
+        | tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]
+        | tuple[NDArray[np.float64], list[list[int]], NDArray[np.float64]],
+    ],
+] = {
+    "contour": contour,
+    "flight": flight,
+    "scale": scale,
+    "quill": quill,
+    "clump": clump,
+    **{
+        name: cast(
+            "Callable[[], tuple[NDArray[np.float64], list[list[int]], NDArray[np.float64]]]",
+            lambda preset=preset: family(preset),
+        )
+        for name, preset in FAMILY_BUILTINS.items()
+    },
+}

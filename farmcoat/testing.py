@@ -36,8 +36,16 @@ def assert_frames_match(out_dir, golden_dir, thresholds: Thresholds | None = Non
     return report
 
 
-def assert_job_matches(job_path, golden_dir, out_dir=None, frames=None, workers: int = 1,
-                       thresholds: Thresholds | None = None, report_dir=None, overrides=None) -> CheckReport:
+def assert_job_matches(
+    job_path,
+    golden_dir,
+    out_dir=None,
+    frames=None,
+    workers: int = 1,
+    thresholds: Thresholds | None = None,
+    report_dir=None,
+    overrides=None,
+) -> CheckReport:
     """Render ``job_path``'s frames (or ``frames``) into ``out_dir`` (default: the job's output) and
     check them against ``golden_dir`` as :func:`assert_frames_match` does. ``overrides`` are set on
     top of the job file (see :func:`farmcoat.job.load_job`). A frame that fails to render is an

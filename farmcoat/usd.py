@@ -115,8 +115,9 @@ def _set_extent(boundable: Any, points: np.ndarray, time: Any) -> None:
         boundable.CreateExtentAttr().Set([tuple(map(float, lo)), tuple(map(float, hi))], time)
 
 
-def define_mesh(stage: Any, path: str, vertices, faces, normals=None, frame: float | None = None,
-                double_sided: bool = False) -> Any:
+def define_mesh(
+    stage: Any, path: str, vertices, faces, normals=None, frame: float | None = None, double_sided: bool = False
+) -> Any:
     """A triangle UsdGeomMesh at ``path`` (no subdivision, right-handed, vertex normals)."""
     pxr = _pxr()
     UsdGeom, Vt = pxr.UsdGeom, pxr.Vt
@@ -144,8 +145,15 @@ def _primvar(prim: Any, name: str, type_name: Any, interpolation: str, values: A
     return pv
 
 
-def write_curves(stage: Any, path: str, polylines: Sequence[Any], widths: Any, curve_type: str = "linear",
-                 basis: str = "bspline", frame: float | None = None) -> Any:
+def write_curves(
+    stage: Any,
+    path: str,
+    polylines: Sequence[Any],
+    widths: Any,
+    curve_type: str = "linear",
+    basis: str = "bspline",
+    frame: float | None = None,
+) -> Any:
     """UsdGeomBasisCurves at ``path`` from ``polylines`` (a list of (n_i, 3) arrays).
 
     ``widths``: one number (constant), one per curve (uniform), one per vertex (vertex) or, for
@@ -192,10 +200,16 @@ def write_curves(stage: Any, path: str, polylines: Sequence[Any], widths: Any, c
     if len(W) == len(points) and len(points) > 1:
         interpolation = UsdGeom.Tokens.vertex  # for linear curves vertex and varying are the same size
     if not interpolation:
-        sizes = {"constant": 1, "uniform": len(counts), "varying": curves.ComputeVaryingDataSize(t),
-                 "vertex": len(points)}
-        raise FarmcoatError(f"curves: {len(W)} widths fit no interpolation of {len(counts)} {curve_type} curves "
-                            f"({', '.join(f'{k} {v}' for k, v in sizes.items())})")
+        sizes = {
+            "constant": 1,
+            "uniform": len(counts),
+            "varying": curves.ComputeVaryingDataSize(t),
+            "vertex": len(points),
+        }
+        raise FarmcoatError(
+            f"curves: {len(W)} widths fit no interpolation of {len(counts)} {curve_type} curves "
+            f"({', '.join(f'{k} {v}' for k, v in sizes.items())})"
+        )
     curves.CreateWidthsAttr().Set(Vt.FloatArray.FromNumpy(W.astype(np.float32)), t)
     curves.SetWidthsInterpolation(interpolation)
     if len(points):
@@ -239,8 +253,9 @@ def _template_uv(template: Any, corners: int) -> tuple[np.ndarray, str] | None:
         return uv, "vertex"
     if uv.shape in ((T, 3, 2), (T * 3, 2)):
         return uv.reshape(-1, 2), "faceVarying"
-    raise FarmcoatError(f"{template.name}: uv must be ({J}, 2) per vertex or ({T}, 3, 2) per triangle corner, "
-                        f"got shape {uv.shape}")
+    raise FarmcoatError(
+        f"{template.name}: uv must be ({J}, 2) per vertex or ({T}, 3, 2) per triangle corner, got shape {uv.shape}"
+    )
 
 
 def _coat_parts(coats: Any) -> tuple[Any, list[Any]]:
@@ -266,14 +281,27 @@ def _write_coats(stage: Any, coat: Any, templates: list[Any], frame: float | Non
         remap[used] = np.arange(len(used))
         Vc, Fc = V[used], remap[F[mine]]
         path = f"{ROOT}/Coats/{_name(coat_name, taken)}"
-        mesh = define_mesh(stage, path, Vc, Fc, area_weighted_normals(Vc, Fc) if len(Fc) else None, frame,
-                           double_sided=True)
+        mesh = define_mesh(
+            stage, path, Vc, Fc, area_weighted_normals(Vc, Fc) if len(Fc) else None, frame, double_sided=True
+        )
         mesh.GetPrim().SetCustomDataByKey("farmcoat:coat_name", str(coat_name))
         ints = Sdf.ValueTypeNames.IntArray
-        _primvar(mesh, "feather_id", ints, UsdGeom.Tokens.uniform,
-                 Vt.IntArray.FromNumpy(np.asarray(coat.feather_id)[mine].astype(np.int32)), frame)
-        _primvar(mesh, "coat_id", ints, UsdGeom.Tokens.uniform,
-                 Vt.IntArray.FromNumpy(np.asarray(coat.coat_id)[mine].astype(np.int32)), frame)
+        _primvar(
+            mesh,
+            "feather_id",
+            ints,
+            UsdGeom.Tokens.uniform,
+            Vt.IntArray.FromNumpy(np.asarray(coat.feather_id)[mine].astype(np.int32)),
+            frame,
+        )
+        _primvar(
+            mesh,
+            "coat_id",
+            ints,
+            UsdGeom.Tokens.uniform,
+            Vt.IntArray.FromNumpy(np.asarray(coat.coat_id)[mine].astype(np.int32)),
+            frame,
+        )
         template = templates[c] if c < len(templates) else None
         uv = _template_uv(template, len(Fc) * 3) if template is not None else None
         if uv is not None and template is not None and len(used):
@@ -284,8 +312,14 @@ def _write_coats(stage: Any, coat: Any, templates: list[Any], frame: float | Non
                 st = values[(used - used.min()) % J]
             else:
                 st = np.tile(values, (len(Fc) // len(template.faces), 1))
-            _primvar(mesh, "uv", Sdf.ValueTypeNames.TexCoord2fArray, interpolation,
-                     Vt.Vec2fArray.FromNumpy(st.astype(np.float32)), frame)
+            _primvar(
+                mesh,
+                "uv",
+                Sdf.ValueTypeNames.TexCoord2fArray,
+                interpolation,
+                Vt.Vec2fArray.FromNumpy(st.astype(np.float32)),
+                frame,
+            )
 
 
 def _new_stage(fps: float, meters_per_unit: float, up_axis: str, start: float | None, end: float | None) -> Any:
@@ -321,9 +355,16 @@ def _export(stage: Any, path: Path, where: str, data: dict[str, Any]) -> Path:
 
 
 # -- frame files -----------------------------------------------------------------------------------------
-def frame_stage(coats: Any, body: tuple[Any, Any] | None = None, frame: float | None = None, fps: float = 24.0,
-                exports: str | Iterable[str] | None = None, meters_per_unit: float = 1.0, up_axis: str = "Y",
-                curves: dict[str, tuple[Sequence[Any], Any]] | None = None) -> Any:
+def frame_stage(
+    coats: Any,
+    body: tuple[Any, Any] | None = None,
+    frame: float | None = None,
+    fps: float = 24.0,
+    exports: str | Iterable[str] | None = None,
+    meters_per_unit: float = 1.0,
+    up_axis: str = "Y",
+    curves: dict[str, tuple[Sequence[Any], Any]] | None = None,
+) -> Any:
     """One frame as an in-memory USD stage (see the module's docstring for its prims).
 
     ``coats``: a :class:`farmcoat.coat.Coat` or a :class:`farmcoat.pipeline.FrameCoats` (whose body
@@ -342,9 +383,12 @@ def frame_stage(coats: Any, body: tuple[Any, Any] | None = None, frame: float | 
     if "coats" in exports:
         coat, templates = _coat_parts(coats)
         _write_coats(stage, coat, templates, frame)
-        stage.GetPrimAtPath(ROOT).CreateAttribute("farmcoat:coatNames", pxr.Sdf.ValueTypeNames.StringArray,
-                                                  custom=True, variability=pxr.Sdf.VariabilityUniform
-                                                  ).Set([str(n) for n in coat.names])
+        stage.GetPrimAtPath(ROOT).CreateAttribute(
+            "farmcoat:coatNames",
+            pxr.Sdf.ValueTypeNames.StringArray,
+            custom=True,
+            variability=pxr.Sdf.VariabilityUniform,
+        ).Set([str(n) for n in coat.names])
     if "body" in exports and body is not None:
         V = np.asarray(body[0], dtype=np.float64)
         F = np.asarray(body[1], dtype=np.int64)
@@ -357,10 +401,18 @@ def frame_stage(coats: Any, body: tuple[Any, Any] | None = None, frame: float | 
     return stage
 
 
-def write_frame_usd(path: str | Path, coats: Any, body: tuple[Any, Any] | None = None, frame: float | None = None,
-                    fps: float = 24.0, exports: str | Iterable[str] | None = None, root: str | Path | None = None,
-                    meters_per_unit: float = 1.0, up_axis: str = "Y",
-                    curves: dict[str, tuple[Sequence[Any], Any]] | None = None) -> Path:
+def write_frame_usd(
+    path: str | Path,
+    coats: Any,
+    body: tuple[Any, Any] | None = None,
+    frame: float | None = None,
+    fps: float = 24.0,
+    exports: str | Iterable[str] | None = None,
+    root: str | Path | None = None,
+    meters_per_unit: float = 1.0,
+    up_axis: str = "Y",
+    curves: dict[str, tuple[Sequence[Any], Any]] | None = None,
+) -> Path:
     """Write :func:`frame_stage` to ``path`` atomically (``.usd``/``.usdc``: binary crate, ``.usda``:
     text); ``root``: the output directory ``path`` must resolve inside. Returns the path."""
     path = _inside(Path(path), Path(root) if root is not None else None, "usd")
@@ -427,8 +479,9 @@ def _merge_layer(out: Any, layer: Any, frame: int, present: dict[str, set[int]])
     visit(layer.pseudoRoot)
 
 
-def assemble(run_dir: str | Path, out_usd: str | Path, name: str | None = None,
-             frames: Iterable[int] | None = None) -> Path:
+def assemble(
+    run_dir: str | Path, out_usd: str | Path, name: str | None = None, frames: Iterable[int] | None = None
+) -> Path:
     """Merge a run's per-frame USD files into one stage at ``out_usd`` (relative: inside the run
     directory, which it must resolve inside) whose attributes have one time sample per frame; prims
     missing at some frames are made invisible there. The stage's time codes span the frames, and
@@ -467,8 +520,9 @@ def assemble(run_dir: str | Path, out_usd: str | Path, name: str | None = None,
             stage = _new_stage(meta[0], meta[1] or 1.0, str(meta[2] or "Y"), min(files), max(files))
             stage.GetRootLayer().defaultPrim = layer.defaultPrim or ROOT.strip("/")
         elif meta != first:
-            raise FarmcoatError(f"{path}: timeCodesPerSecond, metersPerUnit or upAxis {meta} differ from "
-                                f"the first frame's {first}")
+            raise FarmcoatError(
+                f"{path}: timeCodesPerSecond, metersPerUnit or upAxis {meta} differ from the first frame's {first}"
+            )
         _merge_layer(stage.GetRootLayer(), layer, frame, present)
     if stage is None:
         raise FarmcoatError(f"{root}: no USD frames to assemble besides {out_path.name} itself")
@@ -479,5 +533,6 @@ def assemble(run_dir: str | Path, out_usd: str | Path, name: str | None = None,
             vis = UsdGeom.Imageable(prim).CreateVisibilityAttr()
             for f in sorted(everywhere):
                 vis.Set(UsdGeom.Tokens.inherited if f in seen else UsdGeom.Tokens.invisible, Usd.TimeCode(f))
-    return _export(stage, out_path, "assemble --usd",
-                   {"frames": pxr.Vt.IntArray(sorted(files)), "run": str(root.resolve())})
+    return _export(
+        stage, out_path, "assemble --usd", {"frames": pxr.Vt.IntArray(sorted(files)), "run": str(root.resolve())}
+    )

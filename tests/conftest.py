@@ -34,18 +34,51 @@ class RedisServer:
     @property
     def url(self) -> str:
         if self.tls:
-            return (f"rediss://:{self.password}@127.0.0.1:{self.port}/0"
-                    f"?ssl_cert_reqs=required&ssl_ca_certs={self.tls['ca']}")
+            return (
+                f"rediss://:{self.password}@127.0.0.1:{self.port}/0"
+                f"?ssl_cert_reqs=required&ssl_ca_certs={self.tls['ca']}"
+            )
         return f"redis://:{self.password}@127.0.0.1:{self.port}/0"
 
     def start(self, timeout: float = 15.0) -> None:
-        ports = ["--port", "0", "--tls-port", str(self.port), "--tls-cert-file", str(self.tls["cert"]),
-                 "--tls-key-file", str(self.tls["key"]), "--tls-ca-cert-file", str(self.tls["ca"]),
-                 "--tls-auth-clients", "no"] if self.tls else ["--port", str(self.port)]
+        ports = (
+            [
+                "--port",
+                "0",
+                "--tls-port",
+                str(self.port),
+                "--tls-cert-file",
+                str(self.tls["cert"]),
+                "--tls-key-file",
+                str(self.tls["key"]),
+                "--tls-ca-cert-file",
+                str(self.tls["ca"]),
+                "--tls-auth-clients",
+                "no",
+            ]
+            if self.tls
+            else ["--port", str(self.port)]
+        )
         self.process = subprocess.Popen(
-            [self.executable, *ports, "--bind", "127.0.0.1", "--save", "", "--appendonly", "yes",
-             "--dir", str(self.directory), "--requirepass", self.password, "--logfile", "redis.log"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                self.executable,
+                *ports,
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "yes",
+                "--dir",
+                str(self.directory),
+                "--requirepass",
+                self.password,
+                "--logfile",
+                "redis.log",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         import redis
 
         client = redis.Redis.from_url(self.url, socket_connect_timeout=1)
@@ -58,7 +91,11 @@ class RedisServer:
             except (redis.ConnectionError, redis.exceptions.BusyLoadingError):
                 pass
             if self.process.poll() is not None or time.monotonic() > deadline:
-                log = (self.directory / "redis.log").read_text()[-2000:] if (self.directory / "redis.log").exists() else ""
+                log = (
+                    (self.directory / "redis.log").read_text()[-2000:]
+                    if (self.directory / "redis.log").exists()
+                    else ""
+                )
                 self.stop()
                 raise RuntimeError(f"redis-server did not answer PING on port {self.port}: {log}")
             time.sleep(0.05)
@@ -106,14 +143,43 @@ def redis_tls_server(tmp_path):
     def run(*args):
         subprocess.run([openssl, *args], cwd=d, check=True, capture_output=True, timeout=60)
 
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
-        "-subj", "/CN=farmcoat test CA")
+    run(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=farmcoat test CA",
+    )
     run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=127.0.0.1")
     (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1\n")
-    run("x509", "-req", "-in", "server.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-        "-out", "server.pem", "-days", "2", "-extfile", "ext.cnf")
-    server = RedisServer(exe, tmp_path / "redis-tls", tls={"cert": d / "server.pem", "key": d / "server.key",
-                                                           "ca": d / "ca.pem"})
+    run(
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "ext.cnf",
+    )
+    server = RedisServer(
+        exe, tmp_path / "redis-tls", tls={"cert": d / "server.pem", "key": d / "server.key", "ca": d / "ca.pem"}
+    )
     server.start()
     yield server
     server.stop()
@@ -136,9 +202,13 @@ def blob():
 #: modules whose every test renders whole jobs or starts worker processes
 SLOW_MODULES = {"test_goldens.py", "test_examples.py", "test_workers.py"}
 #: single tests that render, spawn processes or walk whole animations
-SLOW_TESTS = {"test_frames_are_the_same_in_any_order_and_process", "test_wing_fold_does_not_pop",
-              "test_run_writes_manifest_and_skips_done_frames", "test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files",
-              "test_slurm_task_renders_its_frame"}
+SLOW_TESTS = {
+    "test_frames_are_the_same_in_any_order_and_process",
+    "test_wing_fold_does_not_pop",
+    "test_run_writes_manifest_and_skips_done_frames",
+    "test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files",
+    "test_slurm_task_renders_its_frame",
+}
 REDIS_FIXTURES = {"redis_server", "redis_tls_server", "redis_farm"}
 
 

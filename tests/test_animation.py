@@ -26,6 +26,7 @@ FPS = 24.0
 
 # -- helpers ------------------------------------------------------------------------------------
 
+
 def rot_z(deg: float) -> list[float]:
     """glTF quaternion (x, y, z, w) for a rotation about +Z."""
     h = math.radians(deg) / 2
@@ -40,16 +41,19 @@ def strip_mesh(g: GlbBuilder, positions, *, joints=None, weights=None, targets=(
     if joints is not None:
         attributes.JOINTS_0 = g.add(np.asarray(joints, dtype=np.uint8))
         attributes.WEIGHTS_0 = g.add(np.asarray(weights, dtype=np.float32))
-    prim = pygltflib.Primitive(attributes=attributes, indices=g.add(tri.ravel()),
-                               targets=[{"POSITION": t} for t in targets])
+    prim = pygltflib.Primitive(
+        attributes=attributes, indices=g.add(tri.ravel()), targets=[{"POSITION": t} for t in targets]
+    )
     g.gltf.meshes.append(pygltflib.Mesh(primitives=[prim]))
     return len(g.gltf.meshes) - 1
 
 
 def add_animation(g: GlbBuilder, name: str, node: int, path: str, times, values, interpolation="LINEAR"):
-    sampler = pygltflib.AnimationSampler(input=g.add(np.asarray(times, np.float32), bounds=True),
-                                         output=g.add(np.asarray(values, np.float32)),
-                                         interpolation=interpolation)
+    sampler = pygltflib.AnimationSampler(
+        input=g.add(np.asarray(times, np.float32), bounds=True),
+        output=g.add(np.asarray(values, np.float32)),
+        interpolation=interpolation,
+    )
     channel = pygltflib.AnimationChannel(sampler=0, target=pygltflib.AnimationChannelTarget(node=node, path=path))
     g.gltf.animations.append(pygltflib.Animation(name=name, samplers=[sampler], channels=[channel]))
 
@@ -78,11 +82,13 @@ def moving_node_gltf(path: Path, interpolation: str, times, values, *, parent_ma
 
 # -- static meshes and sequences ---------------------------------------------------------------
 
+
 def test_static_obj_keeps_file_vertices(tmp_path):
     path = tmp_path / "quad.obj"
     # A UV seam would make trimesh split vertices unless the file's order is kept.
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvt 0.5 0.5\n"
-                    "f 1/1 2/2 3/3\nf 2/5 4/4 3/5\n")
+    path.write_text(
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvt 0.5 0.5\nf 1/1 2/2 3/3\nf 2/5 4/4 3/5\n"
+    )
     body = load_body(path)
     assert isinstance(body, Body) and body.frame_range is None
     assert body.rest_vertices.shape == (4, 3) and body.faces.dtype == np.int64
@@ -172,6 +178,7 @@ def test_sequence_without_files(tmp_path):
 
 # -- glTF -------------------------------------------------------------------------------------
 
+
 def two_joint_skin(path: Path) -> None:
     """Joint 0 at the origin, joint 1 at (1, 0, 0) rotating 0 -> 120 degrees about Z over 1 s.
 
@@ -180,9 +187,12 @@ def two_joint_skin(path: Path) -> None:
     node's own translation must be ignored because the mesh is skinned.
     """
     g = GlbBuilder()
-    mesh = strip_mesh(g, [[2, 0, 0], [1.5, 0, 0], [0, 1, 0]],
-                      joints=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]],
-                      weights=[[1, 0, 0, 0], [0.25, 0.25, 0, 0], [1, 0, 0, 0]])
+    mesh = strip_mesh(
+        g,
+        [[2, 0, 0], [1.5, 0, 0], [0, 1, 0]],
+        joints=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]],
+        weights=[[1, 0, 0, 0], [0.25, 0.25, 0, 0], [1, 0, 0, 0]],
+    )
     ibm = np.stack([np.eye(4), np.eye(4)])
     ibm[1, 0, 3] = -1.0
     g.gltf.nodes = [
@@ -210,8 +220,9 @@ def test_gltf_skin_linear_rotation_is_slerp(tmp_path):
     ]
     np.testing.assert_allclose(body.vertices_at(6), expected, atol=1e-6)
     # The last frame is the last key: 120 degrees.
-    np.testing.assert_allclose(body.vertices_at(24)[0], [1 + math.cos(math.radians(120)),
-                                                        math.sin(math.radians(120)), 0], atol=1e-6)
+    np.testing.assert_allclose(
+        body.vertices_at(24)[0], [1 + math.cos(math.radians(120)), math.sin(math.radians(120)), 0], atol=1e-6
+    )
     posed = load_body(tmp_path / "skin.glb", rest_frame=6)
     np.testing.assert_allclose(posed.rest_vertices, expected, atol=1e-6)
 
@@ -219,8 +230,9 @@ def test_gltf_skin_linear_rotation_is_slerp(tmp_path):
 def test_gltf_step_translation_under_matrix_node(tmp_path):
     # Parent: scale 2 then translate (0, 0, 5), column-major as glTF stores it.
     parent = [2, 0, 0, 0, 0, 2, 0, 0, 0, 0, 2, 0, 0, 0, 5, 1]
-    moving_node_gltf(tmp_path / "step.glb", "STEP", [0.0, 1.0, 2.0], [[0, 0, 0], [1, 0, 0], [3, 0, 0]],
-                     parent_matrix=parent)
+    moving_node_gltf(
+        tmp_path / "step.glb", "STEP", [0.0, 1.0, 2.0], [[0, 0, 0], [1, 0, 0], [3, 0, 0]], parent_matrix=parent
+    )
     body = load_body(tmp_path / "step.glb")
     for frame, shift in [(0, 0), (23, 0), (24, 1), (47, 1), (48, 3)]:
         np.testing.assert_allclose(body.vertices_at(frame), 2 * (TRI_V + [shift, 0, 0]) + [0, 0, 5], atol=1e-6)
@@ -234,8 +246,12 @@ def test_gltf_cubicspline_translation_is_hermite(tmp_path):
     assert body.frame_range == (0, 48)
     t, dt = 0.75, 2.0
     s = t / dt
-    p = ((2 * s**3 - 3 * s**2 + 1) * keys[0, 1] + dt * (s**3 - 2 * s**2 + s) * keys[0, 2]
-         + (-2 * s**3 + 3 * s**2) * keys[1, 1] + dt * (s**3 - s**2) * keys[1, 0])
+    p = (
+        (2 * s**3 - 3 * s**2 + 1) * keys[0, 1]
+        + dt * (s**3 - 2 * s**2 + s) * keys[0, 2]
+        + (-2 * s**3 + 3 * s**2) * keys[1, 1]
+        + dt * (s**3 - s**2) * keys[1, 0]
+    )
     np.testing.assert_allclose(body.vertices_at(t * FPS), TRI_V + p, atol=1e-6)
     np.testing.assert_allclose(body.vertices_at(48), TRI_V + keys[1, 1], atol=1e-6)
 
@@ -249,11 +265,20 @@ def morph_gltf(path: Path) -> tuple[np.ndarray, np.ndarray]:
     d1[2] = [0, 2, 0]
     dense = g.add(d0)
     idx, val = g.add(np.array([2], np.uint16)), g.add(d1[2:3])
-    g.gltf.accessors.append(pygltflib.Accessor(
-        componentType=pygltflib.FLOAT, count=4, type=pygltflib.VEC3,
-        sparse=pygltflib.Sparse(count=1, indices=pygltflib.AccessorSparseIndices(
-            bufferView=g.gltf.accessors[idx].bufferView, componentType=pygltflib.UNSIGNED_SHORT),
-            values=pygltflib.AccessorSparseValues(bufferView=g.gltf.accessors[val].bufferView))))
+    g.gltf.accessors.append(
+        pygltflib.Accessor(
+            componentType=pygltflib.FLOAT,
+            count=4,
+            type=pygltflib.VEC3,
+            sparse=pygltflib.Sparse(
+                count=1,
+                indices=pygltflib.AccessorSparseIndices(
+                    bufferView=g.gltf.accessors[idx].bufferView, componentType=pygltflib.UNSIGNED_SHORT
+                ),
+                values=pygltflib.AccessorSparseValues(bufferView=g.gltf.accessors[val].bufferView),
+            ),
+        )
+    )
     mesh = strip_mesh(g, TRI_V, targets=[dense, len(g.gltf.accessors) - 1])
     g.gltf.meshes[mesh].weights = [0.5, 0.0]
     g.gltf.nodes = [pygltflib.Node(mesh=mesh)]
@@ -295,11 +320,14 @@ def test_gltf_mat4_accessor_is_column_major(tmp_path):
     blob = base64.b64decode(doc["buffers"][0]["uri"].partition(",")[2])
     view = {"buffer": 0, "byteOffset": len(blob), "byteLength": 64}
     doc["bufferViews"].append(view)
-    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
-                             "count": 1, "type": "MAT4"})
+    doc["accessors"].append(
+        {"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126, "count": 1, "type": "MAT4"}
+    )
     blob += ibm.tobytes()
-    doc["buffers"][0] = {"byteLength": len(blob), "uri": "data:application/gltf-buffer;base64,"
-                         + base64.b64encode(blob).decode()}
+    doc["buffers"][0] = {
+        "byteLength": len(blob),
+        "uri": "data:application/gltf-buffer;base64," + base64.b64encode(blob).decode(),
+    }
     doc["skins"] = [{"joints": [1], "inverseBindMatrices": len(doc["accessors"]) - 1}]
     (tmp_path / "m.gltf").write_text(json.dumps(doc))
     # Joint at (0, 3, 0) times its inverse bind is the identity: vertices stay where they are.
@@ -350,6 +378,7 @@ def test_gltf_accessor_past_end_of_buffer(tmp_path):
 
 # -- libigl files ----------------------------------------------------------------------------
 
+
 def test_read_dmat_text_and_binary(tmp_path):
     m = np.arange(6.0).reshape(2, 3) / 7
     (tmp_path / "t.dmat").write_text("3 2\n" + "\n".join(repr(float(v)) for v in m.ravel(order="F")) + "\n")
@@ -375,6 +404,7 @@ def test_read_tgf(tmp_path):
 
 
 # -- scenes ------------------------------------------------------------------------------------
+
 
 def test_elephant_glb_reproduces_libigl_lbs():
     rest = load_body(ELEPHANT / "elephant.obj").rest_vertices

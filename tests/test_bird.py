@@ -70,8 +70,13 @@ def test_the_body_stays_watertight_and_its_weights_are_normalised(bird):
 
 def test_the_script_rebuilds_the_committed_files(tmp_path):
     out = tmp_path / "bird.glb"
-    subprocess.run([sys.executable, str(ROOT / "scenes" / "bird" / "build.py"), "--out", str(out)],
-                   check=True, capture_output=True, cwd=ROOT, timeout=120)
+    subprocess.run(
+        [sys.executable, str(ROOT / "scenes" / "bird" / "build.py"), "--out", str(out)],
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert out.read_bytes() == BIRD.read_bytes()
     committed = sorted(p.name for p in (BIRD.parent / "masks").glob("*.npy"))
     assert committed == sorted(p.name for p in (tmp_path / "masks").glob("*.npy"))

@@ -18,13 +18,15 @@ def front_camera(**kw):
 def test_project_centre_edges_and_depth():
     cam = front_camera()
     t = math.tan(math.radians(30.0))
-    pts = np.array([
-        [0.0, 0.0, 0.0],          # target -> image centre
-        [5 * t, 0.0, 0.0],        # right edge of the horizontal fov
-        [-5 * t, 0.0, 0.0],       # left edge
-        [0.0, 5 * t * H / W, 0.0],  # top edge (the vertical fov follows the aspect ratio)
-        [1.0, -0.5, 2.0],         # nearer, right and below
-    ])
+    pts = np.array(
+        [
+            [0.0, 0.0, 0.0],  # target -> image centre
+            [5 * t, 0.0, 0.0],  # right edge of the horizontal fov
+            [-5 * t, 0.0, 0.0],  # left edge
+            [0.0, 5 * t * H / W, 0.0],  # top edge (the vertical fov follows the aspect ratio)
+            [1.0, -0.5, 2.0],  # nearer, right and below
+        ]
+    )
     xy, depth = project(cam, W, H, pts)
     s = W / 2 / (3 * t)  # pixels per unit at depth 3
     expected = [[32, 24], [64, 24], [0, 24], [32, 0], [32 + s, 24 + 0.5 * s]]
@@ -51,13 +53,15 @@ def test_spheres_inside_outside_straddling_behind():
     # The right side plane at depth 5 sits at x = 5t; its perpendicular distance from (x, 0, 0)
     # is (x - 5t) cos(30 deg).
     c30 = math.cos(math.radians(30.0))
-    centres = np.array([
-        [0.0, 0.0, 0.0],              # inside
-        [5 * t + 2.0, 0.0, 0.0],      # right of the frustum, 2 c30 = 1.73 from the plane
-        [5 * t + 2.0, 0.0, 0.0],      # same centre, radius reaching across the plane
-        [0.0, 0.0, 8.0],              # behind the camera
-        [0.0, 0.0, 6.5],              # behind, but its radius reaches past the camera
-    ])
+    centres = np.array(
+        [
+            [0.0, 0.0, 0.0],  # inside
+            [5 * t + 2.0, 0.0, 0.0],  # right of the frustum, 2 c30 = 1.73 from the plane
+            [5 * t + 2.0, 0.0, 0.0],  # same centre, radius reaching across the plane
+            [0.0, 0.0, 8.0],  # behind the camera
+            [0.0, 0.0, 6.5],  # behind, but its radius reaches past the camera
+        ]
+    )
     radii = np.array([0.1, 2 * c30 - 0.01, 2 * c30 + 0.01, 1.0, 3.0])
     assert spheres_in_frustum(cam, W, H, centres, radii).tolist() == [True, False, True, False, True]
 
@@ -80,8 +84,14 @@ def test_margin_widens_the_side_planes():
 
 def test_conservative_against_sampled_points():
     rng = np.random.default_rng(7)
-    cam = Camera(origin=np.array([0.5, 1.0, 4.0]), target=np.array([0.0, 0.2, 0.0]),
-                 up=np.array([0.1, 1.0, 0.0]), fov=50.0, near=0.5, far=9.0)
+    cam = Camera(
+        origin=np.array([0.5, 1.0, 4.0]),
+        target=np.array([0.0, 0.2, 0.0]),
+        up=np.array([0.1, 1.0, 0.0]),
+        fov=50.0,
+        near=0.5,
+        far=9.0,
+    )
     m, k = 400, 300
     centres = rng.uniform(-6, 6, size=(m, 3)) + cam.origin
     radii = rng.uniform(0.05, 1.5, size=m)
@@ -90,8 +100,18 @@ def test_conservative_against_sampled_points():
     d /= np.linalg.norm(d, axis=2, keepdims=True)
     pts = centres[:, None] + d * (radii[:, None, None] * rng.uniform(0, 1, size=(m, k, 1)) ** 0.2)
     xy, depth = project(cam, W, H, pts.reshape(-1, 3))
-    seen = ((depth >= cam.near) & (depth <= cam.far) & (xy[:, 0] >= 0) & (xy[:, 0] <= W)
-            & (xy[:, 1] >= 0) & (xy[:, 1] <= H)).reshape(m, k).any(axis=1)
+    seen = (
+        (
+            (depth >= cam.near)
+            & (depth <= cam.far)
+            & (xy[:, 0] >= 0)
+            & (xy[:, 0] <= W)
+            & (xy[:, 1] >= 0)
+            & (xy[:, 1] <= H)
+        )
+        .reshape(m, k)
+        .any(axis=1)
+    )
     kept = spheres_in_frustum(cam, W, H, centres, radii)
     assert seen.sum() > 20 and (~kept).sum() > 100  # both outcomes are exercised
     assert not (seen & ~kept).any()  # never drops a sphere that meets the frustum

@@ -62,6 +62,7 @@ def only(report):
 
 # --- metrics and verdicts -------------------------------------------------------------------
 
+
 def test_identical_frames_pass_with_flip_zero(tmp_path):
     out, gold = pair(tmp_path, scene(), scene())
     report = check_dirs(out, gold)
@@ -93,10 +94,12 @@ def test_one_pixel_shift_fails(tmp_path):
 def test_five_percent_brighter_fails_but_one_percent_only_warns(tmp_path):
     img = scene()
     th = Thresholds(fail=0.02, failpercent=0.1, warn=0.005, flip=0.01)
-    five = compare_images(read_exr(put(tmp_path / "a", "x.exr", brighter(img, 1.05))),
-                          read_exr(put(tmp_path / "g", "x.exr", img)), th)
-    one = compare_images(read_exr(put(tmp_path / "b", "x.exr", brighter(img, 1.01))),
-                         read_exr(tmp_path / "g" / "x.exr"), th)
+    five = compare_images(
+        read_exr(put(tmp_path / "a", "x.exr", brighter(img, 1.05))), read_exr(put(tmp_path / "g", "x.exr", img)), th
+    )
+    one = compare_images(
+        read_exr(put(tmp_path / "b", "x.exr", brighter(img, 1.01))), read_exr(tmp_path / "g" / "x.exr"), th
+    )
     assert five.verdict == "fail" and five.flip > 0.01
     assert one.verdict == "warn" and one.flip < 0.01
     assert "warn 0.005" in one.messages[0]
@@ -107,8 +110,11 @@ def test_five_percent_brighter_fails_but_one_percent_only_warns(tmp_path):
 def test_flip_threshold_alone_fails_a_frame(tmp_path):
     img = scene()
     loose_pixels = Thresholds(fail=1.0, warn=1.0, hardfail=1.0, flip=0.01)
-    f = compare_images(read_exr(put(tmp_path / "a", "x.exr", brighter(img, 1.05))),
-                       read_exr(put(tmp_path / "g", "x.exr", img)), loose_pixels)
+    f = compare_images(
+        read_exr(put(tmp_path / "a", "x.exr", brighter(img, 1.05))),
+        read_exr(put(tmp_path / "g", "x.exr", img)),
+        loose_pixels,
+    )
     assert f.verdict == "fail" and f.messages == [f"FLIP mean {f.flip:.4f} exceeds 0.01"]
 
 
@@ -119,8 +125,14 @@ def test_hardfail_fails_on_one_pixel(tmp_path):
     th = Thresholds(failpercent=5.0, warnpercent=5.0, flip=1.0, hardfail=0.25)
     f = compare_images(read_exr(put(tmp_path / "a", "x.exr", bad)), read_exr(put(tmp_path / "g", "x.exr", img)), th)
     assert f.verdict == "fail" and f.messages == ["1 pixels differ by more than hardfail 0.25 (max 0.5)"]
-    assert compare_images(read_exr(tmp_path / "a" / "x.exr"), read_exr(tmp_path / "g" / "x.exr"),
-                          Thresholds(failpercent=5.0, warnpercent=5.0, flip=1.0, hardfail=math.inf)).verdict == "pass"
+    assert (
+        compare_images(
+            read_exr(tmp_path / "a" / "x.exr"),
+            read_exr(tmp_path / "g" / "x.exr"),
+            Thresholds(failpercent=5.0, warnpercent=5.0, flip=1.0, hardfail=math.inf),
+        ).verdict
+        == "pass"
+    )
 
 
 def test_rmse_and_max_diff_values(tmp_path):
@@ -237,8 +249,12 @@ def test_temporaries_of_writes_in_progress_are_ignored(tmp_path):
 def test_frames_sorted_worst_first_and_exit_codes(tmp_path):
     img = scene()
     out, gold = tmp_path / "out", tmp_path / "gold"
-    for name, new in [("a.exr", img), ("b.exr", brighter(img, 1.01)), ("c.exr", np.roll(img, 1, 1)),
-                      ("d.exr", brighter(img, 1.05))]:
+    for name, new in [
+        ("a.exr", img),
+        ("b.exr", brighter(img, 1.01)),
+        ("c.exr", np.roll(img, 1, 1)),
+        ("d.exr", brighter(img, 1.05)),
+    ]:
         put(out / "frames", name, new)
         put(gold, name, img)
     report = check_dirs(out, gold, WARN_AT_HALF_PERCENT)
@@ -253,6 +269,7 @@ def test_frames_sorted_worst_first_and_exit_codes(tmp_path):
 
 
 # --- bad input (exit code 2 in the CLI) ---------------------------------------------------------
+
 
 def test_missing_frames_dir_is_bad_input(tmp_path):
     (tmp_path / "gold").mkdir()
@@ -299,8 +316,11 @@ def test_flip_threshold_above_one_is_bad_input():
 
 
 def test_thresholds_out_of_order_are_bad_input():
-    with pytest.raises(FarmcoatError, match=r"^command line: warn, fail, hardfail: need warn <= fail <= hardfail "
-                                            r"\(got 0.05, 0.02, 0.5\)$"):
+    with pytest.raises(
+        FarmcoatError,
+        match=r"^command line: warn, fail, hardfail: need warn <= fail <= hardfail "
+        r"\(got 0.05, 0.02, 0.5\)$",
+    ):
         Thresholds.from_mapping({"warn": 0.05}, where="command line")
 
 
@@ -320,11 +340,15 @@ def test_thresholds_from_manifest_then_overrides(tmp_path):
 
 # --- report ----------------------------------------------------------------------------------
 
+
 def test_html_report_is_self_contained_and_worst_first(tmp_path):
     img = scene()
     out, gold = tmp_path / "out", tmp_path / "gold"
-    for name, new in [("good.0001.exr", img), ("shifted.0001.exr", np.roll(img, 1, 0)),
-                      ("dim.0001.exr", brighter(img, 0.99))]:
+    for name, new in [
+        ("good.0001.exr", img),
+        ("shifted.0001.exr", np.roll(img, 1, 0)),
+        ("dim.0001.exr", brighter(img, 0.99)),
+    ]:
         put(out / "frames", name, new)
         put(gold, name, img)
     put(gold, "lost.0001.exr", img)
@@ -359,9 +383,13 @@ def test_heatmap_png_written_per_frame(tmp_path):
 
 def test_magma_matches_published_table():
     # values from the published 256-entry magma table (BIDS/colormap), at and between anchors
-    published = {0: (0.001462, 0.000466, 0.013866), 100: (0.531507, 0.154739, 0.506895),
-                 128: (0.716387, 0.214982, 0.475290), 200: (0.992196, 0.587502, 0.406299),
-                 255: (0.987053, 0.991438, 0.749504)}
+    published = {
+        0: (0.001462, 0.000466, 0.013866),
+        100: (0.531507, 0.154739, 0.506895),
+        128: (0.716387, 0.214982, 0.475290),
+        200: (0.992196, 0.587502, 0.406299),
+        255: (0.987053, 0.991438, 0.749504),
+    }
     for i, rgb in published.items():
         got = magma(np.float64(i / 255)).astype(int)
         assert np.abs(got - np.round(np.array(rgb) * 255)).max() <= 3, (i, got)
@@ -370,6 +398,7 @@ def test_magma_matches_published_table():
 
 
 # --- bless -----------------------------------------------------------------------------------
+
 
 def run_dir(tmp_path, frames):
     """A run folder like `farmcoat run` writes: frames/*.exr and manifest.json.
@@ -386,8 +415,15 @@ def run_dir(tmp_path, frames):
         if status != "done":
             entry = {"status": status, "error": "mitsuba: out of memory"}
         entries[str(n)] = entry
-    manifest = {"job": "bird", "job_hash": "ab" * 32, "farmcoat": "0.1.0", "variant": "llvm_ad_rgb",
-                "spp": 16, "seed": 3, "frames": entries}
+    manifest = {
+        "job": "bird",
+        "job_hash": "ab" * 32,
+        "farmcoat": "0.1.0",
+        "variant": "llvm_ad_rgb",
+        "spp": 16,
+        "seed": 3,
+        "frames": entries,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "manifest.json").write_text(json.dumps(manifest))
     return out
@@ -430,8 +466,14 @@ def test_bless_writes_metadata_and_blessed_goldens_check_clean(tmp_path):
     assert written == [gold / "bird.0001.exr", gold / "bird.0002.exr"]
     meta = json.loads((gold / "golden.json").read_text())
     assert {k: meta[k] for k in ("job", "job_hash", "farmcoat", "variant", "spp", "seed", "note")} == {
-        "job": "bird", "job_hash": "ab" * 32, "farmcoat": "0.1.0", "variant": "llvm_ad_rgb",
-        "spp": 16, "seed": 3, "note": "approved by art"}
+        "job": "bird",
+        "job_hash": "ab" * 32,
+        "farmcoat": "0.1.0",
+        "variant": "llvm_ad_rgb",
+        "spp": 16,
+        "seed": 3,
+        "note": "approved by art",
+    }
     for path in written:
         assert path.read_bytes() == (out / "frames" / path.name).read_bytes()
         record = meta["frames"][path.name]
@@ -449,6 +491,7 @@ def test_bless_selected_frames_skips_a_failed_one(tmp_path):
 
 
 # --- farmcoat.testing --------------------------------------------------------------------------
+
 
 def test_assert_frames_match_passes_and_fails_with_report_path(tmp_path):
     img = scene()
@@ -473,8 +516,10 @@ def test_golden_check_fixture_as_plugin(tmp_path, pytester):
             assert golden_check({str(out)!r}, {str(gold)!r}).passed
 
         def test_changed(golden_check):
-            golden_check({str(tmp_path / 'bad')!r}, {str(gold)!r})
+            golden_check({str(tmp_path / "bad")!r}, {str(gold)!r})
     """)
     result = pytester.runpytest_inprocess("-q", "-p", "no:cacheprovider")
     result.assert_outcomes(passed=1, failed=1)
-    result.stdout.fnmatch_lines(["*FAIL bird.0001.exr: flip*", f"*report: {tmp_path / 'bad' / 'check' / 'report.html'}*"])
+    result.stdout.fnmatch_lines(
+        ["*FAIL bird.0001.exr: flip*", f"*report: {tmp_path / 'bad' / 'check' / 'report.html'}*"]
+    )

@@ -49,8 +49,21 @@ def coat_args(tmp_path, mesh, keys=KEYS, *extra):
 
 
 def test_coat_writes_a_coat_and_its_guides(tmp_path):
-    code, out = invoke(*coat_args(tmp_path, SPOT, KEYS, "--n2", "0.04", "--every", "4", "--arrows",
-                                  tmp_path / "a.ply", "--field-lines", tmp_path / "l.obj"))
+    code, out = invoke(
+        *coat_args(
+            tmp_path,
+            SPOT,
+            KEYS,
+            "--n2",
+            "0.04",
+            "--every",
+            "4",
+            "--arrows",
+            tmp_path / "a.ply",
+            "--field-lines",
+            tmp_path / "l.obj",
+        )
+    )
     assert code == 0, out
     coat = trimesh.load(tmp_path / "coat.ply", process=False)
     assert len(coat.vertices) == 733 * 49  # ceil(2930 / 4) feathers of the 49-vertex contour
@@ -61,10 +74,17 @@ def test_coat_writes_a_coat_and_its_guides(tmp_path):
 MESHES = {
     "nan": (lambda V, F: (np.where(np.arange(len(V))[:, None] == 3, np.nan, V), F), "NaN"),
     "no-faces": (lambda V, F: (V, F[:0]), "no faces"),
-    "degenerate": (lambda V, F: (np.concatenate([V, [[0, 0, 5], [0, 0, 6], [0, 0, 7]]]),
-                                 np.concatenate([F, [[len(V), len(V) + 1, len(V) + 2]]])), "degenerate"),
-    "non-manifold": (lambda V, F: (np.concatenate([V, [[3.0, 3, 3]]]),
-                                   np.concatenate([F, [[F[0, 0], F[0, 1], len(V)]]])), "non-manifold"),
+    "degenerate": (
+        lambda V, F: (
+            np.concatenate([V, [[0, 0, 5], [0, 0, 6], [0, 0, 7]]]),
+            np.concatenate([F, [[len(V), len(V) + 1, len(V) + 2]]]),
+        ),
+        "degenerate",
+    ),
+    "non-manifold": (
+        lambda V, F: (np.concatenate([V, [[3.0, 3, 3]]]), np.concatenate([F, [[F[0, 0], F[0, 1], len(V)]]])),
+        "non-manifold",
+    ),
 }
 
 
@@ -77,17 +97,19 @@ def test_coat_bad_mesh(tmp_path, sphere, case):
 
 
 BAD_KEYS = {
-    "out-of-range": ("keys:\n  - vertex: 99999\n    curve: [{frame: 1, direction: [0, 0, -1], length: 0.1}]\n",
-                     "99999"),
+    "out-of-range": (
+        "keys:\n  - vertex: 99999\n    curve: [{frame: 1, direction: [0, 0, -1], length: 0.1}]\n",
+        "99999",
+    ),
     "zero": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: [0, 0, 0], length: 0.1}]\n", "keys.yaml:3"),
-    "parallel": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: VERTEX_NORMAL, length: 0.1}]\n",
-                 "normal"),
+    "parallel": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: VERTEX_NORMAL, length: 0.1}]\n", "normal"),
     "none": ("keys: []\n", "keys"),
-    "negative-length": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: [0, 0, 1], length: -1}]\n",
-                        "length"),
+    "negative-length": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: [0, 0, 1], length: -1}]\n", "length"),
     "malformed": ("keys:\n  - vertex: 0\n    curve: [{frame: 1, direction: [0, 0\n", "bad YAML"),
-    "unknown-key": ("keys:\n  - vertx: 0\n    curve: [{frame: 1, direction: [0, 0, 1], length: 1}]\n",
-                    "did you mean 'vertex'"),
+    "unknown-key": (
+        "keys:\n  - vertx: 0\n    curve: [{frame: 1, direction: [0, 0, 1], length: 1}]\n",
+        "did you mean 'vertex'",
+    ),
 }
 
 
@@ -102,16 +124,19 @@ def test_coat_bad_keys(tmp_path, sphere, case):
     assert not (tmp_path / "coat.ply").exists()
 
 
-@pytest.mark.parametrize("extra, needle", [
-    (["--n2", "0"], "n2"),
-    (["--k1", "-1"], "k1"),
-    (["--k2", "-2"], "k2"),
-    (["--neighbours", "0"], "neighbours"),
-    (["--template", "builtin:wing"], "unknown built-in 'wing'"),
-    (["--template", "missing.obj"], "template file not found"),
-    (["--every", "2", "--count", "5"], "every and count"),
-    (["--every", "0"], "roots.every"),
-])
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--n2", "0"], "n2"),
+        (["--k1", "-1"], "k1"),
+        (["--k2", "-2"], "k2"),
+        (["--neighbours", "0"], "neighbours"),
+        (["--template", "builtin:wing"], "unknown built-in 'wing'"),
+        (["--template", "missing.obj"], "template file not found"),
+        (["--every", "2", "--count", "5"], "every and count"),
+        (["--every", "0"], "roots.every"),
+    ],
+)
 def test_coat_bad_options(tmp_path, sphere, extra, needle):
     mesh = write_obj(tmp_path / "ball.obj", *sphere)
     assert_bad(*invoke(*coat_args(tmp_path, mesh, KEYS, *extra)), needle)
@@ -120,17 +145,25 @@ def test_coat_bad_options(tmp_path, sphere, extra, needle):
 
 def test_coat_template_not_connected_to_its_base(tmp_path, sphere):
     mesh = write_obj(tmp_path / "ball.obj", *sphere)
-    tpl = write_obj(tmp_path / "split.obj", [[0, 0, 0], [1, 1, 0], [-1, 1, 0], [0, 3, 0], [1, 4, 0], [-1, 4, 0]],
-                    [[0, 1, 2], [3, 4, 5]])
-    assert_bad(*invoke(*coat_args(tmp_path, mesh, KEYS, "--template", tpl)), "split.obj",
-               "3 of 6 template vertices are not connected")
+    tpl = write_obj(
+        tmp_path / "split.obj",
+        [[0, 0, 0], [1, 1, 0], [-1, 1, 0], [0, 3, 0], [1, 4, 0], [-1, 4, 0]],
+        [[0, 1, 2], [3, 4, 5]],
+    )
+    assert_bad(
+        *invoke(*coat_args(tmp_path, mesh, KEYS, "--template", tpl)),
+        "split.obj",
+        "3 of 6 template vertices are not connected",
+    )
 
 
 def test_coat_unsupported_output_format(tmp_path, sphere):
     mesh = write_obj(tmp_path / "ball.obj", *sphere)
     (tmp_path / "keys.yaml").write_text(KEYS)
-    assert_bad(*invoke("coat", mesh, "--keys", tmp_path / "keys.yaml", "--out", tmp_path / "coat.xyz"),
-               "unsupported coat format .xyz")
+    assert_bad(
+        *invoke("coat", mesh, "--keys", tmp_path / "keys.yaml", "--out", tmp_path / "coat.xyz"),
+        "unsupported coat format .xyz",
+    )
     assert not list(tmp_path.glob("*coat*"))
 
 
@@ -167,18 +200,21 @@ BAD_JOBS = {
     "not-gltf": (lambda j: j.replace(str(WING), str(SPOT)), "not glTF"),
     "gltf-without-animation": (lambda j: j.replace(str(WING), "static.glb"), "fold"),
     "key-out-of-range": (lambda j: j.replace("vertex: 10", "vertex: 100000"), "100000"),
-    "keyframes-out-of-order": (lambda j: j.replace("frame: 3, direction", "frame: 0, direction"),
-                               "must strictly increase"),
-    "keyframes-duplicated": (lambda j: j.replace("frame: 3, direction", "frame: 1, direction"),
-                             "must strictly increase"),
+    "keyframes-out-of-order": (
+        lambda j: j.replace("frame: 3, direction", "frame: 0, direction"),
+        "must strictly increase",
+    ),
+    "keyframes-duplicated": (
+        lambda j: j.replace("frame: 3, direction", "frame: 1, direction"),
+        "must strictly increase",
+    ),
     "unknown-key": (lambda j: j.replace("roots:", "rots:"), "did you mean 'roots'"),
     "unknown-renderer": (lambda j: j.replace("width: 32", "renderer: blender\n  width: 32"), "blender"),
     "unknown-variant": (lambda j: j.replace("width: 32", "variant: metal_rgb\n  width: 32"), "metal_rgb"),
     "zero-resolution": (lambda j: j.replace("width: 32", "width: 0"), "render.width"),
     "no-samples": (lambda j: j.replace("spp: 1", "spp: 0"), "render.spp"),
     "zero-up": (lambda j: j.replace("target: [1.5, 0, -0.2]}", "target: [1.5, 0, -0.2], up: [0, 0, 0]}"), "up"),
-    "camera-inside-body": (lambda j: j.replace("origin: [1.5, 3, 2]", "origin: [0.5, 0.03, -0.1]"),
-                           "inside the body"),
+    "camera-inside-body": (lambda j: j.replace("origin: [1.5, 3, 2]", "origin: [0.5, 0.03, -0.1]"), "inside the body"),
     "output-not-a-directory": (lambda j: j.replace("output: out", "output: afile/out"), "not a directory"),
 }
 

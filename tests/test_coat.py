@@ -18,7 +18,7 @@ def test_spot_coat_has_one_feather_per_welded_position():
     coat = grown.coat()
     assert coat.vertices.shape == (2930 * 49, 3) and np.isfinite(coat.vertices).all()
     np.testing.assert_array_equal(coat.faces[: len(spec.template.faces)], spec.template.faces)
-    np.testing.assert_array_equal(coat.faces[-len(spec.template.faces):], spec.template.faces + 2929 * 49)
+    np.testing.assert_array_equal(coat.faces[-len(spec.template.faces) :], spec.template.faces + 2929 * 49)
 
 
 def test_placement_modes_are_deterministic():

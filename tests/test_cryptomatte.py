@@ -48,7 +48,7 @@ def test_coverage_is_real_and_sums_to_one_where_covered():
     assert ((coverage > 0) & (coverage < 1)).any()  # soft edges
     # Rank 0 is the object covering most of each pixel.
     r0 = channels["CryptoFeather00.R"].view(np.uint32)
-    for (i, j) in [(0, 0), (5, 7), (2, 5)]:
+    for i, j in [(0, 0), (5, 7), (2, 5)]:
         counts = np.bincount(ids[i, j][ids[i, j] >= 0], minlength=3)
         if counts.any():
             assert r0[i, j] == cm.hash_to_float([cm.name_hash(names[int(np.argmax(counts))])]).view(np.uint32)[0]
@@ -79,10 +79,13 @@ def test_more_objects_in_a_pixel_than_ranks_keeps_the_largest():
     assert channels["CryptoFeather00.A"][0, 0] == pytest.approx(2 / 12)
 
 
-@pytest.mark.parametrize("samples, message", [
-    (np.zeros((2, 2)), "expected \\(H, W, S\\)"),
-    (np.full((1, 1, 2), 5), "object indices must lie in -1..0"),
-])
+@pytest.mark.parametrize(
+    "samples, message",
+    [
+        (np.zeros((2, 2)), "expected \\(H, W, S\\)"),
+        (np.full((1, 1, 2), 5), "object indices must lie in -1..0"),
+    ],
+)
 def test_bad_samples_are_one_line(samples, message):
     with pytest.raises(FarmcoatError, match=message):
         cm.encode(samples, ["only"], "CryptoCoat")
@@ -100,13 +103,25 @@ def test_a_rendered_frames_mattes_match_its_feather_id_pass(tmp_path):
 
     def ball(name, x, fid):
         s = trimesh.creation.icosphere(subdivisions=3, radius=0.8)
-        return MeshItem(name, s.vertices + [x, 0, 0], s.faces, Material("diffuse", (0.5, 0.5, 0.5)),
-                        feather_id=np.full(len(s.faces), fid))
+        return MeshItem(
+            name,
+            s.vertices + [x, 0, 0],
+            s.faces,
+            Material("diffuse", (0.5, 0.5, 0.5)),
+            feather_id=np.full(len(s.faces), fid),
+        )
 
-    scene = Scene([ball("contour", -0.9, 0), ball("flight", 0.9, 1)],
-                  Camera(np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 0.0]), fov=45.0),
-                  lights=[Light("constant")], width=48, height=32, spp=4, aovs=("feather_id", "cryptomatte"),
-                  feather_names=("contour/0", "flight/0"), feather_coats=("contour", "flight"))
+    scene = Scene(
+        [ball("contour", -0.9, 0), ball("flight", 0.9, 1)],
+        Camera(np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 0.0]), fov=45.0),
+        lights=[Light("constant")],
+        width=48,
+        height=32,
+        spp=4,
+        aovs=("feather_id", "cryptomatte"),
+        feather_names=("contour/0", "flight/0"),
+        feather_coats=("contour", "flight"),
+    )
     path = tmp_path / "frame.exr"
     layers = render_to_exr(Mitsuba(), scene, path, half=False)
     ids = layers["feather_id"]

@@ -103,6 +103,11 @@ def _lift_degrees(grown) -> np.ndarray:
 @pytest.mark.parametrize("scene, mesh", BUILT, ids=[b[0] for b in BUILT])
 def test_scene_script_builds_the_committed_mesh(tmp_path, scene, mesh):
     out = tmp_path / mesh
-    subprocess.run([sys.executable, str(ROOT / "scenes" / scene / "build.py"), "--out", str(out)],
-                   check=True, capture_output=True, cwd=ROOT, timeout=120)
+    subprocess.run(
+        [sys.executable, str(ROOT / "scenes" / scene / "build.py"), "--out", str(out)],
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert out.read_bytes() == (ROOT / "scenes" / scene / mesh).read_bytes()

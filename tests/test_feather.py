@@ -20,7 +20,9 @@ def test_deform_matches_plain_loop_reference(blob, name):
     got = fc.deform(field, tpl, roots, s)
     want = ref.deform(rf, tpl.vertices, tpl.polygons, roots, s)
     np.testing.assert_allclose(got, want, atol=1e-9)
-    np.testing.assert_allclose(fc.rigid(field, tpl, roots, s), ref.deform(rf, tpl.vertices, tpl.polygons, roots, s, rigid=True), atol=1e-12)
+    np.testing.assert_allclose(
+        fc.rigid(field, tpl, roots, s), ref.deform(rf, tpl.vertices, tpl.polygons, roots, s, rigid=True), atol=1e-12
+    )
 
 
 def test_deform_with_quad_template_and_scalar_scale(blob):
@@ -46,14 +48,20 @@ def test_deform_equals_rigid_in_a_uniform_field():
     x, y = np.meshgrid(np.linspace(-2, 2, 15), np.linspace(-2, 2, 15))
     V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], 1)
     idx = np.arange(225).reshape(15, 15)
-    faces = np.concatenate([np.stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()], 1),
-                            np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()], 1)])
+    faces = np.concatenate(
+        [
+            np.stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()], 1),
+            np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()], 1),
+        ]
+    )
     N = fc.vertex_normals(V, faces)
     T = np.tile([0.6, 0.8, 0.0], (len(V), 1))
     # n1 = 0: no normal term, so F is parallel to T and G to U everywhere: the field is uniform.
     field = fc.VectorField(V, N, T, 0.0, 1.0, 8, 8, 0.01)
     tpl = fc.Template.builtin("contour")
-    np.testing.assert_allclose(fc.deform(field, tpl, [112, 0, 30], 0.5), fc.rigid(field, tpl, [112, 0, 30], 0.5), atol=1e-12)
+    np.testing.assert_allclose(
+        fc.deform(field, tpl, [112, 0, 30], 0.5), fc.rigid(field, tpl, [112, 0, 30], 0.5), atol=1e-12
+    )
     # And with a normal term it does differ (the test can fail).
     bent = fc.VectorField(V, N, T, 1.0, 1.0, 8, 8, 0.01)
     assert np.abs(fc.deform(bent, tpl, [112], 0.5) - fc.rigid(bent, tpl, [112], 0.5)).max() > 1e-3

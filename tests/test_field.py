@@ -24,8 +24,9 @@ def test_evaluate_frames_match_reference(blob, params):
         np.testing.assert_allclose(Fv[i] / np.linalg.norm(Fv[i]), Fr / np.linalg.norm(Fr), atol=1e-9)
         np.testing.assert_allclose(Gv[i] / np.linalg.norm(Gv[i]), Gr / np.linalg.norm(Gr), atol=1e-9)
         # Same common factor for F and G.
-        np.testing.assert_allclose(np.linalg.norm(Fv[i]) / np.linalg.norm(Gv[i]),
-                                   np.linalg.norm(Fr) / np.linalg.norm(Gr), rtol=1e-9)
+        np.testing.assert_allclose(
+            np.linalg.norm(Fv[i]) / np.linalg.norm(Gv[i]), np.linalg.norm(Fr) / np.linalg.norm(Gr), rtol=1e-9
+        )
         np.testing.assert_allclose(frames[i], rf.frame(point), atol=1e-9)
 
 
@@ -68,20 +69,24 @@ def test_field_at_root_points_along_a_n_plus_t(blob):
     field = fc.VectorField(V, N, T, n1, 1.0, 8, 8, 0.01)
     Fv, _ = field.evaluate(V)
     want = n1 * N + T
-    np.testing.assert_allclose(Fv / np.linalg.norm(Fv, axis=1, keepdims=True),
-                               want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-9)
+    np.testing.assert_allclose(
+        Fv / np.linalg.norm(Fv, axis=1, keepdims=True), want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-9
+    )
     # At a root the thickness axis is +N exactly when the field is tangential (n1 = 0).
     fr = fc.VectorField(V, N, T, 0.0, 1.0, 8, 8, 0.01).frames(V)
     np.testing.assert_allclose(fr[:, 2], N, atol=1e-9)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"n2": 0}, "n2: the cut-over distance must be > 0"),
-    ({"k1": -1}, "k1: the decay exponent must be >= 0"),
-    ({"k2": -0.5}, "k2: the decay exponent must be >= 0"),
-    ({"neighbours": 0}, "neighbours: must be an integer >= 1"),
-    ({"n1": float("nan")}, "n1: must be finite"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n2": 0}, "n2: the cut-over distance must be > 0"),
+        ({"k1": -1}, "k1: the decay exponent must be >= 0"),
+        ({"k2": -0.5}, "k2: the decay exponent must be >= 0"),
+        ({"neighbours": 0}, "neighbours: must be an integer >= 1"),
+        ({"n1": float("nan")}, "n1: must be finite"),
+    ],
+)
 def test_bad_field_parameters(blob, kwargs, message):
     V, F, N, T, _ = blob
     params = dict(n1=0.5, n2=1.0, k1=8, k2=8, b=0.01, neighbours=10) | kwargs

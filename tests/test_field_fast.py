@@ -96,15 +96,18 @@ def assert_field_matches(field, P, atol=1e-12):
 
 
 # -- the search and the sums -------------------------------------------------------------------------
-@pytest.mark.parametrize("n1, n2, k1, k2, b, K", [
-    (0.5, 1.0, 8, 8, 0.01, 10),     # the owl
-    (1.0, 0.4, 8, 4, 0.01, 10),     # k1 > k2: G parallel to F at the roots (width fallback)
-    (0.1, 6.0, 1, 8, 0.5, 3),       # k1 < k2
-    (0.7, 1.0, 2.5, 0.5, 0.2, 12),  # exponents that are not whole numbers
-    (0.5, 1.0, 0, 0, 0.1, 5),       # no decay at all
-    (0.5, 1.0, 60, 45, 0.01, 10),   # huge exponents: d^-60 overflows unless rescaled
-    (0.5, 1.0, 8, 8, 0.01, 1),      # the nearest vertex alone
-])
+@pytest.mark.parametrize(
+    "n1, n2, k1, k2, b, K",
+    [
+        (0.5, 1.0, 8, 8, 0.01, 10),  # the owl
+        (1.0, 0.4, 8, 4, 0.01, 10),  # k1 > k2: G parallel to F at the roots (width fallback)
+        (0.1, 6.0, 1, 8, 0.5, 3),  # k1 < k2
+        (0.7, 1.0, 2.5, 0.5, 0.2, 12),  # exponents that are not whole numbers
+        (0.5, 1.0, 0, 0, 0.1, 5),  # no decay at all
+        (0.5, 1.0, 60, 45, 0.01, 10),  # huge exponents: d^-60 overflows unless rescaled
+        (0.5, 1.0, 8, 8, 0.01, 1),  # the nearest vertex alone
+    ],
+)
 def test_random_points_match_the_oracle(blob, n1, n2, k1, k2, b, K):
     V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, n1, n2, k1, k2, b, neighbours=K)
@@ -141,13 +144,16 @@ def test_far_points_and_points_outside_the_grid(blob):
     assert_field_matches(field, P)
 
 
-@pytest.mark.parametrize("make", [
-    # flat, a line, coincident vertices, and a sparse body (two clusters far apart: the grid is capped)
-    lambda rng: np.c_[rng.random((300, 2)), np.zeros(300)],
-    lambda rng: np.c_[np.linspace(0, 1, 200), np.zeros(200), np.zeros(200)],
-    lambda rng: np.repeat(rng.random((40, 3)), 5, axis=0),
-    lambda rng: np.concatenate([rng.random((200, 3)) * 0.01, 1000 + rng.random((200, 3)) * 0.01]),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        # flat, a line, coincident vertices, and a sparse body (two clusters far apart: the grid is capped)
+        lambda rng: np.c_[rng.random((300, 2)), np.zeros(300)],
+        lambda rng: np.c_[np.linspace(0, 1, 200), np.zeros(200), np.zeros(200)],
+        lambda rng: np.repeat(rng.random((40, 3)), 5, axis=0),
+        lambda rng: np.concatenate([rng.random((200, 3)) * 0.01, 1000 + rng.random((200, 3)) * 0.01]),
+    ],
+)
 def test_awkward_bodies(make):
     rng = np.random.default_rng(5)
     V = make(rng)
@@ -170,9 +176,11 @@ def test_grid_stays_small_for_a_sparse_body():
 def test_width_fallbacks():
     """G parallel to f: U of the nearest vertex, else N x f, else any perpendicular unit vector."""
     z = (0.0, 0.0, 1.0)
+
     def width(G, f, N, U):
         NTU = np.array([[*N, 0.0, 0.0, 0.0, *U]])
         return np.array(_kernels._width(*G, *f, 0, NTU))
+
     np.testing.assert_array_equal(width((0, 0, 2.0), z, (1.0, 0, 0), (0, 3.0, 0)), [0, 1.0, 0])  # 1: U
     g = width((0, 0, 2.0), z, (1.0, 0, 0), (0, 0, 3.0))  # 2: U parallel to f too, so N x f
     np.testing.assert_allclose(g, np.cross([1.0, 0, 0], z), atol=0)
@@ -246,15 +254,21 @@ def layer_by_layer(field, template, roots, s):
     for layer in template.layers:
         B = field.frames(P[:, layer.parents].reshape(-1, 3)).reshape(len(roots), -1, 3, 3)
         predicted = P[:, layer.pairs_parent] + s[:, None, None] * np.einsum(
-            "pc,mpcd->mpd", t[layer.pairs_child] - t[layer.pairs_parent], B[:, layer.pairs_slot])
+            "pc,mpcd->mpd", t[layer.pairs_child] - t[layer.pairs_parent], B[:, layer.pairs_slot]
+        )
         P[:, layer.vertices] = np.add.reduceat(predicted, layer.starts, axis=1) / layer.counts[None, :, None]
     return P
 
 
-@pytest.mark.parametrize("name, params, size", [("contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.4),
-                                                ("quill", (1.0, 0.4, 8, 4, 0.01, 10), 0.4),
-                                                ("clump", (0.7, 1.0, 3, 3, 0.2, 200), 0.4),
-                                                ("flight", (0.5, 1.0, 8, 8, 0.01, 6), 4.0)])
+@pytest.mark.parametrize(
+    "name, params, size",
+    [
+        ("contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.4),
+        ("quill", (1.0, 0.4, 8, 4, 0.01, 10), 0.4),
+        ("clump", (0.7, 1.0, 3, 3, 0.2, 200), 0.4),
+        ("flight", (0.5, 1.0, 8, 8, 0.01, 6), 4.0),
+    ],
+)
 def test_deform_equals_the_layer_by_layer_loop(blob, name, params, size):
     # Feathers from small (one search box per point) to larger than the body (shells).
     V, _, N, T, _ = blob

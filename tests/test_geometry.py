@@ -16,13 +16,19 @@ def test_normals_match_reference_on_spot_with_seams():
     np.testing.assert_allclose(fc.vertex_normals(V, F), ref.normals(V, F), rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda V, F: (np.where(np.arange(len(V))[:, None] == 4, np.nan, V), F), "NaN or infinite"),
-    (lambda V, F: (V, F[:0]), "no faces"),
-    (lambda V, F: (V, np.concatenate([F, [[0, 0, 1]]])), "degenerate faces"),
-    (lambda V, F: (np.concatenate([V, V[:1]]), np.concatenate([F, [[0, 1, len(V)]]])), "degenerate faces"),
-    (lambda V, F: (np.concatenate([V, [[9, 9, 9]]]), np.concatenate([F, [[F[0, 0], F[0, 1], len(V)]]])), "non-manifold edges"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda V, F: (np.where(np.arange(len(V))[:, None] == 4, np.nan, V), F), "NaN or infinite"),
+        (lambda V, F: (V, F[:0]), "no faces"),
+        (lambda V, F: (V, np.concatenate([F, [[0, 0, 1]]])), "degenerate faces"),
+        (lambda V, F: (np.concatenate([V, V[:1]]), np.concatenate([F, [[0, 1, len(V)]]])), "degenerate faces"),
+        (
+            lambda V, F: (np.concatenate([V, [[9, 9, 9]]]), np.concatenate([F, [[F[0, 0], F[0, 1], len(V)]]])),
+            "non-manifold edges",
+        ),
+    ],
+)
 def test_bad_meshes(blob, mutate, message):
     V, F, *_ = blob
     with pytest.raises(FarmcoatError, match=message):

@@ -38,8 +38,14 @@ GOLDENS = Path(__file__).resolve().parent / "goldens"
 #: ``max_depth`` 3 keeps one indirect bounce: deeper paths among quills amplify float rounding
 #: (AVX2 codegen, below, moves 1.05% of their pixels by more than 0.02 at the jobs' 6, 0.057% at 3).
 #: The variant is pinned because CUDA or scalar give other pixels.
-RENDER = {"render.width": 160, "render.height": 120, "render.spp": 8, "render.max_depth": 3,
-          "render.variant": "llvm_ad_rgb", "render.png": False}
+RENDER = {
+    "render.width": 160,
+    "render.height": 120,
+    "render.spp": 8,
+    "render.max_depth": 3,
+    "render.variant": "llvm_ad_rgb",
+    "render.png": False,
+}
 
 # Tolerances, from tests/goldens/README.md (160 x 120 = 19200 pixels per frame). Measured noise:
 # exactly 0 between runs on one machine (same process, spawned processes, 1 or 2 threads, numba
@@ -79,8 +85,7 @@ def overrides(name: str, **more) -> dict:
 
 
 def _run(name: str, out: Path, **more) -> Path:
-    summary = run_job(JOBS / f"{name}.yaml", out_dir=out, overrides=overrides(name, **more), force=True,
-                      workers=2)
+    summary = run_job(JOBS / f"{name}.yaml", out_dir=out, overrides=overrides(name, **more), force=True, workers=2)
     assert not summary.failed, summary.describe()
     return out
 
@@ -94,7 +99,8 @@ def test_golden_frames_match(name, tmp_path):
     golden = GOLDENS / name
     meta = json.loads((golden / GOLDEN_META).read_text())
     assert meta.get("overrides") == overrides(name), (
-        f"{golden} was blessed with other settings: run tests/goldens/regenerate.py {name}")
+        f"{golden} was blessed with other settings: run tests/goldens/regenerate.py {name}"
+    )
     out = _run(name, tmp_path / "out")
     report = assert_frames_match(out, golden, thresholds=GOLDEN[name][1])
     assert sorted(f.name for f in report.frames) == [f"{name}.{f:04d}.exr" for f in _frames(name)]
@@ -192,10 +198,16 @@ def test_camera_moved_by_one_pixel_fails(demo_coats, tmp_path):
 #: Close-up cameras for the visible_only check (issue 4, section 3): the demo's head, the wing's
 #: trailing edge with its flight feathers.
 CLOSE_UPS = {
-    "demo": {"render.camera.origin": [1.2, 0.7, -1.6], "render.camera.target": [0.0, 0.4, -0.55],
-             "render.camera.fov": 30},
-    "wingfold": {"render.camera.origin": [2.6, 1.5, -1.8], "render.camera.target": [2.5, 0.0, -0.4],
-                 "render.camera.fov": 35},
+    "demo": {
+        "render.camera.origin": [1.2, 0.7, -1.6],
+        "render.camera.target": [0.0, 0.4, -0.55],
+        "render.camera.fov": 30,
+    },
+    "wingfold": {
+        "render.camera.origin": [2.6, 1.5, -1.8],
+        "render.camera.target": [2.5, 0.0, -0.4],
+        "render.camera.fov": 35,
+    },
 }
 
 
@@ -207,8 +219,13 @@ def close_up(request, tmp_path_factory):
     frame = _frames(name)[0]
     runs = {}
     for visible in (False, True):
-        out = _run(name, tmp_path_factory.mktemp(f"{name}-visible-{visible}"), frames=str(frame),
-                   **CLOSE_UPS[name], **{"render.visible_only": visible})
+        out = _run(
+            name,
+            tmp_path_factory.mktemp(f"{name}-visible-{visible}"),
+            frames=str(frame),
+            **CLOSE_UPS[name],
+            **{"render.visible_only": visible},
+        )
         runs[visible] = out, json.loads((out / "manifest.json").read_text())["frames"][str(frame)]["feathers"]
     return name, runs
 

@@ -64,7 +64,11 @@ def test_defaults(shot):
     job = load_job(shot / "job.yaml")
     down = job.coats[1]
     assert (down.orientation, down.deform, job.coats[0].orientation, job.coats[0].deform) == (
-        "diffusion", "rigid", "heat", "field")
+        "diffusion",
+        "rigid",
+        "heat",
+        "field",
+    )
     assert down.field.at(5) == {"n1": 0.5, "n2": 2.0, "k1": 8.0, "k2": 8.0, "b": 0.01, "neighbours": 10}
     assert down.keys[0].space == "surface" and down.keys[0].interpolation == "smooth"
     assert job.render.variant == "auto" and job.render.half is True and job.render.png is False
@@ -84,8 +88,12 @@ def test_roots_forms(shot):
     assert job.coats[0].roots.mode == "every" and job.coats[0].roots.every == 2
     assert job.coats[1].roots.mode == "all"
     assert job.coats[1].roots.region.near == (0.0, 1.0, 0.0) and job.coats[1].roots.region.radius == 1.5
-    for text, mode in (("roots: all", "all"), ("roots: {count: 5}", "count"), ("roots: {spacing: 0.1}", "spacing"),
-                       ("roots: {indices: [0, 2]}", "indices")):
+    for text, mode in (
+        ("roots: all", "all"),
+        ("roots: {count: 5}", "count"),
+        ("roots: {spacing: 0.1}", "spacing"),
+        ("roots: {indices: [0, 2]}", "indices"),
+    ):
         path, _ = edit(shot, "roots: {every: 2}", text)
         assert load_job(path).coats[0].roots.mode == mode
 
@@ -168,8 +176,9 @@ def test_sequence_pattern(shot):
 def test_hash_is_stable_across_processes(shot):
     here = job_hash(load_job(shot / "job.yaml"))
     code = "import sys; from farmcoat.job import job_hash, load_job; print(job_hash(load_job(sys.argv[1])))"
-    there = subprocess.run([sys.executable, "-c", code, str(shot / "job.yaml")], capture_output=True, text=True,
-                           check=True).stdout.strip()
+    there = subprocess.run(
+        [sys.executable, "-c", code, str(shot / "job.yaml")], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert re.fullmatch(r"[0-9a-f]{64}", here) and here == there
 
 
@@ -206,85 +215,168 @@ def test_comments_do_not_change_the_hash_but_do_change_the_source_hash(shot):
 
 BAD = {
     "keyframes out of order": (
-        "- {frame: 12, direction: [0, 0, 1], length: 0.06}", "- {frame: 0, direction: [0, 0, 1], length: 0.06}",
-        "coats[0].keys[0].curve[1].frame", "frame 0 comes after frame 1"),
+        "- {frame: 12, direction: [0, 0, 1], length: 0.06}",
+        "- {frame: 0, direction: [0, 0, 1], length: 0.06}",
+        "coats[0].keys[0].curve[1].frame",
+        "frame 0 comes after frame 1",
+    ),
     "duplicate keyframe frames": (
-        "- {frame: 12, direction: [0, 0, 1], length: 0.06}", "- {frame: 1, direction: [0, 0, 1], length: 0.06}",
-        "coats[0].keys[0].curve[1].frame", r"frame 1 is given twice \(curve\[0\] and curve\[1\]\)"),
+        "- {frame: 12, direction: [0, 0, 1], length: 0.06}",
+        "- {frame: 1, direction: [0, 0, 1], length: 0.06}",
+        "coats[0].keys[0].curve[1].frame",
+        r"frame 1 is given twice \(curve\[0\] and curve\[1\]\)",
+    ),
     "zero direction": (
-        "direction: [0, 0, 1], length: 0.06", "direction: [0, 0, 0], length: 0.06",
-        "coats[0].keys[0].curve[1].direction", "must not be the zero vector"),
+        "direction: [0, 0, 1], length: 0.06",
+        "direction: [0, 0, 0], length: 0.06",
+        "coats[0].keys[0].curve[1].direction",
+        "must not be the zero vector",
+    ),
     "two-number direction": (
-        "direction: [0, 0, 1], length: 0.06", "direction: [0, 1], length: 0.06",
-        "coats[0].keys[0].curve[1].direction", r"must be a list of 3 numbers \(got \[0, 1\]\)"),
+        "direction: [0, 0, 1], length: 0.06",
+        "direction: [0, 1], length: 0.06",
+        "coats[0].keys[0].curve[1].direction",
+        r"must be a list of 3 numbers \(got \[0, 1\]\)",
+    ),
     "negative length": (
-        "length: 0.06", "length: -0.06", "coats[0].keys[0].curve[1].length", r"must be > 0 \(got -0.06\)"),
+        "length: 0.06",
+        "length: -0.06",
+        "coats[0].keys[0].curve[1].length",
+        r"must be > 0 \(got -0.06\)",
+    ),
     "unknown key with a suggestion": (
-        "interpolation: linear", "interpolaton: linear",
-        "coats[0].keys[1].interpolaton", r"unknown key 'interpolaton' \(did you mean 'interpolation'\?\)"),
+        "interpolation: linear",
+        "interpolaton: linear",
+        "coats[0].keys[1].interpolaton",
+        r"unknown key 'interpolaton' \(did you mean 'interpolation'\?\)",
+    ),
     "unknown roots key with a suggestion": (
-        "roots: {every: 2}", "roots: {evry: 2}", "coats[0].roots.evry", r"did you mean 'every'\?"),
+        "roots: {every: 2}",
+        "roots: {evry: 2}",
+        "coats[0].roots.evry",
+        r"did you mean 'every'\?",
+    ),
     "unknown key without a close match": (
-        "seed: 3", "seed: 3\nflavour: mint", "flavour", r"unknown key 'flavour' \(known keys: name, frames, fps"),
+        "seed: 3",
+        "seed: 3\nflavour: mint",
+        "flavour",
+        r"unknown key 'flavour' \(known keys: name, frames, fps",
+    ),
     "missing mesh file": ("mesh: octahedron.obj", "mesh: nowhere.obj", "body.mesh", "file not found: .*nowhere.obj"),
     "missing template file": (
-        "template: octahedron.obj", "template: feathers/quill.obj", "coats[1].template",
-        "file not found: .*feathers/quill.obj"),
+        "template: octahedron.obj",
+        "template: feathers/quill.obj",
+        "coats[1].template",
+        "file not found: .*feathers/quill.obj",
+    ),
     "missing mask file": (
-        "roots: {every: 2}", "roots: {mask_file: mask.npy}", "coats[0].roots.mask_file", "file not found: .*mask.npy"),
+        "roots: {every: 2}",
+        "roots: {mask_file: mask.npy}",
+        "coats[0].roots.mask_file",
+        "file not found: .*mask.npy",
+    ),
     "missing envmap": (
-        "- {type: constant, radiance: [0.2, 0.2, 0.2]}", "- {type: envmap, filename: sky.exr}",
-        "render.lights[0].filename", "file not found: .*sky.exr"),
-    "n2 not positive": (
-        "field: {n2: 2}", "field: {n2: 0}", "coats[1].field.n2", r"must be > 0 \(got 0\)"),
+        "- {type: constant, radiance: [0.2, 0.2, 0.2]}",
+        "- {type: envmap, filename: sky.exr}",
+        "render.lights[0].filename",
+        "file not found: .*sky.exr",
+    ),
+    "n2 not positive": ("field: {n2: 2}", "field: {n2: 0}", "coats[1].field.n2", r"must be > 0 \(got 0\)"),
     "keyframed n2 not positive": (
-        "{frame: 12, value: 0.5}]}", "{frame: 12, value: -0.5}]}", "coats[0].field.n2.curve[1].value",
-        r"must be > 0 \(got -0.5\)"),
+        "{frame: 12, value: 0.5}]}",
+        "{frame: 12, value: -0.5}]}",
+        "coats[0].field.n2.curve[1].value",
+        r"must be > 0 \(got -0.5\)",
+    ),
     "negative k1": ("k1: 8, k2: 8, b: 0.01", "k1: -1, k2: 8, b: 0.01", "coats[0].field.k1", r"must be >= 0"),
     "zero neighbours": ("neighbours: 4", "neighbours: 0", "coats[0].field.neighbours", r"must be >= 1"),
     "fractional neighbours": (
-        "neighbours: 4", "neighbours: 2.5", "coats[0].field.neighbours", "must be a whole number"),
+        "neighbours: 4",
+        "neighbours: 2.5",
+        "coats[0].field.neighbours",
+        "must be a whole number",
+    ),
     "missing n2": ("field: {n2: 2}", "field: {n1: 2}", "coats[1].field.n2", "required, but missing"),
     "vertex and near": (
-        "      - near: [0, 0.9, 0.1]", "      - near: [0, 0.9, 0.1]\n        vertex: 3", "coats[0].keys[1]",
-        "give exactly one of vertex or near"),
-    "neither vertex nor near": ("      - vertex: 4\n", "      - space: surface\n", "coats[1].keys[0]",
-                                "give exactly one of vertex or near"),
+        "      - near: [0, 0.9, 0.1]",
+        "      - near: [0, 0.9, 0.1]\n        vertex: 3",
+        "coats[0].keys[1]",
+        "give exactly one of vertex or near",
+    ),
+    "neither vertex nor near": (
+        "      - vertex: 4\n",
+        "      - space: surface\n",
+        "coats[1].keys[0]",
+        "give exactly one of vertex or near",
+    ),
     "negative vertex": ("- vertex: 4", "- vertex: -4", "coats[1].keys[0].vertex", r"must be >= 0 \(got -4\)"),
     "no keyframes": (
-        "curve: [{frame: 1, direction: [1, 0, 0], length: 0.2}]", "curve: []", "coats[1].keys[0].curve",
-        r"needs at least 1 item \(got 0\)"),
+        "curve: [{frame: 1, direction: [1, 0, 0], length: 0.2}]",
+        "curve: []",
+        "coats[1].keys[0].curve",
+        r"needs at least 1 item \(got 0\)",
+    ),
     "no keys": (
         "    keys:\n      - vertex: 4\n        curve: [{frame: 1, direction: [1, 0, 0], length: 0.2}]\n",
         "    keys: []\n",
-        "coats[1].keys", r"needs at least 1 item \(got 0\)"),
+        "coats[1].keys",
+        r"needs at least 1 item \(got 0\)",
+    ),
     "bad frame range": ("frames: 1-10x3,12", "frames: 1-10x0", "frames", r"1-10x0: step must be >= 1"),
     "frame range backwards": ("frames: 1-10x3,12", "frames: 10-1", "frames", r"10-1: end before start"),
     "wrong choice with a suggestion": (
-        "orientation: diffusion", "orientation: difusion", "coats[1].orientation",
-        r"must be 'heat' or 'diffusion' \(got 'difusion'\) \(did you mean 'diffusion'\?\)"),
+        "orientation: diffusion",
+        "orientation: difusion",
+        "coats[1].orientation",
+        r"must be 'heat' or 'diffusion' \(got 'difusion'\) \(did you mean 'diffusion'\?\)",
+    ),
     "unknown interpolation": (
-        "interpolation: linear", "interpolation: cubic", "coats[0].keys[1].interpolation",
-        r"must be 'step', 'linear' or 'smooth' \(got 'cubic'\)"),
+        "interpolation: linear",
+        "interpolation: cubic",
+        "coats[0].keys[1].interpolation",
+        r"must be 'step', 'linear' or 'smooth' \(got 'cubic'\)",
+    ),
     "unknown renderer": ("renderer: mitsuba", "renderer: blender", "render.renderer", r"'mitsuba' or 'povray'"),
     "unknown variant": ("spp: 4", "spp: 4\n  variant: cuda_rgb", "render.variant", r"did you mean 'cuda_ad_rgb'\?"),
     "unknown light type": (
-        "{type: area, position: [0, 4, 0], size: 2}", "{type: spot, position: [0, 4, 0], size: 2}", "render.lights[2]",
-        r"unknown type 'spot': must be 'constant', 'directional', 'envmap', 'area'"),
+        "{type: area, position: [0, 4, 0], size: 2}",
+        "{type: spot, position: [0, 4, 0], size: 2}",
+        "render.lights[2]",
+        r"unknown type 'spot': must be 'constant', 'directional', 'envmap', 'area'",
+    ),
     "light without a type": (
-        "{type: area, position: [0, 4, 0], size: 2}", "{position: [0, 4, 0], size: 2}", "render.lights[2]",
-        "needs a 'type' key"),
+        "{type: area, position: [0, 4, 0], size: 2}",
+        "{position: [0, 4, 0], size: 2}",
+        "render.lights[2]",
+        "needs a 'type' key",
+    ),
     "material for an unknown coat": (
-        "    contour: {type: principled", "    contuor: {type: principled", "render.coat_materials.contuor",
-        r"no coat is named 'contuor' \(did you mean 'contour'\?\)"),
+        "    contour: {type: principled",
+        "    contuor: {type: principled",
+        "render.coat_materials.contuor",
+        r"no coat is named 'contuor' \(did you mean 'contour'\?\)",
+    ),
     "duplicate coat name": (
-        "  - name: down", "  - name: contour", "coats[1].name", "coat name 'contour' is used twice"),
+        "  - name: down",
+        "  - name: contour",
+        "coats[1].name",
+        "coat name 'contour' is used twice",
+    ),
     "camera reaches its target": (
-        "target: [0, 0, 0]", "target: [5, 0, 0]", "render.camera", "origin and target are the same point at frame 12",
-        "camera:"),
+        "target: [0, 0, 0]",
+        "target: [5, 0, 0]",
+        "render.camera",
+        "origin and target are the same point at frame 12",
+        "camera:",
+    ),
     "zero up vector": ("fov: 35", "fov: 35\n    up: [0, 0, 0]", "render.camera.up", "must not be the zero vector"),
-    "up along the view": ("fov: 35", "fov: 35\n    up: [0, 0, -1]", "render.camera",
-                          "up is parallel to the view direction at frame 1", "camera:"),
+    "up along the view": (
+        "fov: 35",
+        "fov: 35\n    up: [0, 0, -1]",
+        "render.camera",
+        "up is parallel to the view direction at frame 1",
+        "camera:",
+    ),
     "fov too wide": ("fov: 35", "fov: 180", "render.camera.fov", r"must be < 180 \(got 180\)"),
     "zero width": ("width: 64", "width: 0", "render.width", r"must be >= 1 \(got 0\)"),
     "zero spp": ("spp: 4", "spp: 0", "render.spp", r"must be >= 1 \(got 0\)"),
@@ -292,24 +384,44 @@ BAD = {
     "text for a number": ("fps: 24", "fps: fast", "fps", r"must be a number \(got 'fast'\)"),
     "infinite number": ("fps: 24", "fps: .inf", "fps", "must be a finite number"),
     "colour out of range": (
-        "colour: [0.7, 0.6, 0.5]", "colour: [1.7, 0.6, 0.5]", "render.body_material.colour", r"in \[0, 1\]"),
+        "colour: [0.7, 0.6, 0.5]",
+        "colour: [1.7, 0.6, 0.5]",
+        "render.body_material.colour",
+        r"in \[0, 1\]",
+    ),
     "duplicate AOV": ("aovs: [depth, feather_id]", "aovs: [depth, depth]", "render.aovs[1]", "'depth' is listed twice"),
     "bad job name": ("name: tiny", "name: tiny shot", "name", "must use only letters, digits"),
     "sequence without a frame field": (
-        "mesh: octahedron.obj", "mesh: octahedron.obj\n  sequence: frames/body.ply", "body.sequence",
-        r"must contain \{frame\}"),
+        "mesh: octahedron.obj",
+        "mesh: octahedron.obj\n  sequence: frames/body.ply",
+        "body.sequence",
+        r"must contain \{frame\}",
+    ),
     "animation and sequence": (
-        "mesh: octahedron.obj", "mesh: octahedron.obj\n  animation: fold\n  sequence: f_{frame}.ply", "body.sequence",
-        "give animation or sequence, not both"),
+        "mesh: octahedron.obj",
+        "mesh: octahedron.obj\n  animation: fold\n  sequence: f_{frame}.ply",
+        "body.sequence",
+        "give animation or sequence, not both",
+    ),
     "roots given two ways": (
-        "roots: {every: 2}", "roots: {every: 2, count: 5}", "coats[0].roots.count",
-        r"give one of every, indices, mask_file, spacing, count \(got every and count\)"),
+        "roots: {every: 2}",
+        "roots: {every: 2, count: 5}",
+        "coats[0].roots.count",
+        r"give one of every, indices, mask_file, spacing, count \(got every and count\)",
+    ),
     "roots as unknown text": ("roots: {every: 2}", "roots: most", "coats[0].roots", "must be 'all' or a mapping"),
     "bad builtin template name": (
-        "template: builtin:contour", "template: builtin:Big Feather", "coats[0].template", "builtin:NAME"),
+        "template: builtin:contour",
+        "template: builtin:Big Feather",
+        "coats[0].template",
+        "builtin:NAME",
+    ),
     "thresholds out of order": (
-        "check: {warn: 0.01, fail: 0.03}", "check: {warn: 0.1, fail: 0.03}", "check",
-        r"need warn <= fail <= hardfail \(got 0.1, 0.03, 0.5\)"),
+        "check: {warn: 0.01, fail: 0.03}",
+        "check: {warn: 0.1, fail: 0.03}",
+        "check",
+        r"need warn <= fail <= hardfail \(got 0.1, 0.03, 0.5\)",
+    ),
 }
 
 
@@ -353,8 +465,9 @@ def test_duplicate_yaml_key(shot):
 
 
 def test_missing_job_file(tmp_path):
-    assert re.fullmatch(r".*nothing\.yaml: cannot read the job file: No such file or directory",
-                        failure(tmp_path / "nothing.yaml"))
+    assert re.fullmatch(
+        r".*nothing\.yaml: cannot read the job file: No such file or directory", failure(tmp_path / "nothing.yaml")
+    )
 
 
 def test_empty_job_file(shot):
@@ -371,7 +484,8 @@ def test_output_that_is_a_file(shot):
     (shot.parent / "out").write_text("not a directory")
     line = line_of(EXAMPLE, "output:")
     assert failure(shot / "job.yaml") == (
-        f"{shot / 'job.yaml'}:{line}: output: exists and is not a directory: {shot.parent / 'out'}")
+        f"{shot / 'job.yaml'}:{line}: output: exists and is not a directory: {shot.parent / 'out'}"
+    )
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")

@@ -193,8 +193,13 @@ def test_surface_keys_turn_with_the_mesh(sphere, mode):
     V, F, N = sphere
     R = Rotation.from_euler("xyz", [0.7, -1.1, 2.3]).as_matrix()
     curves = [
-        curve(5, frames=[1, 6, 12], directions=[[1, 0, 0], [0, 0, 1], [0, 1, 1]], lengths=[0.1, 0.3, 0.2],
-              interpolation=mode),
+        curve(
+            5,
+            frames=[1, 6, 12],
+            directions=[[1, 0, 0], [0, 0, 1], [0, 1, 1]],
+            lengths=[0.1, 0.3, 0.2],
+            interpolation=mode,
+        ),
         curve(77, frames=[1, 12], directions=[[0, 1, 0], [1, 1, 0]], lengths=[0.5, 0.25], interpolation=mode),
     ]
     Vr, Nr = V @ R.T, N @ R.T
@@ -246,8 +251,9 @@ def test_world_keys_project_onto_the_current_tangent_plane(sphere):
 def test_world_keys_slerp(sphere):
     V, F, N = sphere
     key = top_vertex(V)  # normal is +y: the xz-plane is the tangent plane
-    c = curve(key, frames=[0, 10], directions=[[1, 0, 0], [0, 0, 1]], lengths=[1, 1], space="world",
-              interpolation="linear")
+    c = curve(
+        key, frames=[0, 10], directions=[[1, 0, 0], [0, 0, 1]], lengths=[1, 1], space="world", interpolation="linear"
+    )
     Nt = N.copy()
     Nt[key] = [0, 1, 0]
     for frame, deg in ((5, 45), (2.5, 22.5)):
@@ -292,8 +298,11 @@ def test_two_keys_on_one_vertex(sphere):
 def test_surface_direction_along_the_normal_at_rest(sphere):
     V, F, N = sphere
     c = curve(9, frames=[1, 5], directions=[[1, 0, 0], N[9] * 2], lengths=[1, 1], label="job.yaml:20: coats[0].keys[2]")
-    with pytest.raises(FarmcoatError, match=r"^job.yaml:20: coats\[0\].keys\[2\]: keyframe at frame 5: .* along the "
-                                            "surface normal"):
+    with pytest.raises(
+        FarmcoatError,
+        match=r"^job.yaml:20: coats\[0\].keys\[2\]: keyframe at frame 5: .* along the "
+        "surface normal",
+    ):
         key_vectors_at([c], 3, V, V, F, N, N)
 
 

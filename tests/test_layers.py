@@ -15,8 +15,25 @@ PACKAGE = Path(__file__).resolve().parents[1] / "farmcoat"
 
 LAYERS = [
     ("base", ["errors", "_version", "_extras", "threads", "fileio"]),
-    ("math", ["geometry", "orient", "field", "_kernels", "feather", "templates", "coat", "guides", "keys", "camera",
-              "measure", "_measure_kernels", "levels", "_levels_kernels"]),
+    (
+        "math",
+        [
+            "geometry",
+            "orient",
+            "field",
+            "_kernels",
+            "feather",
+            "templates",
+            "coat",
+            "guides",
+            "keys",
+            "camera",
+            "measure",
+            "_measure_kernels",
+            "levels",
+            "_levels_kernels",
+        ],
+    ),
     ("io", ["animation", "frameranges", "rundir"]),
     ("job", ["job"]),
     ("frame", ["pipeline", "quality", "budget"]),
@@ -87,9 +104,13 @@ def test_every_module_has_a_layer():
 
 
 def test_no_arrow_points_up():
-    up = [f"{a} ({LAYERS[layer(a)][0]}) imports {b} ({LAYERS[layer(b)][0]})"
-          for a, targets in sorted(graph().items()) if layer(a) is not None
-          for b in sorted(targets) if layer(b) is not None and layer(b) > layer(a)]
+    up = [
+        f"{a} ({LAYERS[layer(a)][0]}) imports {b} ({LAYERS[layer(b)][0]})"
+        for a, targets in sorted(graph().items())
+        if layer(a) is not None
+        for b in sorted(targets)
+        if layer(b) is not None and layer(b) > layer(a)
+    ]
     assert not up, "\n".join(up)
 
 
@@ -104,7 +125,7 @@ def test_no_import_loop():
         state[node] = 1
         for nxt in sorted(edges.get(node, ())):
             if state.get(nxt) == 1:
-                loops.append(" -> ".join(path[path.index(nxt):] + [nxt]))
+                loops.append(" -> ".join(path[path.index(nxt) :] + [nxt]))
             elif nxt not in state:
                 visit(nxt, path + [nxt])
         state[node] = 2
@@ -119,13 +140,19 @@ def _string_constants(path: Path) -> list[str]:
     """The string constants of a module's code, leaving out docstrings."""
     tree = ast.parse(path.read_text())
     docstrings = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)}
-    return [n.value for n in ast.walk(tree)
-            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings]
+    return [
+        n.value
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings
+    ]
 
 
 @pytest.mark.parametrize("name", ["manifest.json", ".manifest.lock", "frames/", "logs/", "coats/"])
 def test_the_run_directory_is_spelled_out_in_one_module(name):
     """Only rundir.py knows the layout (a name in a message is fine: it starts a sentence, not a path)."""
-    spelled = sorted(str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py") if p.name != "rundir.py"
-                     and any(c.startswith(name) for c in _string_constants(p)))
+    spelled = sorted(
+        str(p.relative_to(PACKAGE))
+        for p in PACKAGE.rglob("*.py")
+        if p.name != "rundir.py" and any(c.startswith(name) for c in _string_constants(p))
+    )
     assert not spelled, f"{name!r} is spelled out outside rundir.py: {spelled}"

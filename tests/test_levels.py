@@ -19,8 +19,18 @@ from farmcoat.levels import LevelPlan, levels_deform
 
 def _coat(V, F, count=160, scale=0.3, template="contour"):
     surface = Surface(V, F)
-    spec = CoatInputs(Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -1.0], [1.0, 0.2, 0.0]]),
-                    n1=0.3, n2=0.05, k1=8, k2=8, b=0.01, roots=Roots("count", count), scale=scale)
+    spec = CoatInputs(
+        Template.builtin(template),
+        np.array([0, 40]),
+        np.array([[0, 0, -1.0], [1.0, 0.2, 0.0]]),
+        n1=0.3,
+        n2=0.05,
+        k1=8,
+        k2=8,
+        b=0.01,
+        roots=Roots("count", count),
+        scale=scale,
+    )
     return surface, spec
 
 
@@ -44,8 +54,15 @@ def _levels(surface, spec, roots=None, cull=None, plan=None):
 
 def _plan(surface, spec):
     g = grow(surface, spec)
-    return g, LevelPlan.build(surface.vertices, surface.faces, surface.normals, g.tangents,
-                              g.scales * float(spec.scale), g.roots, spec.template)
+    return g, LevelPlan.build(
+        surface.vertices,
+        surface.faces,
+        surface.normals,
+        g.tangents,
+        g.scales * float(spec.scale),
+        g.roots,
+        spec.template,
+    )
 
 
 @pytest.mark.parametrize("case", ["sphere", "bumpy"])
@@ -85,8 +102,15 @@ def test_subset_permutation_and_threads_bit_identical(bumpy):
     assert np.array_equal(part, full[pick])
     # a plan built from the roots in another order holds the same feathers
     perm = rng.permutation(len(g.roots))
-    plan2 = LevelPlan.build(surface.vertices, surface.faces, surface.normals, g.tangents,
-                            g.scales * float(spec.scale), g.roots[perm], spec.template)
+    plan2 = LevelPlan.build(
+        surface.vertices,
+        surface.faces,
+        surface.normals,
+        g.tangents,
+        g.scales * float(spec.scale),
+        g.roots[perm],
+        spec.template,
+    )
     again = levels_deform(g.field, spec.template, g.roots, 1.0, plan2, surface.vertices, surface.faces)
     assert np.array_equal(again, full)
     before = numba.get_num_threads()

@@ -52,8 +52,12 @@ def _seg_seg_2d(p, q, a, b):
     d1, d2, d3, d4 = _o2(p, q, a), _o2(p, q, b), _o2(a, b, p), _o2(a, b, q)
     if d1 * d2 < 0 and d3 * d4 < 0:
         return True
-    return ((d1 == 0 and _on(p, q, a)) or (d2 == 0 and _on(p, q, b))
-            or (d3 == 0 and _on(a, b, p)) or (d4 == 0 and _on(a, b, q)))
+    return (
+        (d1 == 0 and _on(p, q, a))
+        or (d2 == 0 and _on(p, q, b))
+        or (d3 == 0 and _on(a, b, p))
+        or (d4 == 0 and _on(a, b, q))
+    )
 
 
 def _in_tri_2d(p, a, b, c):
@@ -77,8 +81,11 @@ def _seg_tri(p, q, a, b, c):
     if s1 == 0 and s2 == 0:
         k = _axis(a, b, c)
         P, Q, A, B, C = (_drop(x, k) for x in (p, q, a, b, c))
-        return (_in_tri_2d(P, A, B, C) or _in_tri_2d(Q, A, B, C)
-                or any(_seg_seg_2d(P, Q, X, Y) for X, Y in ((A, B), (B, C), (C, A))))
+        return (
+            _in_tri_2d(P, A, B, C)
+            or _in_tri_2d(Q, A, B, C)
+            or any(_seg_seg_2d(P, Q, X, Y) for X, Y in ((A, B), (B, C), (C, A)))
+        )
     u, v, w = _o3(p, q, a, b), _o3(p, q, b, c), _o3(p, q, c, a)
     return (u >= 0 and v >= 0 and w >= 0) or (u <= 0 and v <= 0 and w <= 0)
 
@@ -87,15 +94,22 @@ def exact_tri_tri(A, B) -> bool:
     """Do closed triangles A, B (3x3 integer coordinates, non-degenerate) meet? Exact."""
     A = [tuple(int(x) for x in p) for p in A]
     B = [tuple(int(x) for x in p) for p in B]
-    if all(_o3(*B, a) == 0 for a in A):        # coplanar: the 2D test
+    if all(_o3(*B, a) == 0 for a in A):  # coplanar: the 2D test
         k = _axis(*A)
         a2, b2 = [_drop(p, k) for p in A], [_drop(p, k) for p in B]
-        return (any(_in_tri_2d(p, *b2) for p in a2) or any(_in_tri_2d(p, *a2) for p in b2)
-                or any(_seg_seg_2d(p, q, r, s) for p, q in itertools.combinations(a2, 2)
-                       for r, s in itertools.combinations(b2, 2)))
+        return (
+            any(_in_tri_2d(p, *b2) for p in a2)
+            or any(_in_tri_2d(p, *a2) for p in b2)
+            or any(
+                _seg_seg_2d(p, q, r, s)
+                for p, q in itertools.combinations(a2, 2)
+                for r, s in itertools.combinations(b2, 2)
+            )
+        )
     edges = itertools.combinations(range(3), 2)
-    return (any(_seg_tri(A[i], A[j], *B) for i, j in edges)
-            or any(_seg_tri(B[i], B[j], *A) for i, j in itertools.combinations(range(3), 2)))
+    return any(_seg_tri(A[i], A[j], *B) for i, j in edges) or any(
+        _seg_tri(B[i], B[j], *A) for i, j in itertools.combinations(range(3), 2)
+    )
 
 
 def _nondegenerate(T):
@@ -123,10 +137,10 @@ def test_two_parallel_quads_are_no_pair():
 
 def test_touching_only_at_a_shared_base_vertex_is_no_pair():
     a = quad([0, 0, 0], [1, 0, 0], [0, 1, 0])
-    b = quad([0, 0, 0], [-1, 0, 0.2], [0, -1, 0.3])        # the same base point, pointing away
+    b = quad([0, 0, 0], [-1, 0, 0.2], [0, -1, 0.3])  # the same base point, pointing away
     both = np.stack([a, b])
     assert m.feather_pairs(both, QUAD, exclude_vertex=0).shape == (0, 2)
-    assert m.feather_pairs(both, QUAD).tolist() == [[0, 1]]          # without exclusion they touch
+    assert m.feather_pairs(both, QUAD).tolist() == [[0, 1]]  # without exclusion they touch
     assert m.cross_pairs(a[None], QUAD, b[None], QUAD, 0, 0).shape == (0, 2)
     # The same base, but crossing beyond it: a pair.
     c = quad([0, 0, 0], [1, 0, -0.5], [0.2, 0, 1])
@@ -134,9 +148,9 @@ def test_touching_only_at_a_shared_base_vertex_is_no_pair():
     # Coplanar wedges overlapping beyond their common apex: a pair; touching along one edge: a pair.
     d = quad([0, 0, 0], [1, 0.5, 0], [0, 0.5, 0])
     assert m.feather_pairs(np.stack([a, d]), QUAD, exclude_vertex=0).tolist() == [[0, 1]]
-    e = quad([0, 0, 0], [0, -1, 0.0], [-1, 0, 0])           # shares a's edge along x = 0? no: only the corner
+    e = quad([0, 0, 0], [0, -1, 0.0], [-1, 0, 0])  # shares a's edge along x = 0? no: only the corner
     assert m.feather_pairs(np.stack([a, e]), QUAD, exclude_vertex=0).shape == (0, 2)
-    f = quad([0, 0, 0], [1, 0, 0], [0, 0, 1])                # shares a's edge from the base along +x
+    f = quad([0, 0, 0], [1, 0, 0], [0, 0, 1])  # shares a's edge from the base along +x
     assert m.feather_pairs(np.stack([a, f]), QUAD, exclude_vertex=0).tolist() == [[0, 1]]
     # drop_fan leaves out every triangle at the base: c's crossing there no longer counts.
     assert m.feather_pairs(np.stack([a, c]), QUAD, exclude_vertex=0, drop_fan=True).shape == (0, 2)
@@ -232,8 +246,8 @@ def test_triangle_test_agrees_with_fcl_on_random_pairs():
         nrm /= np.linalg.norm(nrm)
         if i % 2:
             B[i] = _scaled(A[i], 0.7) + rng.normal(size=3) * [1, 1, 1] * 0.05
-            B[i] -= np.outer(np.ones(3), nrm) * ((B[i] - A[i, 0]) @ nrm)[:, None]   # into the plane
-            B[i] += 1e-3 * nrm                                                        # then lifted
+            B[i] -= np.outer(np.ones(3), nrm) * ((B[i] - A[i, 0]) @ nrm)[:, None]  # into the plane
+            B[i] += 1e-3 * nrm  # then lifted
         else:
             c = A[i].mean(axis=0)
             B[i] = _scaled(A[i], 0.6)[[1, 2, 0]] + 0.02 * rng.normal(size=(3, 3))
@@ -244,7 +258,7 @@ def test_triangle_test_agrees_with_fcl_on_random_pairs():
     compared = [0, 0]
     for i in range(n):
         hit = _fcl_collide(A[i], B[i])
-        if hit:      # unambiguous: still colliding with both triangles shrunk by 1e-4
+        if hit:  # unambiguous: still colliding with both triangles shrunk by 1e-4
             if not _fcl_collide(_scaled(A[i], 1 - 1e-4), _scaled(B[i], 1 - 1e-4)):
                 continue
         elif _fcl_distance(A[i], B[i]) < 1e-6:
@@ -262,7 +276,7 @@ def small_coat(blob):
     V, F, N, T, s = blob
     field = fc.VectorField(V, N, T, 0.3, 0.1, 8, 8, 0.01, neighbours=10)
     template = fc.Template.builtin("contour")
-    s = 2.5 * s        # feathers about 0.75 long, 2.5 vertex spacings: many overlap
+    s = 2.5 * s  # feathers about 0.75 long, 2.5 vertex spacings: many overlap
     return V, F, field, template, fc.deform(field, template, np.arange(len(V)), s), s
 
 
@@ -309,7 +323,7 @@ def test_open_body_is_detected_and_still_measured():
     V, F = sphere(2)
     assert m.open_edges(F) == (0, 0)
     assert m.open_edges(F[1:]) == (3, 0)
-    top = F[V[F].mean(axis=1)[:, 1] > -0.5]                  # a bowl: the bottom cut off
+    top = F[V[F].mean(axis=1)[:, 1] > -0.5]  # a bowl: the bottom cut off
     boundary, _ = m.open_edges(top)
     assert boundary > 10
     # Inside the bowl's hull well above the rim: still inside by the generalised winding number.
@@ -347,7 +361,7 @@ def test_rigidly_moving_feather_does_not_pop_and_a_jump_does():
     still = m.pops(before, moved)
     assert still.count == 0 and still.max < 1e-12
     jumped = tips.copy()
-    jumped[7] += frames[7, 2] * 0.12                          # 0.4 feather lengths along N
+    jumped[7] += frames[7, 2] * 0.12  # 0.4 feather lengths along N
     p = m.pops(before, m.local_tips(jumped, roots, frames, lengths))
     assert p.count == 1 and p.max == pytest.approx(0.4) and np.argmax(p.moves) == 7
     assert m.pops(before, m.local_tips(jumped, roots, frames, lengths), threshold=0.5).count == 0
@@ -361,10 +375,10 @@ def test_pops_match_feathers_by_id():
 # -- bald -------------------------------------------------------------------------------------------------------
 def test_bald_fraction_of_a_full_shell_is_zero_and_of_no_coat_is_one():
     V, F = sphere(2)
-    shell = (1.2 * V)[F]                                       # one "feather" of one triangle per face
+    shell = (1.2 * V)[F]  # one "feather" of one triangle per face
     tri = np.array([[0, 1, 2]])
     assert m.bald_fraction(V, F, [(shell, tri)], bound=0.5) == 0.0
-    assert m.bald_fraction(V, F, [(shell, tri)], bound=0.1) == 1.0      # the shell is out of reach
+    assert m.bald_fraction(V, F, [(shell, tri)], bound=0.1) == 1.0  # the shell is out of reach
     assert m.bald_fraction(V, F, [], bound=0.5) == 1.0
     up = V[F].mean(axis=1)[:, 2] > 0
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
@@ -390,9 +404,12 @@ def test_same_numbers_with_one_and_two_threads(small_coat, monkeypatch):
     pts = P.reshape(-1, 3)
 
     def run():
-        return (m.feather_pairs(P, template.faces, template.base),
-                m.winding_numbers(V, F, pts), m.surface_distance(V, F, pts),
-                m.bald_fraction(V, F, [(P, template.faces)], 0.3))
+        return (
+            m.feather_pairs(P, template.faces, template.base),
+            m.winding_numbers(V, F, pts),
+            m.surface_distance(V, F, pts),
+            m.bald_fraction(V, F, [(P, template.faces)], 0.3),
+        )
 
     one, two = _with_threads(1, run), _with_threads(2, run)
     assert np.array_equal(one[0], two[0]) and len(one[0]) > 50
@@ -413,8 +430,15 @@ def _grown(blob, deform="field", name="coat", template="contour"):
     from farmcoat.coat import CoatInputs, Surface, grow
 
     V, F = blob[0], blob[1]
-    spec = CoatInputs(fc.Template.builtin(template), np.array([0, 40]), np.array([[0, 0, -0.8], [0.8, 0.16, 0.0]]),
-                    n1=0.3, n2=0.1, deform=deform, name=name)
+    spec = CoatInputs(
+        fc.Template.builtin(template),
+        np.array([0, 40]),
+        np.array([[0, 0, -0.8], [0.8, 0.16, 0.0]]),
+        n1=0.3,
+        n2=0.1,
+        deform=deform,
+        name=name,
+    )
     return grow(Surface(V, F), spec)
 
 
@@ -460,4 +484,4 @@ def test_measure_frame_reports_an_open_body(blob):
 def test_measure_job_on_the_pine_cone():
     qs = quality.measure_job(ROOT / "jobs" / "scales.yaml", frames=[1])
     assert len(qs) == 1 and qs[0].coats[0].feathers == 320
-    assert qs[0].coats[0].pops is not None and qs[0].coats[0].pops.count == 0   # a static body
+    assert qs[0].coats[0].pops is not None and qs[0].coats[0].pops.count == 0  # a static body

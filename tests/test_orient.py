@@ -54,11 +54,14 @@ def test_diffusion_is_a_named_alternative():
         fc.orientation_field(V, F, [0], [[0, 0, -0.05]], method="turk")
 
 
-@pytest.mark.parametrize("keys, vectors, message", [
-    ([], np.zeros((0, 3)), "at least one key vector"),
-    ([100000], [[1, 0, 0]], "key vertex 100000 is out of range"),
-    ([3], [[0, 0, 0]], "is zero"),
-])
+@pytest.mark.parametrize(
+    "keys, vectors, message",
+    [
+        ([], np.zeros((0, 3)), "at least one key vector"),
+        ([100000], [[1, 0, 0]], "key vertex 100000 is out of range"),
+        ([3], [[0, 0, 0]], "is zero"),
+    ],
+)
 def test_bad_keys(blob, keys, vectors, message):
     V, F, *_ = blob
     with pytest.raises(FarmcoatError, match=message):

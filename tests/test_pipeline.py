@@ -107,8 +107,11 @@ def test_wing_fold_does_not_pop(wing_job, tmp_path):
     assert tangent.max() > 2.0  # the wing folds: the coat does turn, the bound is not vacuous
     # The paper's iterative diffusion is what made its animation jerky: it fails the same bound.
     diffusion = tmp_path / "diffusion.yaml"
-    diffusion.write_text(Path(wing_job).read_text().replace(
-        "template: builtin:contour", "template: builtin:contour\n    orientation: diffusion", 1))
+    diffusion.write_text(
+        Path(wing_job)
+        .read_text()
+        .replace("template: builtin:contour", "template: builtin:contour\n    orientation: diffusion", 1)
+    )
     d_tangent, d_surface, d_key = _turns(diffusion).T
     assert (d_tangent > 1.5 * (d_surface + d_key) + 0.5).any()
 
@@ -185,7 +188,9 @@ def test_ctrl_c_keeps_finished_frames_and_leaves_no_partial_files(tmp_path):
     manifest = tmp_path / "out" / "manifest.json"
     deadline = time.time() + 300
     while time.time() < deadline:
-        if manifest.is_file() and any(r.get("status") == "done" for r in json.loads(manifest.read_text())["frames"].values()):
+        if manifest.is_file() and any(
+            r.get("status") == "done" for r in json.loads(manifest.read_text())["frames"].values()
+        ):
             break
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)
@@ -204,7 +209,9 @@ def test_feather_ids_are_unique_across_coats(wing_job, tmp_path):
     from farmcoat.render.frame import build_scene
 
     job_path = tmp_path / "render.yaml"
-    job_path.write_text(Path(wing_job).read_text() + "render:\n  camera: {origin: [1.5, 4, 3], target: [1.5, 0, -0.2]}\n")
+    job_path.write_text(
+        Path(wing_job).read_text() + "render:\n  camera: {origin: [1.5, 4, 3], target: [1.5, 0, -0.2]}\n"
+    )
     job = load_job(job_path)
     shot = Shot(job)
     coats = frame_coat(shot, 5)

@@ -21,8 +21,10 @@ BLOB_CENTRES = np.array([[0.8, 0.5, 0.3], [-0.6, -0.3, -0.5], [0.1, 0.2, 0.0]])
 def blob_scene(spp=4):
     """Three small pure red, green and blue balls off-centre, seen by a camera with a tilted up."""
     ball = trimesh.creation.icosphere(subdivisions=2, radius=0.12)
-    meshes = [MeshItem(f"blob{i}", ball.vertices + c, ball.faces, Material(colour=tuple(np.eye(3)[i])))
-              for i, c in enumerate(BLOB_CENTRES)]
+    meshes = [
+        MeshItem(f"blob{i}", ball.vertices + c, ball.faces, Material(colour=tuple(np.eye(3)[i])))
+        for i, c in enumerate(BLOB_CENTRES)
+    ]
     cam = Camera(origin=np.array([1.0, 1.5, 4.0]), target=np.zeros(3), up=np.array([0.25, 1.0, 0.0]), fov=45.0)
     return Scene(meshes, cam, lights=[Light("constant", radiance=(1.0, 1.0, 1.0))], width=W, height=H, spp=spp)
 
@@ -41,8 +43,14 @@ def quad_scene(material, light, size=50.0):
     """A large square in the z = 0 plane facing +z, filling the view of a camera above it."""
     v = np.array([[-size, -size, 0], [size, -size, 0], [size, size, 0], [-size, size, 0.0]])
     cam = Camera(origin=np.array([0.0, 0.0, 3.0]), target=np.zeros(3), fov=60.0)
-    return Scene([MeshItem("quad", v, np.array([[0, 1, 2], [0, 2, 3]]), material)], cam, lights=[light],
-                 width=32, height=24, spp=1)
+    return Scene(
+        [MeshItem("quad", v, np.array([[0, 1, 2], [0, 2, 3]]), material)],
+        cam,
+        lights=[light],
+        width=32,
+        height=24,
+        spp=1,
+    )
 
 
 def fake_povray(tmp_path, body):
@@ -102,8 +110,10 @@ def test_constant_light_is_albedo_times_radiance(tmp_path):
 
 def test_area_light_falls_off_like_a_lambertian_square(tmp_path):
     h, L, s = 2.0, 10.0, 0.5
-    scene = quad_scene(Material(colour=(0.5, 0.5, 0.5)),
-                       Light("area", position=(0, 0, h), target=(0, 0, 0), size=s, radiance=(L, L, L)))
+    scene = quad_scene(
+        Material(colour=(0.5, 0.5, 0.5)),
+        Light("area", position=(0, 0, h), target=(0, 0, 0), size=s, radiance=(L, L, L)),
+    )
     scene.camera = Camera(origin=np.array([0.0, 0.0, 1.0]), target=np.zeros(3), fov=90.0)
     rgba = povray.render(scene)["rgba"]
     xs = np.array([0.0, 0.5])
@@ -227,7 +237,7 @@ def test_framing_and_diffuse_shading_agree_with_mitsuba(tmp_path):
     np.testing.assert_allclose(blob_centroids(pov), blob_centroids(mi), atol=0.25)
     np.testing.assert_allclose(pov[..., 3].sum(), mi[..., 3].sum(), rtol=0.03)  # same coverage
     # A diffuse plane under a directional light: same radiance in both renderers.
-    plane = quad_scene(Material(colour=(0.5, 0.5, 0.5)),
-                       Light("directional", direction=(0.5, 0.0, -1.0), irradiance=(3, 3, 3)))
-    np.testing.assert_allclose(povray.render(plane)["rgba"], mitsuba.render(plane)["rgba"],
-                               rtol=3e-3)
+    plane = quad_scene(
+        Material(colour=(0.5, 0.5, 0.5)), Light("directional", direction=(0.5, 0.0, -1.0), irradiance=(3, 3, 3))
+    )
+    np.testing.assert_allclose(povray.render(plane)["rgba"], mitsuba.render(plane)["rgba"], rtol=3e-3)

@@ -68,10 +68,12 @@ def test_contact_sheet_layout():
     # Image i sits at column i % 3, row i // 3.
     for i in range(5):
         x, y = 4 + (i % 3) * 34, 4 + (i // 3) * cell_h
-        assert (sheet[y:y + 20, x:x + 30] == 40 * (i + 1)).all()
+        assert (sheet[y : y + 20, x : x + 30] == 40 * (i + 1)).all()
     # The label strip under each image carries ink; different labels draw differently.
-    strips = [sheet[4 + 20 + (i // 3) * cell_h:(i // 3 + 1) * cell_h, 4 + (i % 3) * 34:4 + (i % 3) * 34 + 30]
-              for i in range(5)]
+    strips = [
+        sheet[4 + 20 + (i // 3) * cell_h : (i // 3 + 1) * cell_h, 4 + (i % 3) * 34 : 4 + (i % 3) * 34 + 30]
+        for i in range(5)
+    ]
     assert all((s.max(axis=2) > 150).any() for s in strips)
     assert not np.array_equal(strips[0], strips[1])
     assert preview.contact_sheet(tiles(5), list("abcde"), columns=5).shape == (cell_h + 4, 5 * 34 + 4, 3)

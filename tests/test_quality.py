@@ -48,7 +48,9 @@ def test_check_fails_a_frame_whose_coat_exceeds_the_thresholds_even_if_the_image
     report = check_dirs(tmp_path / "out", tmp_path / "golden")
     (frame,) = report.frames
     assert frame.verdict == "fail" and frame.flip == 0.0
-    assert frame.messages == [f"coat quality: inside percent {frame.quality['inside_percent']:g} > max_inside_percent -1"]
+    assert frame.messages == [
+        f"coat quality: inside percent {frame.quality['inside_percent']:g} > max_inside_percent -1"
+    ]
     assert "coat quality:" in (tmp_path / "out" / "check" / "report.html").read_text()
 
 

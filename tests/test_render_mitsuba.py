@@ -27,7 +27,7 @@ def _scene(meshes, lights=None, **kw) -> Scene:
 
 
 def _pixel(scene, point):
-    (x, y), = project(scene.camera, scene.width, scene.height, np.asarray([point], float))[0]
+    ((x, y),) = project(scene.camera, scene.width, scene.height, np.asarray([point], float))[0]
     return int(y), int(x)
 
 
@@ -56,7 +56,7 @@ def test_red_sphere_centre_and_transparent_corners(sphere):
 
 def test_diffuse_sphere_under_unit_sky_shows_its_albedo(sphere):
     # A convex Lambertian surface under a uniform sky of radiance 1 reflects exactly its albedo.
-    centre = sphere["rgba"][H // 2 - 4:H // 2 + 4, W // 2 - 4:W // 2 + 4, :3].mean(axis=(0, 1))
+    centre = sphere["rgba"][H // 2 - 4 : H // 2 + 4, W // 2 - 4 : W // 2 + 4, :3].mean(axis=(0, 1))
     np.testing.assert_allclose(centre, RED.colour, atol=0.06)
 
 
@@ -128,7 +128,7 @@ def test_variation_colours_each_feather_as_colours_module_says():
     rgba = fm.render(scene)["rgba"]
     for point, colour in [((-1.1, 0, 0.6), expected[0]), ((1.1, 0, 0.6), expected[1])]:
         y, x = _pixel(scene, point)
-        np.testing.assert_allclose(rgba[y - 2:y + 3, x - 2:x + 3, :3].mean(axis=(0, 1)), colour, atol=0.06)
+        np.testing.assert_allclose(rgba[y - 2 : y + 3, x - 2 : x + 3, :3].mean(axis=(0, 1)), colour, atol=0.06)
 
 
 @pytest.mark.parametrize("kind", ["principled", "roughplastic"])
@@ -168,8 +168,9 @@ def test_directional_light_matches_lambert():
 
 
 def test_to_mitsuba_dict_translates_scene(sphere_scene):
-    scene = dataclasses.replace(sphere_scene, seed=7, max_depth=3,
-                                lights=[Light("constant", radiance=(0.5, 0.5, 0.5)), Light("area")])
+    scene = dataclasses.replace(
+        sphere_scene, seed=7, max_depth=3, lights=[Light("constant", radiance=(0.5, 0.5, 0.5)), Light("area")]
+    )
     d = fm.to_mitsuba_dict(scene)
     assert d["integrator"] == {"type": "path", "hide_emitters": True, "max_depth": 3}
     s = d["sensor"]
@@ -180,8 +181,9 @@ def test_to_mitsuba_dict_translates_scene(sphere_scene):
     assert type(d["light_1"]).__name__ == "Mesh" and d["light_1"].emitter() is not None
     mesh = d["mesh_0"]
     assert mesh.face_count() == len(sphere_scene.meshes[0].faces)
-    np.testing.assert_allclose(np.array(fm._mi().traverse(mesh)["vertex_positions"]).reshape(-1, 3),
-                               sphere_scene.meshes[0].vertices, atol=1e-6)
+    np.testing.assert_allclose(
+        np.array(fm._mi().traverse(mesh)["vertex_positions"]).reshape(-1, 3), sphere_scene.meshes[0].vertices, atol=1e-6
+    )
 
 
 def test_empty_mesh_is_skipped():
@@ -244,8 +246,9 @@ def _card(material, **kw) -> MeshItem:
 
     tpl = Template.builtin("covert")
     vertices = tpl.vertices * [2.4, 2.4, 0.0] + [0.0, -1.2, 0.0]
-    return MeshItem("card", vertices, tpl.faces, material, feather_id=np.zeros(len(tpl.faces), np.int64),
-                    uv=tpl.uv, **kw)
+    return MeshItem(
+        "card", vertices, tpl.faces, material, feather_id=np.zeros(len(tpl.faces), np.int64), uv=tpl.uv, **kw
+    )
 
 
 def _flat(meshes):
@@ -255,7 +258,9 @@ def _flat(meshes):
 def test_default_materials_build_the_same_bsdf_as_before():
     per_face = {"type": "mesh_attribute", "name": "face_color"}
     assert fm._bsdf(Material("principled", (0.5, 0.4, 0.3)), per_face=True) == {
-        "type": "twosided", "bsdf": {"type": "principled", "base_color": per_face, "roughness": 0.5}}
+        "type": "twosided",
+        "bsdf": {"type": "principled", "base_color": per_face, "roughness": 0.5},
+    }
     # A mesh with uv but a plain material is not textured.
     d = fm.to_mitsuba_dict(_flat([_card(Material("diffuse", (0.5, 0.5, 0.5)))]))
     assert d["mesh_0"].has_vertex_texcoords() is False
@@ -283,8 +288,12 @@ def test_bars_alternate_along_the_vane():
 def test_barbs_and_outline_let_the_background_through():
     # A red card in front of a green wall: where the vane is cut, the wall shows. (Mitsuba's alpha
     # counts the card's first hit whatever its opacity, so the colour is what tells.)
-    wall = MeshItem("wall", np.array([[-3.0, -3, -0.5], [3, -3, -0.5], [3, 3, -0.5], [-3, 3, -0.5]]),
-                    np.array([[0, 1, 2], [0, 2, 3]]), Material("diffuse", (0.05, 0.8, 0.05)))
+    wall = MeshItem(
+        "wall",
+        np.array([[-3.0, -3, -0.5], [3, -3, -0.5], [3, 3, -0.5], [-3, 3, -0.5]]),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+        Material("diffuse", (0.05, 0.8, 0.05)),
+    )
     red = (0.8, 0.05, 0.05)
     scene = _flat([_card(Material("diffuse", red)), wall])
     solid = fm.render(scene)["rgba"]
@@ -301,8 +310,11 @@ def test_barbs_and_outline_let_the_background_through():
 
 
 def test_pattern_fields_are_validated():
-    for material, message in ((Material(bars=-1), "bars"), (Material(barb_gap=2.0), "barb_gap"),
-                              (Material(tip_colour=(2.0, 0.0, 0.0)), "tip_colour")):
+    for material, message in (
+        (Material(bars=-1), "bars"),
+        (Material(barb_gap=2.0), "barb_gap"),
+        (Material(tip_colour=(2.0, 0.0, 0.0)), "tip_colour"),
+    ):
         with pytest.raises(FarmcoatError, match=message):
             fm.to_mitsuba_dict(_flat([_card(material)]))
     with pytest.raises(FarmcoatError, match="uv"):

@@ -69,8 +69,12 @@ def test_the_parameters_shape_the_feather():
 
 
 def test_bad_parameters_are_one_line_errors():
-    for params, message in (({"width": 0}, "width = 0 must be > 0"), ({"cols": 8}, "cols = 8 must be an odd"),
-                            ({"asymmetry": 0.95}, "asymmetry"), ({"profile": "star"}, "profile")):
+    for params, message in (
+        ({"width": 0}, "width = 0 must be > 0"),
+        ({"cols": 8}, "cols = 8 must be an odd"),
+        ({"asymmetry": 0.95}, "asymmetry"),
+        ({"profile": "star"}, "profile"),
+    ):
         with pytest.raises(FarmcoatError, match=message):
             feather(**params)
     with pytest.raises(FarmcoatError, match="unknown family 'wing'"):
@@ -113,8 +117,9 @@ def test_obj_keeps_polygons_and_uv(tmp_path):
 
 def test_template_command_writes_a_family_feather(tmp_path):
     out = tmp_path / "f.obj"
-    result = CliRunner().invoke(main, ["template", "--family", "contour", "--width", "0.8", "--notch", "0.2",
-                                       "--split", "2", "--out", str(out)])
+    result = CliRunner().invoke(
+        main, ["template", "--family", "contour", "--width", "0.8", "--notch", "0.2", "--split", "2", "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     tpl = fc.Template.load(out)
     want, _, uv = family("contour", width=0.8, notch=0.2, split=2)

@@ -32,8 +32,7 @@ def body():
 def _grown(body, count, name, template="contour", offset=(0.0, 0.0, 0.0)):
     V, F = body
     surface = Surface(np.asarray(V) + offset, F, "spot.obj")
-    spec = CoatInputs(fc.Template.builtin(template), [0], [[0, 0, -0.05]], roots=Roots.thinned(count=count),
-                    name=name)
+    spec = CoatInputs(fc.Template.builtin(template), [0], [[0, 0, -0.05]], roots=Roots.thinned(count=count), name=name)
     return grow(surface, spec)
 
 
@@ -72,8 +71,11 @@ def validation_errors(stage: Usd.Stage) -> list[str]:
         UsdValidation = None
     if UsdValidation is not None:
         context = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
-        return [f"{e.GetName()}: {e.GetMessage()}" for e in context.Validate(stage)
-                if e.GetType() == UsdValidation.ValidationErrorType.Error]
+        return [
+            f"{e.GetName()}: {e.GetMessage()}"
+            for e in context.Validate(stage)
+            if e.GetType() == UsdValidation.ValidationErrorType.Error
+        ]
     from pxr import UsdUtils
 
     if hasattr(UsdUtils, "ComplianceChecker"):
@@ -96,19 +98,27 @@ def hand_checks(stage: Usd.Stage) -> list[str]:
         if prim.IsA(UsdGeom.Mesh):
             mesh = UsdGeom.Mesh(prim)
             for t in mesh.GetPointsAttr().GetTimeSamples() or [Usd.TimeCode.Default()]:
-                ok, why = UsdGeom.Mesh.ValidateTopology(mesh.GetFaceVertexIndicesAttr().Get(t),
-                                                        mesh.GetFaceVertexCountsAttr().Get(t),
-                                                        len(mesh.GetPointsAttr().Get(t)))
+                ok, why = UsdGeom.Mesh.ValidateTopology(
+                    mesh.GetFaceVertexIndicesAttr().Get(t),
+                    mesh.GetFaceVertexCountsAttr().Get(t),
+                    len(mesh.GetPointsAttr().Get(t)),
+                )
                 if not ok:
                     errors.append(f"{prim.GetPath()}: {why}")
-                sizes = {"constant": 1, "uniform": len(mesh.GetFaceVertexCountsAttr().Get(t)),
-                         "vertex": len(mesh.GetPointsAttr().Get(t)), "varying": len(mesh.GetPointsAttr().Get(t)),
-                         "faceVarying": len(mesh.GetFaceVertexIndicesAttr().Get(t))}
+                sizes = {
+                    "constant": 1,
+                    "uniform": len(mesh.GetFaceVertexCountsAttr().Get(t)),
+                    "vertex": len(mesh.GetPointsAttr().Get(t)),
+                    "varying": len(mesh.GetPointsAttr().Get(t)),
+                    "faceVarying": len(mesh.GetFaceVertexIndicesAttr().Get(t)),
+                }
                 for pv in UsdGeom.PrimvarsAPI(prim).GetAuthoredPrimvars():
                     size = len(pv.Get(t)) // pv.GetElementSize()
                     if size != sizes[pv.GetInterpolation()]:
-                        errors.append(f"{prim.GetPath()}: primvar {pv.GetName()} has {size} values, "
-                                      f"not the {sizes[pv.GetInterpolation()]} of {pv.GetInterpolation()}")
+                        errors.append(
+                            f"{prim.GetPath()}: primvar {pv.GetName()} has {size} values, "
+                            f"not the {sizes[pv.GetInterpolation()]} of {pv.GetInterpolation()}"
+                        )
         if prim.IsA(UsdGeom.Boundable) and not UsdGeom.Boundable(prim).GetExtentAttr().HasAuthoredValue():
             errors.append(f"{prim.GetPath()}: no extent")
     return errors
@@ -150,8 +160,10 @@ def test_frame_file_passes_usdchecker_validation(written):
 def test_one_mesh_per_coat_with_ids_normals_and_uv(written, frame3):
     stage = open_stage(written)
     whole = frame3.coat()
-    meshes = {p.GetCustomDataByKey("farmcoat:coat_name"): UsdGeom.Mesh(p)
-              for p in stage.GetPrimAtPath("/Shot/Coats").GetChildren()}
+    meshes = {
+        p.GetCustomDataByKey("farmcoat:coat_name"): UsdGeom.Mesh(p)
+        for p in stage.GetPrimAtPath("/Shot/Coats").GetChildren()
+    }
     assert sorted(meshes) == ["body feathers", "tail"]
     assert stage.GetPrimAtPath("/Shot").GetAttribute("farmcoat:coatNames").Get() == ["body feathers", "tail"]
     t = Usd.TimeCode(3)
@@ -192,8 +204,10 @@ def test_one_mesh_per_coat_with_ids_normals_and_uv(written, frame3):
 def test_feather_ids_are_the_coat_files(written, frame3):
     """The USD ids are those of the whole coat (the PLY and the EXR's feather-id pass)."""
     stage = open_stage(written)
-    fids = [np.asarray(UsdGeom.PrimvarsAPI(p).GetPrimvar("feather_id").Get(3))
-            for p in stage.GetPrimAtPath("/Shot/Coats").GetChildren()]
+    fids = [
+        np.asarray(UsdGeom.PrimvarsAPI(p).GetPrimvar("feather_id").Get(3))
+        for p in stage.GetPrimAtPath("/Shot/Coats").GetChildren()
+    ]
     np.testing.assert_array_equal(np.concatenate(fids), frame3.coat().feather_id)
 
 
@@ -231,14 +245,17 @@ def _curves(stage, widths, curve_type="linear", basis="bspline", lengths=(4, 7, 
     return lines, usd.write_curves(stage, "/C", lines, widths, curve_type=curve_type, basis=basis)
 
 
-@pytest.mark.parametrize(("curve_type", "basis", "size", "interpolation"), [
-    ("linear", "bspline", 1, "constant"),
-    ("linear", "bspline", 3, "uniform"),
-    ("linear", "bspline", 16, "vertex"),
-    ("cubic", "bspline", 16, "vertex"),
-    ("cubic", "bspline", 10, "varying"),  # bspline non-periodic: n - 3 segments, n - 2 varying values
-    ("cubic", "catmullRom", 10, "varying"),
-])
+@pytest.mark.parametrize(
+    ("curve_type", "basis", "size", "interpolation"),
+    [
+        ("linear", "bspline", 1, "constant"),
+        ("linear", "bspline", 3, "uniform"),
+        ("linear", "bspline", 16, "vertex"),
+        ("cubic", "bspline", 16, "vertex"),
+        ("cubic", "bspline", 10, "varying"),  # bspline non-periodic: n - 3 segments, n - 2 varying values
+        ("cubic", "catmullRom", 10, "varying"),
+    ],
+)
 def test_write_curves_chooses_the_widths_interpolation(curve_type, basis, size, interpolation):
     stage = Usd.Stage.CreateInMemory()
     lines, curves = _curves(stage, np.full(size, 0.01), curve_type, basis)
@@ -253,18 +270,21 @@ def test_write_curves_chooses_the_widths_interpolation(curve_type, basis, size, 
     assert (extent[0] <= points.min(0)).all() and (extent[1] >= points.max(0)).all()
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"widths": np.full(5, 0.01)}, "fit no interpolation"),
-    ({"widths": [0.01], "curve_type": "ribbon"}, "unknown type"),
-    ({"widths": [0.01], "curve_type": "cubic", "basis": "hermite"}, "unknown basis"),
-    ({"widths": [-1.0]}, "not negative"),
-    ({"widths": [float("nan")]}, "finite"),
-    ({"widths": [0.01], "lines": [np.zeros((1, 3))]}, "at least 2"),
-    ({"widths": [0.01], "lines": [np.zeros((3, 3))], "curve_type": "cubic"}, "at least 4"),
-    ({"widths": [0.01], "lines": [np.zeros((5, 3))], "curve_type": "cubic", "basis": "bezier"}, "3k + 1"),
-    ({"widths": [0.01], "lines": [np.zeros((4, 2))]}, "(n, 3)"),
-    ({"widths": [0.01], "lines": [np.full((4, 3), np.inf)]}, "NaN or infinite"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"widths": np.full(5, 0.01)}, "fit no interpolation"),
+        ({"widths": [0.01], "curve_type": "ribbon"}, "unknown type"),
+        ({"widths": [0.01], "curve_type": "cubic", "basis": "hermite"}, "unknown basis"),
+        ({"widths": [-1.0]}, "not negative"),
+        ({"widths": [float("nan")]}, "finite"),
+        ({"widths": [0.01], "lines": [np.zeros((1, 3))]}, "at least 2"),
+        ({"widths": [0.01], "lines": [np.zeros((3, 3))], "curve_type": "cubic"}, "at least 4"),
+        ({"widths": [0.01], "lines": [np.zeros((5, 3))], "curve_type": "cubic", "basis": "bezier"}, "3k + 1"),
+        ({"widths": [0.01], "lines": [np.zeros((4, 2))]}, "(n, 3)"),
+        ({"widths": [0.01], "lines": [np.full((4, 3), np.inf)]}, "NaN or infinite"),
+    ],
+)
 def test_write_curves_refuses_bad_curves(kwargs, message):
     stage = Usd.Stage.CreateInMemory()
     lines = kwargs.pop("lines", [np.zeros((4, 3)), np.ones((7, 3))])
@@ -308,14 +328,17 @@ def test_paths_outside_the_output_directory_are_refused(frame3, tmp_path):
     assert not (tmp_path / "escape.usd").exists()
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"path": "coat.ply"}, r"\.usd, \.usdc or \.usda"),
-    ({"fps": 0}, "fps"),
-    ({"fps": float("nan")}, "fps"),
-    ({"meters_per_unit": -1}, "meters per unit"),
-    ({"up_axis": "X"}, "up axis"),
-    ({"coats": "not a coat"}, "expected a Coat or FrameCoats"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"path": "coat.ply"}, r"\.usd, \.usdc or \.usda"),
+        ({"fps": 0}, "fps"),
+        ({"fps": float("nan")}, "fps"),
+        ({"meters_per_unit": -1}, "meters per unit"),
+        ({"up_axis": "X"}, "up axis"),
+        ({"coats": "not a coat"}, "expected a Coat or FrameCoats"),
+    ],
+)
 def test_bad_frame_arguments_are_one_line(frame3, tmp_path, kwargs, message):
     args = {"path": "f.usd", "coats": frame3, **kwargs}
     path = tmp_path / args.pop("path")
@@ -382,9 +405,12 @@ def run(body, tmp_path_factory):
     """A run directory with frames 1-4: frame 3 culls the tail to fewer feathers, frame 4 has no tail."""
     root = tmp_path_factory.mktemp("run") / "out"
     rundir = RunDir(root)
-    frames = {1: frame_coats(body, 1), 2: frame_coats(body, 2, offset=(0.1, 0, 0)),
-              3: frame_coats(body, 3, counts=(40, 12), offset=(0.2, 0, 0)),
-              4: frame_coats(body, 4, counts=(40, 0), offset=(0.3, 0, 0))}
+    frames = {
+        1: frame_coats(body, 1),
+        2: frame_coats(body, 2, offset=(0.1, 0, 0)),
+        3: frame_coats(body, 3, counts=(40, 12), offset=(0.2, 0, 0)),
+        4: frame_coats(body, 4, counts=(40, 0), offset=(0.3, 0, 0)),
+    }
     for f, coats in frames.items():
         usd.write_frame_usd(usd.frame_usd_path(rundir, "shot", f), coats, fps=25.0, root=root)
     return root, frames
@@ -427,9 +453,13 @@ def test_assemble_merges_the_frames_into_time_samples(run):
 def test_assemble_uses_the_manifests_records_and_a_frame_subset(run, tmp_path):
     root, _ = run
     rundir = RunDir(root)
-    manifest = {"job": "shot", "frames": {
-        str(f): {"status": "done", "outputs": {"usd": rundir.relative(usd.frame_usd_path(rundir, "shot", f))}}
-        for f in (2, 3)}}
+    manifest = {
+        "job": "shot",
+        "frames": {
+            str(f): {"status": "done", "outputs": {"usd": rundir.relative(usd.frame_usd_path(rundir, "shot", f))}}
+            for f in (2, 3)
+        },
+    }
     (root / rundir.manifest_path.name).write_text(json.dumps(manifest))
     try:
         assert list(usd.frame_files(root)) == [2, 3]
@@ -492,8 +522,9 @@ def test_assemble_reads_a_rewritten_frame_afresh(run, tmp_path, body):
     usd.assemble(out, "a.usd")
     usd.write_frame_usd(path, frames[2], frame=1, fps=25.0)  # frame 1 rendered again, moved
     stage = open_stage(usd.assemble(out, "b.usd"))
-    np.testing.assert_allclose(UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Body")).GetPointsAttr().Get(1),
-                               frames[2].vertices, atol=1e-6)
+    np.testing.assert_allclose(
+        UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Body")).GetPointsAttr().Get(1), frames[2].vertices, atol=1e-6
+    )
 
 
 def test_assemble_refuses_frames_that_disagree(run, tmp_path):

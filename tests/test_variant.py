@@ -83,7 +83,9 @@ def test_soname_read_without_loading():
     assert variant.elf_soname(Path(variant.__file__)) is None  # not an ELF
 
 
-@pytest.mark.skipif(not (SYSTEM_DIR / "libLLVM-19.so").exists(), reason="needs libLLVM-19 (this machine has 14, 15, 19)")
+@pytest.mark.skipif(
+    not (SYSTEM_DIR / "libLLVM-19.so").exists(), reason="needs libLLVM-19 (this machine has 14, 15, 19)"
+)
 def test_system_search_picks_19_never_14_or_15():
     path, version = variant.find_libllvm()
     assert version[0] == 19
@@ -93,7 +95,9 @@ def test_system_search_picks_19_never_14_or_15():
 
 
 def test_unknown_variant():
-    with pytest.raises(FarmcoatError, match=r"variant: unknown 'cuda_rgb' \(valid: auto, cuda_ad_rgb, llvm_ad_rgb, scalar_rgb\)"):
+    with pytest.raises(
+        FarmcoatError, match=r"variant: unknown 'cuda_rgb' \(valid: auto, cuda_ad_rgb, llvm_ad_rgb, scalar_rgb\)"
+    ):
         variant.choose_variant("cuda_rgb")
 
 

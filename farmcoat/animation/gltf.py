@@ -46,8 +46,19 @@ _INDEX_TYPES = (5121, 5123, 5125)  # unsigned byte, short, int: the component ty
 MAX_ACCESSOR_VALUES = 1 << 26
 # Exceptions a malformed document can still raise deep inside pygltflib or numpy; they become
 # one line naming the file (the targeted checks below name the field where they can).
-_MALFORMED = (ValueError, TypeError, IndexError, KeyError, AttributeError, struct.error, OverflowError,
-              ZeroDivisionError, RecursionError, MemoryError, UnicodeError)
+_MALFORMED = (
+    ValueError,
+    TypeError,
+    IndexError,
+    KeyError,
+    AttributeError,
+    struct.error,
+    OverflowError,
+    ZeroDivisionError,
+    RecursionError,
+    MemoryError,
+    UnicodeError,
+)
 
 
 def _is_int(value) -> bool:
@@ -79,8 +90,11 @@ def _numbers(value, length: int, where: str, default):
     """A list of ``length`` finite numbers (None: ``default``)."""
     if value is None:
         return list(default)
-    if not isinstance(value, (list, tuple)) or len(value) != length or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+    if (
+        not isinstance(value, (list, tuple))
+        or len(value) != length
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         raise FarmcoatError(f"{where}: must be a list of {length} numbers (got {value!r:.80})")
     if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
         raise FarmcoatError(f"{where}: numbers must be finite (got {value!r:.80})")
@@ -102,8 +116,10 @@ def _uri_file(gltf_path: Path, uri, where: str) -> Path:
     if any(ord(c) < 32 or ord(c) == 127 for c in uri + text):
         raise FarmcoatError(f"{where}: {uri!r:.80} contains control characters")
     if urllib.parse.urlsplit(uri).scheme or ":" in text.split("/", 1)[0]:
-        raise FarmcoatError(f"{where}: {uri!r:.80} is not a relative file path or a data: URI "
-                            "(schemes such as file: or http: are not read)")
+        raise FarmcoatError(
+            f"{where}: {uri!r:.80} is not a relative file path or a data: URI "
+            "(schemes such as file: or http: are not read)"
+        )
     if text.startswith("/") or "\\" in text:
         raise FarmcoatError(f"{where}: {uri!r:.80} is an absolute path; buffers must lie beside the glTF")
     if ".." in text.split("/"):
@@ -115,8 +131,9 @@ def _uri_file(gltf_path: Path, uri, where: str) -> Path:
     except (OSError, RuntimeError) as exc:
         raise FarmcoatError(f"{where}: {uri!r:.80} cannot be resolved ({exc})") from None
     if not target.is_relative_to(base):
-        raise FarmcoatError(f"{where}: {uri!r:.80} resolves to {target}, outside the glTF's folder {base} "
-                            "(a symbolic link escapes it)")
+        raise FarmcoatError(
+            f"{where}: {uri!r:.80} resolves to {target}, outside the glTF's folder {base} (a symbolic link escapes it)"
+        )
     return target
 
 
@@ -132,8 +149,7 @@ def _parse(path: Path):
         raise FarmcoatError(f"{path}: glTF: cannot parse ({type(exc).__name__}: {_first_line(exc)})") from None
     if gltf is None:
         raise FarmcoatError(f"{path}: glTF: no JSON chunk")
-    for field in ("buffers", "bufferViews", "accessors", "nodes", "meshes", "skins", "animations", "scenes",
-                  "images"):
+    for field in ("buffers", "bufferViews", "accessors", "nodes", "meshes", "skins", "animations", "scenes", "images"):
         if not isinstance(getattr(gltf, field, None) or [], list):
             raise FarmcoatError(f"{path}: {field}: must be a list")
     return gltf
@@ -296,22 +312,29 @@ class GltfScene:
         view_offset = _int(view.byteOffset, f"{vw}.byteOffset", default=0)
         view_length = _int(view.byteLength, f"{vw}.byteLength")
         if view_offset + view_length > len(data):
-            raise FarmcoatError(f"{vw}.byteLength: bytes {view_offset}..{view_offset + view_length} lie past the "
-                                f"end of buffer {view.buffer} ({len(data)} bytes)")
+            raise FarmcoatError(
+                f"{vw}.byteLength: bytes {view_offset}..{view_offset + view_length} lie past the "
+                f"end of buffer {view.buffer} ({len(data)} bytes)"
+            )
         element = dtype.itemsize * width
         stride = _int(view.byteStride, f"{vw}.byteStride", minimum=4, maximum=252, default=0) or element
         if view.byteStride is not None and (stride % 4 or stride < element):
-            raise FarmcoatError(f"{vw}.byteStride: {stride} is not a multiple of 4 at least the element size "
-                                f"{element} of the accessor that reads it")
+            raise FarmcoatError(
+                f"{vw}.byteStride: {stride} is not a multiple of 4 at least the element size "
+                f"{element} of the accessor that reads it"
+            )
         byte_offset = _int(byte_offset, f"{where}.byteOffset", default=0)
         if byte_offset % dtype.itemsize:
-            raise FarmcoatError(f"{where}.byteOffset: {byte_offset} is not a multiple of the component size "
-                                f"{dtype.itemsize}")
+            raise FarmcoatError(
+                f"{where}.byteOffset: {byte_offset} is not a multiple of the component size {dtype.itemsize}"
+            )
         start = view_offset + byte_offset
         need = stride * (count - 1) + element if count else 0
         if byte_offset + need > view_length or start + need > len(data):
-            raise FarmcoatError(f"{where}: reads past the end of bufferView {view_index} ({count} elements of "
-                                f"{element} bytes from byte {byte_offset}; the view has {view_length} bytes)")
+            raise FarmcoatError(
+                f"{where}: reads past the end of bufferView {view_index} ({count} elements of "
+                f"{element} bytes from byte {byte_offset}; the view has {view_length} bytes)"
+            )
         if count == 0:
             return np.zeros((0, width), dtype)
         return np.ndarray((count, width), dtype, data, start, (stride, dtype.itemsize)).copy()
@@ -324,15 +347,15 @@ class GltfScene:
             raise FarmcoatError(f"{where}: does not exist (there are {len(self.gltf.accessors or [])} accessors)")
         acc = self.gltf.accessors[index]
         if not _is_int(acc.componentType) or acc.componentType not in _DTYPE:
-            raise FarmcoatError(f"{where}.componentType: unsupported {acc.componentType!r:.40} "
-                                f"(valid: {', '.join(map(str, _DTYPE))})")
+            raise FarmcoatError(
+                f"{where}.componentType: unsupported {acc.componentType!r:.40} (valid: {', '.join(map(str, _DTYPE))})"
+            )
         if not isinstance(acc.type, str) or acc.type not in _WIDTH:
             raise FarmcoatError(f"{where}.type: unsupported {acc.type!r:.40} (valid: {', '.join(_WIDTH)})")
         dtype, width = np.dtype(_DTYPE[acc.componentType]), _WIDTH[acc.type]
         count = _int(acc.count, f"{where}.count")
         if count * width > MAX_ACCESSOR_VALUES:
-            raise FarmcoatError(f"{where}.count: {count} x {width} values is over the limit of "
-                                f"{MAX_ACCESSOR_VALUES}")
+            raise FarmcoatError(f"{where}.count: {count} x {width} values is over the limit of {MAX_ACCESSOR_VALUES}")
         if acc.bufferView is None:
             raw = np.zeros((count, width), dtype)
         else:
@@ -344,16 +367,27 @@ class GltfScene:
             if sp.indices is None or sp.values is None:
                 raise FarmcoatError(f"{sw}: needs indices and values")
             if not _is_int(sp.indices.componentType) or sp.indices.componentType not in _INDEX_TYPES:
-                raise FarmcoatError(f"{sw}.indices.componentType: {sp.indices.componentType!r:.40} is not an "
-                                    f"unsigned integer type ({', '.join(map(str, _INDEX_TYPES))})")
-            rows = self._view(
-                sp.indices.bufferView, sp.indices.byteOffset, np.dtype(_DTYPE[sp.indices.componentType]),
-                sparse_count, 1, sw + ".indices",
-            ).ravel().astype(np.int64)
+                raise FarmcoatError(
+                    f"{sw}.indices.componentType: {sp.indices.componentType!r:.40} is not an "
+                    f"unsigned integer type ({', '.join(map(str, _INDEX_TYPES))})"
+                )
+            rows = (
+                self._view(
+                    sp.indices.bufferView,
+                    sp.indices.byteOffset,
+                    np.dtype(_DTYPE[sp.indices.componentType]),
+                    sparse_count,
+                    1,
+                    sw + ".indices",
+                )
+                .ravel()
+                .astype(np.int64)
+            )
             if rows.max() >= count:
                 raise FarmcoatError(f"{sw}.indices: index {rows.max()} >= count {count}")
-            raw[rows] = self._view(sp.values.bufferView, sp.values.byteOffset, dtype, sparse_count, width,
-                                   sw + ".values")
+            raw[rows] = self._view(
+                sp.values.bufferView, sp.values.byteOffset, dtype, sparse_count, width, sw + ".values"
+            )
         if acc.componentType == 5126:
             out = raw.astype(np.float64)
             if not np.isfinite(out).all():
@@ -395,7 +429,8 @@ class GltfScene:
         if self.gltf.scenes:
             scene = self.gltf.scenes[_index(self.gltf.scene or 0, self.gltf.scenes, f"{self.path}: scene")]
             if not isinstance(scene.nodes or [], list) or any(
-                    not _is_int(r) or not 0 <= r < len(nodes) for r in scene.nodes or []):
+                not _is_int(r) or not 0 <= r < len(nodes) for r in scene.nodes or []
+            ):
                 raise FarmcoatError(f"{self.path}: scenes[{self.gltf.scene or 0}].nodes: bad node index")
             self.scene_nodes = self._descendants(list(scene.nodes or []))
         else:
@@ -403,8 +438,9 @@ class GltfScene:
         self.rest_t = np.array([n.translation or [0.0, 0.0, 0.0] for n in nodes], dtype=np.float64).reshape(-1, 3)
         self.rest_r = np.array([n.rotation or [0.0, 0.0, 0.0, 1.0] for n in nodes], dtype=np.float64).reshape(-1, 4)
         self.rest_s = np.array([n.scale or [1.0, 1.0, 1.0] for n in nodes], dtype=np.float64).reshape(-1, 3)
-        self.matrix_nodes = {i: np.array(n.matrix, dtype=np.float64).reshape(4, 4).T
-                             for i, n in enumerate(nodes) if n.matrix is not None}
+        self.matrix_nodes = {
+            i: np.array(n.matrix, dtype=np.float64).reshape(4, 4).T for i, n in enumerate(nodes) if n.matrix is not None
+        }
 
     def _descendants(self, roots: list[int]) -> list[int]:
         """``roots`` and everything below them, each node after its parent."""
@@ -432,16 +468,22 @@ class GltfScene:
                 raise FarmcoatError(f"{pw}.attributes: no POSITION")
             pos = self.accessor(_attribute(prim.attributes, "POSITION"))
             if pos.ndim != 2 or pos.shape[1] != 3:
-                raise FarmcoatError(f"{pw}.attributes.POSITION: accessor {_attribute(prim.attributes, 'POSITION')} "
-                                    "is not VEC3")
+                raise FarmcoatError(
+                    f"{pw}.attributes.POSITION: accessor {_attribute(prim.attributes, 'POSITION')} is not VEC3"
+                )
             if prim.indices is None:
                 tri = np.arange(len(pos))
             else:
-                acc = self.gltf.accessors[prim.indices] if _is_int(prim.indices) and \
-                    0 <= prim.indices < len(self.gltf.accessors or []) else None
+                acc = (
+                    self.gltf.accessors[prim.indices]
+                    if _is_int(prim.indices) and 0 <= prim.indices < len(self.gltf.accessors or [])
+                    else None
+                )
                 if acc is not None and (acc.componentType not in _INDEX_TYPES or acc.type != "SCALAR"):
-                    raise FarmcoatError(f"{pw}.indices: accessor {prim.indices} is not SCALAR unsigned integers "
-                                        f"(componentType {acc.componentType!r:.20}, type {acc.type!r:.20})")
+                    raise FarmcoatError(
+                        f"{pw}.indices: accessor {prim.indices} is not SCALAR unsigned integers "
+                        f"(componentType {acc.componentType!r:.20}, type {acc.type!r:.20})"
+                    )
                 tri = self.accessor(prim.indices).ravel()
             if len(tri) % 3 or (len(tri) and (tri.min() < 0 or tri.max() >= len(pos))):
                 raise FarmcoatError(f"{pw}.indices: not a whole number of triangles of valid vertices")
@@ -455,8 +497,9 @@ class GltfScene:
                 if _attribute(target, "POSITION") is not None:
                     delta = self.accessor(_attribute(target, "POSITION"))
                     if delta.shape != pos.shape:
-                        raise FarmcoatError(f"{pw}.targets[{k}].POSITION: shape {delta.shape} is not "
-                                            f"the POSITION shape {pos.shape}")
+                        raise FarmcoatError(
+                            f"{pw}.targets[{k}].POSITION: shape {delta.shape} is not the POSITION shape {pos.shape}"
+                        )
                     deltas[-1][k] = delta
             if node.skin is not None:
                 joints.append(self._skin_sets(prim.attributes, "JOINTS", pw))
@@ -482,7 +525,7 @@ class GltfScene:
         data = self.path.read_bytes()
         if data[:4] == b"glTF":
             (length,) = struct.unpack("<I", data[12:16])
-            data = data[20:20 + length]
+            data = data[20 : 20 + length]
         return json.loads(data)
 
     def _skin_sets(self, attributes, kind: str, where: str) -> np.ndarray:
@@ -509,12 +552,14 @@ class GltfScene:
         else:
             part.inverse_bind = self.accessor(skin.inverseBindMatrices)
             if len(part.inverse_bind) != len(part.joints):
-                raise FarmcoatError(f"{where}.inverseBindMatrices: {len(part.inverse_bind)} matrices "
-                                    f"for {len(part.joints)} joints")
+                raise FarmcoatError(
+                    f"{where}.inverseBindMatrices: {len(part.inverse_bind)} matrices for {len(part.joints)} joints"
+                )
         used = weights != 0
         if np.any(joints[used] >= len(part.joints)):
-            raise FarmcoatError(f"{where}: a vertex weights joint {joints[used].max()}, the skin has "
-                                f"{len(part.joints)} joints")
+            raise FarmcoatError(
+                f"{where}: a vertex weights joint {joints[used].max()}, the skin has {len(part.joints)} joints"
+            )
         total = weights.sum(axis=1)
         if np.any(total <= 0):
             bad = int(np.flatnonzero(total <= 0)[0])
@@ -552,19 +597,25 @@ class GltfScene:
             values = self.accessor(sampler.output)
             width = _PATH_WIDTH.get(path) or len(self._part_of(node, where).default_weights)
             if width == 0:
-                raise FarmcoatError(f"{where}.target: 'weights' channel on node {node}, whose mesh has no "
-                                    "morph targets")
+                raise FarmcoatError(
+                    f"{where}.target: 'weights' channel on node {node}, whose mesh has no morph targets"
+                )
             per_key = 3 * width if interpolation == "CUBICSPLINE" else width
             if not np.isfinite(values).all():
                 raise FarmcoatError(f"{where}: sampler output holds NaN or infinite values")
             if np.abs(values).max(initial=0) > 1e150:
                 raise FarmcoatError(f"{where}: sampler output holds values beyond +-1e150")
             if values.size != len(times) * per_key:
-                raise FarmcoatError(f"{where}: sampler output has {values.size} values, expected "
-                                    f"{len(times)} keys x {per_key}")
+                raise FarmcoatError(
+                    f"{where}: sampler output has {values.size} values, expected {len(times)} keys x {per_key}"
+                )
             shape = (len(times), 3, width) if interpolation == "CUBICSPLINE" else (len(times), width)
-            if path == "rotation" and not np.all(np.linalg.norm(values.reshape(shape), axis=-1)[
-                    (slice(None), 1) if interpolation == "CUBICSPLINE" else (slice(None),)] > 0):
+            if path == "rotation" and not np.all(
+                np.linalg.norm(values.reshape(shape), axis=-1)[
+                    (slice(None), 1) if interpolation == "CUBICSPLINE" else (slice(None),)
+                ]
+                > 0
+            ):
                 raise FarmcoatError(f"{where}: sampler output has a zero rotation quaternion")
             out.append((node, path, _Sampler(times, values.reshape(shape), interpolation, path == "rotation")))
         return out
@@ -622,7 +673,7 @@ class GltfScene:
         out, start = [], 0
         for part in self.parts:
             p = part.positions + np.tensordot(part.default_weights, part.deltas, axes=1)
-            out.append(p if part.joints is not None else posed[start:start + len(p)])
+            out.append(p if part.joints is not None else posed[start : start + len(p)])
             start += len(p)
         return np.concatenate(out)
 
@@ -652,18 +703,21 @@ def load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: float
         raise FarmcoatError(f"{path}: glTF: {problem}")
     sampler = body._sampler
     if sampler is not None:
+
         def checked(frame, sampler=sampler):
             try:
                 vertices = sampler(frame)
             except FarmcoatError:
                 raise
             except _MALFORMED as exc:
-                raise FarmcoatError(f"{path}: frame {frame:g}: cannot pose ({type(exc).__name__}: "
-                                    f"{_first_line(exc)})") from None
+                raise FarmcoatError(
+                    f"{path}: frame {frame:g}: cannot pose ({type(exc).__name__}: {_first_line(exc)})"
+                ) from None
             problem = coordinate_problem(vertices, "posed vertices")
             if problem:
                 raise FarmcoatError(f"{path}: frame {frame:g}: {problem}")
             return vertices
+
         body._sampler = checked
     return body
 
@@ -683,8 +737,10 @@ def _load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: floa
     elif animation in names:
         index = names.index(animation)
     else:
-        raise FarmcoatError(f"{scene.path}: animation: no animation named {animation!r} "
-                            f"(available: {', '.join(map(repr, names)) or 'none'})")
+        raise FarmcoatError(
+            f"{scene.path}: animation: no animation named {animation!r} "
+            f"(available: {', '.join(map(repr, names)) or 'none'})"
+        )
     if not fps > 0:
         raise FarmcoatError(f"{scene.path}: fps: {fps} must be positive")
     if index is None:
@@ -694,16 +750,20 @@ def _load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: floa
         channels = scene.channels(index)
         if channels and not scene.moves_mesh(channels):
             moved = sorted({node for node, _, _ in channels})
-            reason = ("no mesh has a skin" if all(p.joints is None for p in scene.parts)
-                      else "none of them is a skin joint")
-            raise FarmcoatError(f"{scene.path}: animation {names[index]!r}: moves nodes {moved} but no mesh "
-                                f"follows them ({reason}, and no mesh node is below them)")
+            reason = (
+                "no mesh has a skin" if all(p.joints is None for p in scene.parts) else "none of them is a skin joint"
+            )
+            raise FarmcoatError(
+                f"{scene.path}: animation {names[index]!r}: moves nodes {moved} but no mesh "
+                f"follows them ({reason}, and no mesh node is below them)"
+            )
         times = np.concatenate([s.times for _, _, s in channels]) if channels else np.zeros(1)
         # The tolerance absorbs float32 key times (k / fps is rarely exact); time is clamped anyway.
         first = int(np.ceil(times.min() * fps - 1e-4))
         last = max(first, int(np.floor(times.max() * fps + 1e-4)))
-        body = Body(scene.path, scene.faces, scene.bind_pose(), (first, last),
-                    lambda frame: scene.pose(channels, frame / fps))
+        body = Body(
+            scene.path, scene.faces, scene.bind_pose(), (first, last), lambda frame: scene.pose(channels, frame / fps)
+        )
     if rest_frame is not None:
         body.rest_vertices = body.vertices_at(rest_frame)
     return body

@@ -34,16 +34,20 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
             faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
             vertices = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
     except (UnicodeError, ModuleNotFoundError):  # trimesh guesses a text encoding, and fails
-        raise FarmcoatError(f"{path}: mesh: cannot read (not valid text for a {path.suffix or 'mesh'} "
-                            "file: binary data or an unknown encoding)") from None
+        raise FarmcoatError(
+            f"{path}: mesh: cannot read (not valid text for a {path.suffix or 'mesh'} "
+            "file: binary data or an unknown encoding)"
+        ) from None
     except Exception as exc:  # noqa: BLE001 (trimesh raises many types for malformed files)
         message = " ".join(str(exc).split())[:200]
         raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {message})") from None
     if len(faces) == 0:
         raise FarmcoatError(f"{path}: mesh: has no faces")
     if faces.min() < 0 or faces.max() >= len(vertices):
-        raise FarmcoatError(f"{path}: mesh: face indices must lie in 0..{len(vertices) - 1} (it has {len(vertices)} vertices), found "
-                            f"{faces.min()}..{faces.max()}")
+        raise FarmcoatError(
+            f"{path}: mesh: face indices must lie in 0..{len(vertices) - 1} (it has {len(vertices)} vertices), found "
+            f"{faces.min()}..{faces.max()}"
+        )
     if not np.isfinite(vertices).all():
         raise FarmcoatError(f"{path}: mesh: vertex positions contain NaN or infinity")
     problem = coordinate_problem(vertices)

@@ -21,16 +21,30 @@ for _module in ("celery", "kombu", "sqlalchemy", "redis"):
 from .brokers import FarmConfig, farm_config, redact  # noqa: E402 (after the extra's check)
 from .export import export_slurm, slurm_script  # noqa: E402
 from .submit import (  # noqa: E402
-           JobStatus,
-           Submitted,
-           cancel,
-           format_status,
-           logs,
-           open_farm,
-           retry,
-           status,
-           submit,
+    JobStatus,
+    Submitted,
+    cancel,
+    format_status,
+    logs,
+    open_farm,
+    retry,
+    status,
+    submit,
 )
 
-__all__ = ["FarmConfig", "JobStatus", "Submitted", "cancel", "export_slurm", "farm_config", "format_status", "logs",
-           "open_farm", "redact", "retry", "slurm_script", "status", "submit"]
+__all__ = [
+    "FarmConfig",
+    "JobStatus",
+    "Submitted",
+    "cancel",
+    "export_slurm",
+    "farm_config",
+    "format_status",
+    "logs",
+    "open_farm",
+    "redact",
+    "retry",
+    "slurm_script",
+    "status",
+    "submit",
+]

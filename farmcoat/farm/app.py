@@ -76,9 +76,12 @@ def celery_config(config: FarmConfig) -> dict:
         conf["broker_transport_options"] = {"connect_args": connect}
         conf["database_engine_options"] = {"connect_args": connect}
     else:
-        conf["broker_transport_options"] = {"visibility_timeout": VISIBILITY_TIMEOUT,
-                                            "priority_steps": list(PRIORITIES), "sep": ":",
-                                            "queue_order_strategy": "priority"}
+        conf["broker_transport_options"] = {
+            "visibility_timeout": VISIBILITY_TIMEOUT,
+            "priority_steps": list(PRIORITIES),
+            "sep": ":",
+            "queue_order_strategy": "priority",
+        }
         conf["result_backend_transport_options"] = {"visibility_timeout": VISIBILITY_TIMEOUT}
         if config.tls:
             conf["broker_use_ssl"] = dict(config.tls)
@@ -124,8 +127,9 @@ class Farm:
         with self.app.producer_or_acquire() as producer:
             for frames in chunks:
                 fault("before-send")
-                self.app.send_task(TASK, kwargs={"job": job["id"], "frames": list(frames)}, producer=producer,
-                                   **options)
+                self.app.send_task(
+                    TASK, kwargs={"job": job["id"], "frames": list(frames)}, producer=producer, **options
+                )
 
     def waiting(self, queue: str) -> int | None:
         """How many messages wait in ``queue`` (delivered ones not counted); None when the broker

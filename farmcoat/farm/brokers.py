@@ -159,10 +159,13 @@ def farm_config(broker: str | None = None, farm_dir_path=None) -> FarmConfig:
         try:
             root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise FarmcoatError(f"farm directory {root}: cannot create ({exc.strerror or exc}); "
-                                f"choose a writable one with --farm-dir or ${FARM_DIR_ENV}") from None
-        return FarmConfig(root, f"sqla+sqlite:///{root / 'broker.sqlite'}", f"db+sqlite:///{root / 'results.sqlite'}",
-                          "sqlite")
+            raise FarmcoatError(
+                f"farm directory {root}: cannot create ({exc.strerror or exc}); "
+                f"choose a writable one with --farm-dir or ${FARM_DIR_ENV}"
+            ) from None
+        return FarmConfig(
+            root, f"sqla+sqlite:///{root / 'broker.sqlite'}", f"db+sqlite:///{root / 'results.sqlite'}", "sqlite"
+        )
     hint = ""
     if "@" in url and not (_splits(url) and "@" in urlsplit(url).netloc):
         # The parser did not see the "@" that ends the user part: the password holds / ? or #.
@@ -178,11 +181,15 @@ def farm_config(broker: str | None = None, farm_dir_path=None) -> FarmConfig:
             reason = "bad port or host"  # the parser quotes a piece of the netloc: maybe of the password
         raise FarmcoatError(f"{where}: {redact(url)}: not a valid URL ({reason}){hint}") from None
     if parts.fragment or "@" in parts.path + parts.query.partition("password=")[0]:
-        raise FarmcoatError(f"{where}: {redact(url)}: not a valid Redis URL ('#' or '@' after the host)"
-                            f"{hint or ' (a password holding / ? # or @ must be percent-encoded, e.g. / as %2F)'}")
+        raise FarmcoatError(
+            f"{where}: {redact(url)}: not a valid Redis URL ('#' or '@' after the host)"
+            f"{hint or ' (a password holding / ? # or @ must be percent-encoded, e.g. / as %2F)'}"
+        )
     if parts.scheme not in ("redis", "rediss"):
-        raise FarmcoatError(f"{where}: {redact(url)}: unsupported broker (use redis://HOST:6379/0, "
-                            f"rediss:// for TLS, or leave it out for the embedded SQLite farm)")
+        raise FarmcoatError(
+            f"{where}: {redact(url)}: unsupported broker (use redis://HOST:6379/0, "
+            f"rediss:// for TLS, or leave it out for the embedded SQLite farm)"
+        )
     if not parts.hostname:
         raise FarmcoatError(f"{where}: {redact(url)}: no host (expected redis://HOST:PORT/DB){hint}")
     db = parts.path.strip("/") or "0"

@@ -111,7 +111,7 @@ def _host_name(host_header: str) -> str:
     """The name part of a Host header (``[::1]:8025`` -> ``::1``, ``localhost:80`` -> ``localhost``)."""
     h = host_header.strip()
     if h.startswith("["):
-        return h[1:h.find("]")] if "]" in h else h
+        return h[1 : h.find("]")] if "]" in h else h
     return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
 
 
@@ -152,8 +152,14 @@ class Dashboard:
             log.exception("dashboard: %s %s", method, target[:200])
             response = _json({"error": self.farm.config.scrub(f"{type(exc).__name__}: {exc}")}, 500)
         response.headers.setdefault("Cache-Control", "no-store")
-        response.headers.update({"X-Content-Type-Options": "nosniff", "X-Frame-Options": "DENY",
-                                 "Referrer-Policy": "no-referrer", "Cross-Origin-Resource-Policy": "same-origin"})
+        response.headers.update(
+            {
+                "X-Content-Type-Options": "nosniff",
+                "X-Frame-Options": "DENY",
+                "Referrer-Policy": "no-referrer",
+                "Cross-Origin-Resource-Policy": "same-origin",
+            }
+        )
         return response
 
     def _route(self, method: str, target: str, headers: dict, body: bytes) -> Response:
@@ -204,8 +210,10 @@ class Dashboard:
     # -- reads ---------------------------------------------------------------------------------------
     def _page(self, query) -> Response:
         nonce = secrets.token_urlsafe(16)
-        csp = (f"default-src 'none'; script-src 'nonce-{nonce}'; style-src 'nonce-{nonce}'; img-src 'self'; "
-               "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'")
+        csp = (
+            f"default-src 'none'; script-src 'nonce-{nonce}'; style-src 'nonce-{nonce}'; img-src 'self'; "
+            "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
+        )
         body = PAGE.replace("__NONCE__", nonce).encode()
         return Response(200, "text/html; charset=utf-8", body, {"Content-Security-Policy": csp})
 
@@ -216,12 +224,22 @@ class Dashboard:
     def _summary(self, st) -> dict:
         job, counts = st.job, st.counts()
         total = len(st.frames)
-        return {"id": job["id"], "name": job.get("name"), "job_file": job.get("job_file"),
-                "out_dir": job.get("out_dir"),
-                "frames": total, "counts": counts, "percent": round(100 * counts.get("done", 0) / max(total, 1), 1),
-                "finished": st.finished, "cancelled": bool(job.get("cancelled")), "priority": job.get("priority"),
-                "queue": job.get("queue"), "chunk": job.get("chunk"), "max_attempts": job.get("max_attempts"),
-                "submitted": job.get("submitted")}
+        return {
+            "id": job["id"],
+            "name": job.get("name"),
+            "job_file": job.get("job_file"),
+            "out_dir": job.get("out_dir"),
+            "frames": total,
+            "counts": counts,
+            "percent": round(100 * counts.get("done", 0) / max(total, 1), 1),
+            "finished": st.finished,
+            "cancelled": bool(job.get("cancelled")),
+            "priority": job.get("priority"),
+            "queue": job.get("queue"),
+            "chunk": job.get("chunk"),
+            "max_attempts": job.get("max_attempts"),
+            "submitted": job.get("submitted"),
+        }
 
     def _jobs(self, query) -> Response:
         statuses = status(farm=self.farm)
@@ -234,12 +252,23 @@ class Dashboard:
         rows = []
         for f, r in sorted(frames.items()):
             finished = r.get("state") == "done"
-            rows.append({"frame": f, "state": r.get("state"), "attempts": r.get("attempts", 0),
-                         "worker": r.get("worker"), "seconds": r.get("seconds"), "started_at": r.get("started_at"),
-                         "finished_at": r.get("finished_at"), "queued_at": r.get("queued_at"),
-                         "error": scrub(r["error"]) if r.get("error") else None,
-                         "note": scrub(r["note"]) if r.get("note") else None,
-                         "requeued": r.get("requeued", 0), "skipped": bool(r.get("skipped")), "thumb": finished})
+            rows.append(
+                {
+                    "frame": f,
+                    "state": r.get("state"),
+                    "attempts": r.get("attempts", 0),
+                    "worker": r.get("worker"),
+                    "seconds": r.get("seconds"),
+                    "started_at": r.get("started_at"),
+                    "finished_at": r.get("finished_at"),
+                    "queued_at": r.get("queued_at"),
+                    "error": scrub(r["error"]) if r.get("error") else None,
+                    "note": scrub(r["note"]) if r.get("note") else None,
+                    "requeued": r.get("requeued", 0),
+                    "skipped": bool(r.get("skipped")),
+                    "thumb": finished,
+                }
+            )
         return _json({"now": _now(st), "job": self._summary(st[0]), "frames": rows})
 
     def _frame_of(self, job: str, frame: str) -> tuple[dict, int, dict]:
@@ -263,8 +292,14 @@ class Dashboard:
         text = logs(record["id"], number, farm=self.farm)
         truncated = len(text) > LOG_TAIL
         rec = self.farm.store.frames(record["id"]).get(number, {})
-        return _json({"frame": number, "state": rec.get("state"), "truncated": truncated,
-                      "text": self.farm.config.scrub(text[-LOG_TAIL:] if truncated else text)})
+        return _json(
+            {
+                "frame": number,
+                "state": rec.get("state"),
+                "truncated": truncated,
+                "text": self.farm.config.scrub(text[-LOG_TAIL:] if truncated else text),
+            }
+        )
 
     def _thumb(self, job, frame, query) -> Response:
         _, number, paths = self._frame_of(job, frame)
@@ -390,8 +425,14 @@ class DashboardServer(ThreadingHTTPServer):
         return f"{self.base_url}#token={self.dashboard.token}"
 
 
-def make_server(farm: Farm | None = None, broker=None, farm_dir=None, host: str = DEFAULT_HOST,
-                port: int = DEFAULT_PORT, token: str | None = None) -> DashboardServer:
+def make_server(
+    farm: Farm | None = None,
+    broker=None,
+    farm_dir=None,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    token: str | None = None,
+) -> DashboardServer:
     """A dashboard server for ``farm`` (else the farm of ``broker`` / ``farm_dir``), bound but not yet
     serving (call ``serve_forever``, in a thread for tests; ``port=0`` picks a free port)."""
     if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
@@ -403,8 +444,9 @@ def make_server(farm: Farm | None = None, broker=None, farm_dir=None, host: str 
         raise FarmcoatError(f"--port: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
 
 
-def serve(broker=None, farm_dir=None, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-          token: str | None = None, echo=print) -> None:
+def serve(
+    broker=None, farm_dir=None, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, token: str | None = None, echo=print
+) -> None:
     """Serve the dashboard of a farm until interrupted; prints its address and the token that cancel
     and retry need (a random one unless ``token`` is given)."""
     server = make_server(broker=broker, farm_dir=farm_dir, host=host, port=port, token=token)
@@ -413,8 +455,10 @@ def serve(broker=None, farm_dir=None, host: str = DEFAULT_HOST, port: int = DEFA
     echo(f"  open {server.url}")
     echo(f"  token for cancel and retry: {server.dashboard.token}")
     if not server.dashboard.loopback_only:
-        echo(f"  warning: listening on {host}: anyone who can reach it sees the farm (cancel and retry still "
-             f"need the token; the page is plain HTTP)")
+        echo(
+            f"  warning: listening on {host}: anyone who can reach it sees the farm (cancel and retry still "
+            f"need the token; the page is plain HTTP)"
+        )
     echo("  Ctrl-C stops it")
     try:
         server.serve_forever(poll_interval=0.5)

@@ -33,8 +33,9 @@ def _plain(value, where: str) -> str:
     text = str(value)
     bad = _CONTROL.search(text)
     if bad:
-        raise FarmcoatError(f"{where}: {text!r:.120} contains the control character {bad.group()!r}; it cannot be "
-                            "written into a script")
+        raise FarmcoatError(
+            f"{where}: {text!r:.120} contains the control character {bad.group()!r}; it cannot be written into a script"
+        )
     return text
 
 
@@ -57,8 +58,14 @@ def _single_range(frames: list[int]) -> str | None:
     return f"{frames[0]}-{frames[-1]}" + (f":{step}" if step > 1 else "")
 
 
-def slurm_script(job_path, frames=None, out_dir=None, write_coats: bool = False, overrides: dict | None = None,
-                 sbatch: dict | None = None) -> str:
+def slurm_script(
+    job_path,
+    frames=None,
+    out_dir=None,
+    write_coats: bool = False,
+    overrides: dict | None = None,
+    sbatch: dict | None = None,
+) -> str:
     """The text of an array-job script rendering ``frames`` (a list or range text; default: all the
     job's frames).
 
@@ -76,16 +83,18 @@ def slurm_script(job_path, frames=None, out_dir=None, write_coats: bool = False,
     _plain(out, "--out" if out_dir is not None else job.where("output"))
     direct = _single_range(frames)
     array = direct or f"0-{len(frames) - 1}"
-    options = {"job-name": f"farmcoat-{name}", "array": array,
-               "output": str(out / "logs" / f"slurm-{name}-%A_%a.out")}
+    options = {"job-name": f"farmcoat-{name}", "array": array, "output": str(out / "logs" / f"slurm-{name}-%A_%a.out")}
     for key, value in (sbatch or {}).items():
         key = _plain(key, "--sbatch")
         if not _OPTION.fullmatch(key):
-            raise FarmcoatError(f"--sbatch {key!r:.60}: not an sbatch option name (letters, digits and '-', "
-                                "e.g. partition or time)")
+            raise FarmcoatError(
+                f"--sbatch {key!r:.60}: not an sbatch option name (letters, digits and '-', e.g. partition or time)"
+            )
         options[key] = value
-    options = {k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else f"{job.where('output')}")
-               for k, v in options.items()}
+    options = {
+        k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else f"{job.where('output')}")
+        for k, v in options.items()
+    }
     command = ["frame", shlex.quote(job_file), "--frame", '"$FRAME"']
     if out_dir is not None:
         command += ["--out", shlex.quote(str(out))]
@@ -94,23 +103,34 @@ def slurm_script(job_path, frames=None, out_dir=None, write_coats: bool = False,
     for key, value in (overrides or {}).items():
         setting = _plain(f"{key}={json.dumps(value)}", f"--set {key}")
         command += ["--set", shlex.quote(setting)]
-    lines = ["#!/bin/bash",
-             f"# farmcoat: job {name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
-             "# Submit with: sbatch THIS_FILE (scenes and outputs on a filesystem every node shares).",
-             *[f"#SBATCH --{k}={v}" for k, v in options.items()],
-             "set -euo pipefail"]
+    lines = [
+        "#!/bin/bash",
+        f"# farmcoat: job {name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
+        "# Submit with: sbatch THIS_FILE (scenes and outputs on a filesystem every node shares).",
+        *[f"#SBATCH --{k}={v}" for k, v in options.items()],
+        "set -euo pipefail",
+    ]
     if direct:
         lines.append('FRAME="$SLURM_ARRAY_TASK_ID"')
     else:
-        lines += ["# Array index -> frame (the frames are not one evenly spaced run inside 0..1000).",
-                  f"FRAMES=({' '.join(str(f) for f in frames)})",
-                  'FRAME="${FRAMES[$SLURM_ARRAY_TASK_ID]}"']
+        lines += [
+            "# Array index -> frame (the frames are not one evenly spaced run inside 0..1000).",
+            f"FRAMES=({' '.join(str(f) for f in frames)})",
+            'FRAME="${FRAMES[$SLURM_ARRAY_TASK_ID]}"',
+        ]
     lines.append('exec "${FARMCOAT:-farmcoat}" ' + " ".join(command))
     return "\n".join(lines) + "\n"
 
 
-def export_slurm(job_path, script=None, frames=None, out_dir=None, write_coats: bool = False,
-                 overrides: dict | None = None, sbatch: dict | None = None) -> Path:
+def export_slurm(
+    job_path,
+    script=None,
+    frames=None,
+    out_dir=None,
+    write_coats: bool = False,
+    overrides: dict | None = None,
+    sbatch: dict | None = None,
+) -> Path:
     """Write the SLURM array script (default OUT/NAME.sbatch, executable) and create OUT/logs,
     where SLURM writes each task's output. Returns the script's path."""
     from ..pipeline import load_job

@@ -68,8 +68,9 @@ def _value(value, where: str) -> str:
     """:func:`farmcoat.farm.export._plain`, also refusing the managers' substitution syntax."""
     text = _plain(value, where)
     if _CUE_TOKEN.search(text) or "{{" in text or "}}" in text:
-        raise FarmcoatError(f"{where}: {text!r:.120} contains a farm manager's substitution syntax "
-                            "(#NAME# or {{ }}); rename it")
+        raise FarmcoatError(
+            f"{where}: {text!r:.120} contains a farm manager's substitution syntax (#NAME# or {{{{ }}}}); rename it"
+        )
     return text
 
 
@@ -104,11 +105,23 @@ def _cue_range(first: int, last: int, step: int) -> str:
     return f"{first}-{last}" + (f"x{step}" if step > 1 else "")
 
 
-def opencue_outline(job_path, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
-                    write_coats: bool = False, show: str = "testing", shot: str | None = None,
-                    user: str | None = None, farmcoat: str = "farmcoat", cores: float | None = None,
-                    memory: str | None = None, service: str | None = None, priority: int = 100,
-                    max_retries: int = 2) -> str:
+def opencue_outline(
+    job_path,
+    frames=None,
+    chunk: int = 1,
+    out_dir=None,
+    overrides: dict | None = None,
+    write_coats: bool = False,
+    show: str = "testing",
+    shot: str | None = None,
+    user: str | None = None,
+    farmcoat: str = "farmcoat",
+    cores: float | None = None,
+    memory: str | None = None,
+    service: str | None = None,
+    priority: int = 100,
+    max_retries: int = 2,
+) -> str:
     """An OpenCue job spec (cjsl XML, as pyoutline serialises an outline) rendering ``frames``
     (a list or range text; default the job's) of the job at ``job_path``, ``chunk`` frames per task.
 
@@ -139,7 +152,7 @@ def opencue_outline(job_path, frames=None, chunk: int = 1, out_dir=None, overrid
             cmd = " ".join([exe, "frame", args[0], "--frame", "#IFRAME#", *args[1:]])
         else:
             loop = " ".join([exe, "frame", args[0], "--frame", '"$f"', *args[1:]])
-            script = f'for f in $(seq #FRAME_START# {step} #FRAME_END#); do {loop} || exit $?; done'
+            script = f"for f in $(seq #FRAME_START# {step} #FRAME_END#); do {loop} || exit $?; done"
             cmd = "/bin/sh -c " + shlex.quote(script)
         layer = Et.SubElement(layers, "layer", {"name": layer_name, "type": "Render"})
         Et.SubElement(layer, "cmd").text = cmd
@@ -155,11 +168,13 @@ def opencue_outline(job_path, frames=None, chunk: int = 1, out_dir=None, overrid
         Et.SubElement(layer, "outputs")
     Et.SubElement(root, "depends")
     Et.indent(root)
-    head = ('<?xml version="1.0"?>\n'
-            f'<!-- farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}), '
-            f'{chunk} per task. Submit with cuebot (e.g. pycuerun or opencue.api.launchSpec). -->\n'
-            '<!DOCTYPE spec PUBLIC "SPI Cue  Specification Language" '
-            f'"http://localhost:8080/spcue/dtd/cjsl-{CJSL_VERSION}.dtd">\n')
+    head = (
+        '<?xml version="1.0"?>\n'
+        f"<!-- farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}), "
+        f"{chunk} per task. Submit with cuebot (e.g. pycuerun or opencue.api.launchSpec). -->\n"
+        '<!DOCTYPE spec PUBLIC "SPI Cue  Specification Language" '
+        f'"http://localhost:8080/spcue/dtd/cjsl-{CJSL_VERSION}.dtd">\n'
+    )
     return head + Et.tostring(root, encoding="unicode") + "\n"
 
 
@@ -198,9 +213,16 @@ done
 """
 
 
-def deadline_template(job_path, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
-                      write_coats: bool = False, farmcoat: str = "farmcoat",
-                      target_runtime_seconds: int | None = None) -> dict[str, Any]:
+def deadline_template(
+    job_path,
+    frames=None,
+    chunk: int = 1,
+    out_dir=None,
+    overrides: dict | None = None,
+    write_coats: bool = False,
+    farmcoat: str = "farmcoat",
+    target_runtime_seconds: int | None = None,
+) -> dict[str, Any]:
     """An Open Job Description job template (``jobtemplate-2023-09``, for Deadline Cloud) rendering
     ``frames`` of the job at ``job_path``, ``chunk`` frames per task by default (the ``ChunkSize``
     job parameter; ``target_runtime_seconds`` lets the scheduler adapt it). Returns the template
@@ -211,19 +233,42 @@ def deadline_template(job_path, frames=None, chunk: int = 1, out_dir=None, overr
     job_file = _value(job.path, f"{job_path}: job file path")
     args: list[str] = ["{{Param.Farmcoat}}", "{{Task.Param.Frame}}", "{{Param.JobFile}}"]
     parameters: list[dict[str, Any]] = [
-        {"name": "JobFile", "type": "PATH", "objectType": "FILE", "dataFlow": "IN", "default": job_file,
-         "description": "The farmcoat job file (on storage every worker shares)."},
-        {"name": "Frames", "type": "STRING", "default": openjd_range(frame_list), "minLength": 1,
-         "description": "The frames to render, as a range expression (1-48, 1-9:2,12)."},
-        {"name": "ChunkSize", "type": "INT", "default": chunk, "minValue": 1,
-         "description": "Frames per task."},
-        {"name": "Farmcoat", "type": "STRING", "default": _value(farmcoat, "--farmcoat"), "minLength": 1,
-         "description": "The farmcoat command on the workers."},
+        {
+            "name": "JobFile",
+            "type": "PATH",
+            "objectType": "FILE",
+            "dataFlow": "IN",
+            "default": job_file,
+            "description": "The farmcoat job file (on storage every worker shares).",
+        },
+        {
+            "name": "Frames",
+            "type": "STRING",
+            "default": openjd_range(frame_list),
+            "minLength": 1,
+            "description": "The frames to render, as a range expression (1-48, 1-9:2,12).",
+        },
+        {"name": "ChunkSize", "type": "INT", "default": chunk, "minValue": 1, "description": "Frames per task."},
+        {
+            "name": "Farmcoat",
+            "type": "STRING",
+            "default": _value(farmcoat, "--farmcoat"),
+            "minLength": 1,
+            "description": "The farmcoat command on the workers.",
+        },
     ]
     if out_dir is not None:
         out = _value(Path(os.path.abspath(out_dir)), "--out")
-        parameters.append({"name": "OutDir", "type": "PATH", "objectType": "DIRECTORY", "dataFlow": "OUT",
-                           "default": out, "description": "The run directory."})
+        parameters.append(
+            {
+                "name": "OutDir",
+                "type": "PATH",
+                "objectType": "DIRECTORY",
+                "dataFlow": "OUT",
+                "default": out,
+                "description": "The run directory.",
+            }
+        )
         args += ["--out", "{{Param.OutDir}}"]
     if write_coats:
         args.append("--coats")
@@ -231,8 +276,11 @@ def deadline_template(job_path, frames=None, chunk: int = 1, out_dir=None, overr
         args += ["--set", _value(f"{key}={json.dumps(value)}", f"--set {key}")]
     chunks: dict[str, Any] = {"defaultTaskCount": "{{Param.ChunkSize}}", "rangeConstraint": "NONCONTIGUOUS"}
     if target_runtime_seconds is not None:
-        if isinstance(target_runtime_seconds, bool) or not isinstance(target_runtime_seconds, int) \
-                or target_runtime_seconds < 1:
+        if (
+            isinstance(target_runtime_seconds, bool)
+            or not isinstance(target_runtime_seconds, int)
+            or target_runtime_seconds < 1
+        ):
             raise FarmcoatError(f"--target-runtime: {target_runtime_seconds!r}: must be a whole number of seconds >= 1")
         chunks["targetRuntimeSeconds"] = target_runtime_seconds
     return {
@@ -240,17 +288,22 @@ def deadline_template(job_path, frames=None, chunk: int = 1, out_dir=None, overr
         "extensions": ["TASK_CHUNKING"],
         "name": f"farmcoat {name}",
         "description": f"farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}); "
-                       "each task runs `farmcoat frame` for the frames of its chunk.",
+        "each task runs `farmcoat frame` for the frames of its chunk.",
         "parameterDefinitions": parameters,
-        "steps": [{
-            "name": "Frames",
-            "parameterSpace": {"taskParameterDefinitions": [
-                {"name": "Frame", "type": "CHUNK[INT]", "range": "{{Param.Frames}}", "chunks": chunks}]},
-            "script": {
-                "embeddedFiles": [{"name": "Run", "type": "TEXT", "runnable": True, "data": _TASK_SCRIPT}],
-                "actions": {"onRun": {"command": "bash", "args": ["{{Task.File.Run}}", *args]}},
-            },
-        }],
+        "steps": [
+            {
+                "name": "Frames",
+                "parameterSpace": {
+                    "taskParameterDefinitions": [
+                        {"name": "Frame", "type": "CHUNK[INT]", "range": "{{Param.Frames}}", "chunks": chunks}
+                    ]
+                },
+                "script": {
+                    "embeddedFiles": [{"name": "Run", "type": "TEXT", "runnable": True, "data": _TASK_SCRIPT}],
+                    "actions": {"onRun": {"command": "bash", "args": ["{{Task.File.Run}}", *args]}},
+                },
+            }
+        ],
     }
 
 
@@ -275,16 +328,18 @@ def _target(job_path, path, out_dir, overrides, suffix: str) -> Path:
     return Path(os.path.abspath(out_dir or job.output)) / f"{job.name}{suffix}"
 
 
-def export_opencue(job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
-                   **options: Any) -> Path:
+def export_opencue(
+    job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None, **options: Any
+) -> Path:
     """Write :func:`opencue_outline` (default ``OUT/NAME.cue.xml``) atomically; returns the path."""
     target = _target(job_path, path, out_dir, overrides, ".cue.xml")
     atomic_write_text(target, opencue_outline(job_path, frames, chunk, out_dir, overrides, **options))
     return target
 
 
-def export_deadline(job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None,
-                    **options: Any) -> Path:
+def export_deadline(
+    job_path, path=None, frames=None, chunk: int = 1, out_dir=None, overrides: dict | None = None, **options: Any
+) -> Path:
     """Write :func:`deadline_template` (default ``OUT/NAME.template.yaml``; a ``.json`` path gets
     JSON) atomically; returns the path."""
     target = _target(job_path, path, out_dir, overrides, ".template.yaml")
@@ -296,5 +351,13 @@ def export_deadline(job_path, path=None, frames=None, chunk: int = 1, out_dir=No
     return target
 
 
-__all__ = ["CJSL_VERSION", "OJD_VERSION", "deadline_template", "export_deadline", "export_opencue",
-           "opencue_outline", "openjd_range", "template_text"]
+__all__ = [
+    "CJSL_VERSION",
+    "OJD_VERSION",
+    "deadline_template",
+    "export_deadline",
+    "export_opencue",
+    "opencue_outline",
+    "openjd_range",
+    "template_text",
+]

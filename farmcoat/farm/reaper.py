@@ -58,8 +58,9 @@ def reap(farm, now: float | None = None) -> list[tuple[str, int]]:
             if r["state"] == "requeued" and r.get("sends", 0) and r["queued_at"] == now:
                 log.warning("job %s frame %d requeued: %s", job_id, f, r["note"])
             elif r["state"] in state.DISPATCHED and r.get("sent_at") == now and r["queued_at"] != now:
-                log.warning("job %s frame %d: not claimed %g s after its message was sent; sent again",
-                            job_id, f, dispatch)
+                log.warning(
+                    "job %s frame %d: not claimed %g s after its message was sent; sent again", job_id, f, dispatch
+                )
             elif r["state"] == "failed":
                 log.error("job %s frame %d failed: %s", job_id, f, r["error"])
         if not again:
@@ -70,8 +71,11 @@ def reap(farm, now: float | None = None) -> list[tuple[str, int]]:
         except Exception as exc:  # noqa: BLE001 (whatever the broker raised: leave the frames due for the next reap)
             log.warning("job %s: could not requeue frames %s (%s); will try again", job_id, again, type(exc).__name__)
             sent = {f: changed[f] for f in again}
-            farm.store.update(job_id, again, lambda f, r, sent=sent: {**r, "state": "retrying", "lease_until": now}
-                              if r == sent[f] else None)
+            farm.store.update(
+                job_id,
+                again,
+                lambda f, r, sent=sent: {**r, "state": "retrying", "lease_until": now} if r == sent[f] else None,
+            )
             continue
         back += [(job_id, f) for f in again]
     return back

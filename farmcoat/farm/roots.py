@@ -64,15 +64,19 @@ def default_roots(config) -> tuple[Path, ...]:
 def check_inside(roots, paths, where: str) -> None:
     """Refuse, in one line, any of ``paths`` (``(what, path)`` pairs) not under one of ``roots``."""
     if not roots:
-        raise FarmcoatError(f"{where}: this farm has no roots for inputs and outputs: give workers and submit "
-                            f"--allow-root DIR (or set ${ROOTS_ENV} on every machine)")
+        raise FarmcoatError(
+            f"{where}: this farm has no roots for inputs and outputs: give workers and submit "
+            f"--allow-root DIR (or set ${ROOTS_ENV} on every machine)"
+        )
     for what, path in paths:
         real = Path(path).resolve()
         if not any(real.is_relative_to(root) for root in roots):
             shown = ", ".join(str(r) for r in roots)
             also = f" (resolves to {real})" if str(real) != os.path.abspath(path) else ""
-            raise FarmcoatError(f"{where}: {what} {path}{also} is outside the farm's roots ({shown}); "
-                                f"allow it with --allow-root DIR or ${ROOTS_ENV}")
+            raise FarmcoatError(
+                f"{where}: {what} {path}{also} is outside the farm's roots ({shown}); "
+                f"allow it with --allow-root DIR or ${ROOTS_ENV}"
+            )
 
 
 def job_paths(job_file, out_dir, inputs=()) -> list:

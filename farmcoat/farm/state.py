@@ -72,9 +72,23 @@ Change = Callable[[int, "dict | None"], "dict | None"]
 # -- transitions (pure: a record in, a new record or None for "no change" out) -------------------------
 def queued(now: float, dispatch: float = DISPATCH_LEASE) -> dict:
     """A fresh frame record, waiting for a worker; its message is sent right after this is recorded."""
-    return {"state": "queued", "attempts": 0, "worker": None, "token": None, "lease_until": now + dispatch,
-            "queued_at": now, "sent_at": now, "sends": 1, "started_at": None, "finished_at": None,
-            "seconds": None, "error": None, "note": None, "requeued": 0, "skipped": False}
+    return {
+        "state": "queued",
+        "attempts": 0,
+        "worker": None,
+        "token": None,
+        "lease_until": now + dispatch,
+        "queued_at": now,
+        "sent_at": now,
+        "sends": 1,
+        "started_at": None,
+        "finished_at": None,
+        "seconds": None,
+        "error": None,
+        "note": None,
+        "requeued": 0,
+        "skipped": False,
+    }
 
 
 def _dispatched(rec: dict, now: float, dispatch: float) -> dict:
@@ -92,8 +106,17 @@ def claimable(rec: dict | None, now: float) -> bool:
 def claim(rec: dict | None, now: float, worker: str, token: str, lease: float) -> dict | None:
     if not claimable(rec, now):
         return None
-    return {**rec, "state": "running", "attempts": rec["attempts"] + 1, "worker": worker, "token": token,
-            "lease_until": now + lease, "started_at": now, "finished_at": None, "seconds": None}
+    return {
+        **rec,
+        "state": "running",
+        "attempts": rec["attempts"] + 1,
+        "worker": worker,
+        "token": token,
+        "lease_until": now + lease,
+        "started_at": now,
+        "finished_at": None,
+        "seconds": None,
+    }
 
 
 def renew(rec: dict | None, now: float, token: str, lease: float) -> dict | None:
@@ -102,13 +125,22 @@ def renew(rec: dict | None, now: float, token: str, lease: float) -> dict | None
     return {**rec, "lease_until": now + lease}
 
 
-def finish(rec: dict | None, now: float, token: str, status: str, seconds: float, error: str | None,
-           skipped: bool = False) -> dict | None:
+def finish(
+    rec: dict | None, now: float, token: str, status: str, seconds: float, error: str | None, skipped: bool = False
+) -> dict | None:
     """done or failed, by the worker that holds the frame (a stale worker's result is dropped)."""
     if rec is None or rec["token"] != token or rec["state"] not in ("running", "cancelled"):
         return None
-    return {**rec, "state": status, "token": None, "lease_until": None, "finished_at": now,
-            "seconds": seconds, "error": error, "skipped": skipped}
+    return {
+        **rec,
+        "state": status,
+        "token": None,
+        "lease_until": None,
+        "finished_at": now,
+        "seconds": seconds,
+        "error": error,
+        "skipped": skipped,
+    }
 
 
 def fail(rec: dict | None, now: float, token: str, error: str, max_attempts: int, backoff: float) -> dict | None:
@@ -118,8 +150,15 @@ def fail(rec: dict | None, now: float, token: str, error: str, max_attempts: int
     if rec["attempts"] >= max_attempts:
         return finish(rec, now, token, "failed", now - rec["started_at"], f"{error} (after {rec['attempts']} attempts)")
     delay = min(backoff * 2 ** (rec["attempts"] - 1), 3600.0)
-    return {**rec, "state": "retrying", "token": None, "lease_until": now + delay, "error": error,
-            "finished_at": now, "seconds": now - rec["started_at"]}
+    return {
+        **rec,
+        "state": "retrying",
+        "token": None,
+        "lease_until": now + delay,
+        "error": error,
+        "finished_at": now,
+        "seconds": now - rec["started_at"],
+    }
 
 
 def expire(rec: dict | None, now: float, max_attempts: int, dispatch: float = DISPATCH_LEASE) -> dict | None:
@@ -132,10 +171,20 @@ def expire(rec: dict | None, now: float, max_attempts: int, dispatch: float = DI
         return _dispatched({**rec, "state": "queued", "queued_at": now}, now, dispatch)
     note = f"lease of {rec['worker']} expired"
     if rec["attempts"] >= max_attempts:
-        return {**rec, "state": "failed", "token": None, "lease_until": None, "finished_at": now,
-                "error": f"worker lost: {note} (after {rec['attempts']} attempts)", "note": note}
-    return _dispatched({**rec, "state": "requeued", "token": None, "queued_at": now, "note": note,
-                        "requeued": rec["requeued"] + 1}, now, dispatch)
+        return {
+            **rec,
+            "state": "failed",
+            "token": None,
+            "lease_until": None,
+            "finished_at": now,
+            "error": f"worker lost: {note} (after {rec['attempts']} attempts)",
+            "note": note,
+        }
+    return _dispatched(
+        {**rec, "state": "requeued", "token": None, "queued_at": now, "note": note, "requeued": rec["requeued"] + 1},
+        now,
+        dispatch,
+    )
 
 
 def redispatch(rec: dict | None, now: float, dispatch: float = DISPATCH_LEASE, busy: bool = False) -> dict | None:
@@ -219,8 +268,10 @@ def _sqlite_problem(path: str, exc: sqlite3.Error) -> Exception:
     if any(k in low for k in ("not a database", "malformed", "encrypted", "file is not")):
         return FarmcoatError(f"{path}: not a farm state database ({text}); move it away to start an empty farm")
     if any(k in low for k in ("readonly", "read-only", "unable to open", "permission")):
-        return FarmcoatError(f"{path}: farm state not writable ({text}): the farm directory must be writable "
-                             f"by every command and worker (--farm-dir or $FARMCOAT_FARM_DIR)")
+        return FarmcoatError(
+            f"{path}: farm state not writable ({text}): the farm directory must be writable "
+            f"by every command and worker (--farm-dir or $FARMCOAT_FARM_DIR)"
+        )
     return EnvironmentFailure(f"{path}: farm state: {text}")
 
 
@@ -249,8 +300,10 @@ class SqliteStore(Store):
         except sqlite3.Error as exc:
             raise _sqlite_problem(self.path, exc) from None
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FarmcoatError(f"{self.path}: not a farm state database (a record is not JSON: {exc}); "
-                                f"move it away to start an empty farm") from None
+            raise FarmcoatError(
+                f"{self.path}: not a farm state database (a record is not JSON: {exc}); "
+                f"move it away to start an empty farm"
+            ) from None
 
     def _db(self) -> sqlite3.Connection:
         db = getattr(self._local, "db", None)
@@ -267,9 +320,12 @@ class SqliteStore(Store):
 
     def put_job(self, job):
         with self._guard():
-            self._db().execute("INSERT INTO jobs (id, seq, data) VALUES "
-                               "(?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?) "
-                               "ON CONFLICT (id) DO UPDATE SET data = excluded.data", (job["id"], json.dumps(job)))
+            self._db().execute(
+                "INSERT INTO jobs (id, seq, data) VALUES "
+                "(?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?) "
+                "ON CONFLICT (id) DO UPDATE SET data = excluded.data",
+                (job["id"], json.dumps(job)),
+            )
 
     def get_job(self, job_id):
         with self._guard():
@@ -293,18 +349,25 @@ class SqliteStore(Store):
             try:
                 old = {}
                 for i in range(0, len(frames), 500):
-                    chunk = frames[i:i + 500]
+                    chunk = frames[i : i + 500]
                     marks = ",".join("?" * len(chunk))
-                    old.update(db.execute(f"SELECT frame, data FROM frames WHERE job = ? AND frame IN ({marks})",
-                                          (job_id, *chunk)).fetchall())
+                    old.update(
+                        db.execute(
+                            f"SELECT frame, data FROM frames WHERE job = ? AND frame IN ({marks})", (job_id, *chunk)
+                        ).fetchall()
+                    )
                 new = {}
                 for f in frames:
                     rec = change(f, json.loads(old[f]) if f in old else None)
                     if rec is not None:
                         new[f] = rec
-                db.executemany("INSERT OR REPLACE INTO frames (job, frame, data, lease_until) VALUES (?, ?, ?, ?)",
-                               [(job_id, f, json.dumps(r), r["lease_until"] if r["state"] in TIMED else None)
-                                for f, r in new.items()])
+                db.executemany(
+                    "INSERT OR REPLACE INTO frames (job, frame, data, lease_until) VALUES (?, ?, ?, ?)",
+                    [
+                        (job_id, f, json.dumps(r), r["lease_until"] if r["state"] in TIMED else None)
+                        for f, r in new.items()
+                    ],
+                )
                 db.execute("COMMIT")
             except BaseException:
                 if db.in_transaction:
@@ -398,6 +461,7 @@ class RedisStore(Store):
                 p.hsetnx(f"{self.PREFIX}job-seq", job["id"], self.now())
                 p.hset(f"{self.PREFIX}jobs", job["id"], json.dumps(job))
                 p.execute()
+
         self._retry(put)
 
     def get_job(self, job_id):
@@ -410,6 +474,7 @@ class RedisStore(Store):
                 p.hgetall(f"{self.PREFIX}jobs")
                 p.hgetall(f"{self.PREFIX}job-seq")
                 return p.execute()
+
         jobs, seq = self._retry(read)
         order = sorted(jobs, key=lambda k: float(seq.get(k, 0)))
         return [json.loads(jobs[k]) for k in order]
@@ -448,6 +513,7 @@ class RedisStore(Store):
                         return new
                     except self._redis.WatchError:
                         continue
+
         return self._retry(attempt)
 
     def due(self, now):

@@ -58,15 +58,30 @@ class Submitted:
         def show(frames):
             return f" ({format_frames(frames)})" if frames else ""
 
-        return (f"{self.job_id}: {len(self.enqueued)} frames enqueued{show(self.enqueued)} in {self.tasks} tasks, "
-                f"{len(self.up_to_date)} up to date{show(self.up_to_date)}, "
-                f"{len(self.active)} already queued or running{show(self.active)}")
+        return (
+            f"{self.job_id}: {len(self.enqueued)} frames enqueued{show(self.enqueued)} in {self.tasks} tasks, "
+            f"{len(self.up_to_date)} up to date{show(self.up_to_date)}, "
+            f"{len(self.active)} already queued or running{show(self.active)}"
+        )
 
 
-def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=None, queue: str | None = None,
-           max_attempts: int = 3, backoff: float = 10.0, write_coats: bool = False, overrides: dict | None = None,
-           farm: Farm | None = None, broker=None, farm_dir=None, allow_roots=None,
-           dispatch_lease: float = state.DISPATCH_LEASE) -> Submitted:
+def submit(
+    job_path,
+    frames=None,
+    priority: int = 0,
+    chunk: int = 1,
+    out_dir=None,
+    queue: str | None = None,
+    max_attempts: int = 3,
+    backoff: float = 10.0,
+    write_coats: bool = False,
+    overrides: dict | None = None,
+    farm: Farm | None = None,
+    broker=None,
+    farm_dir=None,
+    allow_roots=None,
+    dispatch_lease: float = state.DISPATCH_LEASE,
+) -> Submitted:
     """Enqueue the frames of a job (all of them, or ``frames``: a list or range text) as tasks of
     ``chunk`` frames.
 
@@ -114,12 +129,23 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
     reap(farm)  # frames of any job left unsent (a submit or status killed mid-way) go out now
     jid = job_id_for(job.name, job.path, out, overrides)
     previous = farm.store.get_job(jid)
-    record = {"id": jid, "name": job.name, "job_file": str(job.path), "out_dir": str(out),
-              "frames": sorted(set(shot.frames) | set(previous["frames"] if previous else [])),
-              "priority": priority, "chunk": chunk, "queue": queue, "max_attempts": max_attempts,
-              "backoff": float(backoff), "write_coats": bool(write_coats), "overrides": overrides, "cancelled": False,
-              "dispatch_lease": float(dispatch_lease),
-              "submitted": previous["submitted"] if previous else farm.store.now()}
+    record = {
+        "id": jid,
+        "name": job.name,
+        "job_file": str(job.path),
+        "out_dir": str(out),
+        "frames": sorted(set(shot.frames) | set(previous["frames"] if previous else [])),
+        "priority": priority,
+        "chunk": chunk,
+        "queue": queue,
+        "max_attempts": max_attempts,
+        "backoff": float(backoff),
+        "write_coats": bool(write_coats),
+        "overrides": overrides,
+        "cancelled": False,
+        "dispatch_lease": float(dispatch_lease),
+        "submitted": previous["submitted"] if previous else farm.store.now(),
+    }
     farm.store.put_job(record)
     now = farm.store.now()
 
@@ -129,8 +155,14 @@ def submit(job_path, frames=None, priority: int = 0, chunk: int = 1, out_dir=Non
         if f in up_to_date:
             if r is not None and r["state"] == "done":
                 return None
-            return {**state.queued(now), "state": "done", "lease_until": None, "skipped": True, "finished_at": now,
-                    "seconds": 0.0}
+            return {
+                **state.queued(now),
+                "state": "done",
+                "lease_until": None,
+                "skipped": True,
+                "finished_at": now,
+                "seconds": 0.0,
+            }
         return state.queued(now, dispatch_lease)
 
     changed = farm.store.update(jid, shot.frames, change)
@@ -146,7 +178,7 @@ def _enqueue(farm: Farm, job: dict, queued: dict) -> int:
     error says how to try again. Killed or interrupted part-way, the frames not sent stay queued
     under their dispatch lease, and the reaper sends them."""
     frames = sorted(queued)
-    chunks = [frames[i:i + job["chunk"]] for i in range(0, len(frames), job["chunk"])]
+    chunks = [frames[i : i + job["chunk"]] for i in range(0, len(frames), job["chunk"])]
     if not chunks:
         return 0
     fault("after-record")
@@ -155,9 +187,11 @@ def _enqueue(farm: Farm, job: dict, queued: dict) -> int:
     except Exception as exc:  # noqa: BLE001 (whatever the broker raised)
         failed = {"state": "failed", "error": "not enqueued: broker unreachable", "lease_until": None}
         farm.store.update(job["id"], frames, lambda f, r: {**r, **failed} if r == queued[f] else None)
-        raise EnvironmentFailure(f"{farm.config.shown}: could not enqueue job {job['id']} "
-                            f"({farm.config.scrub(f'{type(exc).__name__}: {exc}')}); "
-                            f"run `farmcoat retry {job['id']} --failed` once it is back") from None
+        raise EnvironmentFailure(
+            f"{farm.config.shown}: could not enqueue job {job['id']} "
+            f"({farm.config.scrub(f'{type(exc).__name__}: {exc}')}); "
+            f"run `farmcoat retry {job['id']} --failed` once it is back"
+        ) from None
     return len(chunks)
 
 
@@ -188,18 +222,26 @@ class JobStatus:
         requeued = sum(r["requeued"] for r in self.frames.values())
         extra = f", {requeued} requeued after a lost worker" if requeued else ""
         extra += ", cancelled" if self.job.get("cancelled") else ""
-        return (f"{self.job['id']}: {total} frames: {', '.join(parts)}{extra} "
-                f"[{bar:<20}] {100 * done / max(total, 1):.0f}%")
+        return (
+            f"{self.job['id']}: {total} frames: {', '.join(parts)}{extra} [{bar:<20}] {100 * done / max(total, 1):.0f}%"
+        )
 
     def table(self, now: float | None = None) -> list[str]:
         now = time.time() + self.clock_offset if now is None else now
-        lines = [f"  job file {self.job['job_file']}", f"  output   {self.job['out_dir']}",
-                 (f"  queue {self.job['queue']}, priority {self.job['priority']}, chunk {self.job['chunk']}, "
-                  f"max attempts {self.job['max_attempts']}"),
-                 f"  {'frame':>6}  {'state':<9}  {'attempts':>8}  {'worker':<28}  {'time':>9}  note"]
+        lines = [
+            f"  job file {self.job['job_file']}",
+            f"  output   {self.job['out_dir']}",
+            (
+                f"  queue {self.job['queue']}, priority {self.job['priority']}, chunk {self.job['chunk']}, "
+                f"max attempts {self.job['max_attempts']}"
+            ),
+            f"  {'frame':>6}  {'state':<9}  {'attempts':>8}  {'worker':<28}  {'time':>9}  note",
+        ]
         for frame, r in sorted(self.frames.items()):
-            lines.append(f"  {frame:>6}  {r['state']:<9}  {r['attempts']:>8}  {r['worker'] or '-':<28}  "
-                         f"{_time(r, now):>9}  {_note(r, now)}".rstrip())
+            lines.append(
+                f"  {frame:>6}  {r['state']:<9}  {r['attempts']:>8}  {r['worker'] or '-':<28}  "
+                f"{_time(r, now):>9}  {_note(r, now)}".rstrip()
+            )
         return lines
 
 
@@ -268,8 +310,13 @@ def retry(job_id: str, failed_only: bool = True, farm: Farm | None = None, broke
         farm.store.put_job(job)
     now = farm.store.now()
     dispatch = float(job.get("dispatch_lease", state.DISPATCH_LEASE))
-    changed = farm.store.update(job_id, job["frames"], lambda f, r: {**state.queued(now, dispatch), "error": r["error"]}
-                                if r is not None and r["state"] in wanted else None)
+    changed = farm.store.update(
+        job_id,
+        job["frames"],
+        lambda f, r: (
+            {**state.queued(now, dispatch), "error": r["error"]} if r is not None and r["state"] in wanted else None
+        ),
+    )
     _enqueue(farm, job, changed)
     return sorted(changed)
 

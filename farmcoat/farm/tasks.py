@@ -126,8 +126,9 @@ class Runtime:
             for (job_id, frame), token in held.items():
                 try:
                     now = self.farm.store.now()
-                    renewed = self.farm.store.update(job_id, [frame], lambda f, r, token=token, now=now: state.renew(
-                        r, now, token, self.lease))
+                    renewed = self.farm.store.update(
+                        job_id, [frame], lambda f, r, token=token, now=now: state.renew(r, now, token, self.lease)
+                    )
                     with self._lock:
                         lost = not renewed and self._held.get((job_id, frame)) == token  # not just finished
                     if lost:
@@ -166,8 +167,9 @@ def run_task(request, args, kwargs) -> dict:
     now = store.now()
     claimed = store.update(job_id, frames, lambda f, r: state.claim(r, now, runtime.name, token, runtime.lease))
     if len(claimed) < len(frames):
-        log.info("job %s: frames %s already taken, done or cancelled: skipped", job_id,
-                 sorted(set(frames) - set(claimed)))
+        log.info(
+            "job %s: frames %s already taken, done or cancelled: skipped", job_id, sorted(set(frames) - set(claimed))
+        )
     runtime.hold(job_id, claimed, token)
     results = {}
     try:
@@ -194,8 +196,14 @@ def _run_frame(runtime, job: dict, frame: int, token: str) -> str:
         paths = RunDir(job["out_dir"]).checked_frame_paths(job["name"], frame, job["job_file"])
         shot = runner.shot_for(job["job_file"], job["overrides"])  # cached: execute_frame reuses it
         check_inside(runtime.roots, [("input", p) for p in shot.job.input_files()], where)
-        outcome = runner.execute_frame(job["job_file"], frame, job["out_dir"], write_coat=job["write_coats"],
-                                       overrides=job["overrides"], checked=True)
+        outcome = runner.execute_frame(
+            job["job_file"],
+            frame,
+            job["out_dir"],
+            write_coat=job["write_coats"],
+            overrides=job["overrides"],
+            checked=True,
+        )
         skipped = outcome.skipped
         status, error = ("done", None) if skipped else (outcome.record["status"], outcome.record.get("error"))
         # A frame failed on its input fails again: no retry. One the environment failed is retried.
@@ -236,5 +244,7 @@ def _write_log(paths: dict | None, job: dict, frame: int, worker: str, text: str
     if paths is None:
         return
     with contextlib.suppress(OSError, EnvironmentFailure):
-        atomic_write_text(paths["log"], f"farmcoat worker {worker} (pid {os.getpid()}): job {job['id']} "
-                                        f"frame {frame}\nfailed: {text}\n")
+        atomic_write_text(
+            paths["log"],
+            f"farmcoat worker {worker} (pid {os.getpid()}): job {job['id']} frame {frame}\nfailed: {text}\n",
+        )

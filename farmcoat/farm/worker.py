@@ -36,9 +36,16 @@ log = logging.getLogger(__name__)
 DEFAULT_LEASE = 60.0
 
 
-def run_worker(concurrency: int = 1, queues=None, broker: str | None = None, farm_dir=None,
-               lease: float = DEFAULT_LEASE, name: str | None = None, loglevel: str = "INFO",
-               allow_roots=None) -> int:
+def run_worker(
+    concurrency: int = 1,
+    queues=None,
+    broker: str | None = None,
+    farm_dir=None,
+    lease: float = DEFAULT_LEASE,
+    name: str | None = None,
+    loglevel: str = "INFO",
+    allow_roots=None,
+) -> int:
     """Run worker processes until they are stopped (SIGTERM/SIGINT: warm shutdown, the frame being
     rendered finishes); return the exit code. ``queues``: names (a list or "a,b"; default the farm's
     queue). ``lease``: seconds a frame is held without a heartbeat before the farm gives it to
@@ -58,8 +65,10 @@ def run_worker(concurrency: int = 1, queues=None, broker: str | None = None, far
     farm = Farm(config, roots=allow_roots)  # the state opens, the roots resolve: else one line, no worker
     try:
         if not farm.roots:
-            raise FarmcoatError("--allow-root: a Redis farm's workers need roots for jobs' inputs and outputs "
-                                f"(--allow-root DIR, repeatable, or ${ROOTS_ENV} on every machine)")
+            raise FarmcoatError(
+                "--allow-root: a Redis farm's workers need roots for jobs' inputs and outputs "
+                f"(--allow-root DIR, repeatable, or ${ROOTS_ENV} on every machine)"
+            )
         check_clock(farm, lease)
         roots = [str(r) for r in farm.roots]
     finally:
@@ -68,14 +77,34 @@ def run_worker(concurrency: int = 1, queues=None, broker: str | None = None, far
     if concurrency == 1:
         os.environ.setdefault("FARMCOAT_THREADS", str(threads))
         return _serve(farm, names, lease, f"{base}@{host}", loglevel)
-    env = {**os.environ, FARM_DIR_ENV: str(config.farm_dir), "FARMCOAT_THREADS": str(threads),
-           ROOTS_ENV: os.pathsep.join(roots)}
+    env = {
+        **os.environ,
+        FARM_DIR_ENV: str(config.farm_dir),
+        "FARMCOAT_THREADS": str(threads),
+        ROOTS_ENV: os.pathsep.join(roots),
+    }
     env.pop(BROKER_ENV, None)
     if config.kind == "redis":
         env[BROKER_ENV] = config.broker
-    children = [subprocess.Popen([sys.executable, "-m", "farmcoat.farm.worker", "--queues", ",".join(names),
-                                  "--lease", str(lease), "--name", f"{base}-{i + 1}@{host}", "--loglevel", loglevel],
-                                 env=env) for i in range(concurrency)]
+    children = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "farmcoat.farm.worker",
+                "--queues",
+                ",".join(names),
+                "--lease",
+                str(lease),
+                "--name",
+                f"{base}-{i + 1}@{host}",
+                "--loglevel",
+                loglevel,
+            ],
+            env=env,
+        )
+        for i in range(concurrency)
+    ]
 
     def forward(signum, _frame):
         for child in children:
@@ -94,9 +123,13 @@ def check_clock(farm: Farm, lease: float) -> float:
     with the farm, but file times and logs from this machine will be off)."""
     offset = farm.store.clock_offset()
     if abs(offset) > lease / 4:
-        log.warning("clock: this machine's clock is %.1f s %s the farm's (%s TIME); leases are timed by the "
-                    "farm's clock, but fix this machine's time (NTP)", abs(offset),
-                    "behind" if offset > 0 else "ahead of", "Redis" if farm.config.kind == "redis" else "state")
+        log.warning(
+            "clock: this machine's clock is %.1f s %s the farm's (%s TIME); leases are timed by the "
+            "farm's clock, but fix this machine's time (NTP)",
+            abs(offset),
+            "behind" if offset > 0 else "ahead of",
+            "Redis" if farm.config.kind == "redis" else "state",
+        )
     return offset
 
 
@@ -107,10 +140,25 @@ def _serve(farm: Farm, queues: list[str], lease: float, name: str, loglevel: str
     config = farm.config
     tasks.RUNTIME = tasks.Runtime(farm, name, lease)
     tasks.RUNTIME.start()
-    worker = farm.app.Worker(pool="solo", concurrency=1, hostname=name, queues=queues, loglevel=loglevel,
-                             without_mingle=True, without_gossip=True, without_heartbeat=True)
-    log.info("farmcoat worker %s: broker %s, farm %s, queues %s, lease %g s, roots %s", name, config.shown,
-             config.farm_dir, ",".join(queues), lease, os.pathsep.join(str(r) for r in farm.roots))
+    worker = farm.app.Worker(
+        pool="solo",
+        concurrency=1,
+        hostname=name,
+        queues=queues,
+        loglevel=loglevel,
+        without_mingle=True,
+        without_gossip=True,
+        without_heartbeat=True,
+    )
+    log.info(
+        "farmcoat worker %s: broker %s, farm %s, queues %s, lease %g s, roots %s",
+        name,
+        config.shown,
+        config.farm_dir,
+        ",".join(queues),
+        lease,
+        os.pathsep.join(str(r) for r in farm.roots),
+    )
     worker.start()
     tasks.RUNTIME.stop()
     return worker.exitcode or 0

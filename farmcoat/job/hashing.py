@@ -31,8 +31,11 @@ def _canonical(obj, base: Path):
     does not change its hash; file contents are hashed separately)."""
     if isinstance(obj, BaseModel):
         later = LATER_FIELDS.get(type(obj).__name__, ())
-        fields = {name: _canonical(getattr(obj, name), base) for name, info in type(obj).model_fields.items()
-                  if not (name in later and getattr(obj, name) == info.default)}
+        fields = {
+            name: _canonical(getattr(obj, name), base)
+            for name, info in type(obj).model_fields.items()
+            if not (name in later and getattr(obj, name) == info.default)
+        }
         return {"@": _tag(type(obj).__name__), **fields}
     if isinstance(obj, (list, tuple)):
         return [_canonical(item, base) for item in obj]

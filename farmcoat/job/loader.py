@@ -167,9 +167,7 @@ def read_mask(path, vertex_count: int, where: str | None = None) -> np.ndarray:
         raise FarmcoatError(f"{where}: cannot read the mask {path}: {exc}") from None
     values = np.asarray(values).reshape(-1)
     if values.shape[0] != vertex_count:
-        raise FarmcoatError(
-            f"{where}: the mask has {values.shape[0]} values but the mesh has {vertex_count} vertices"
-        )
+        raise FarmcoatError(f"{where}: the mask has {values.shape[0]} values but the mesh has {vertex_count} vertices")
     if not np.all((values == 0) | (values == 1)):
         raise FarmcoatError(f"{where}: the mask must hold only 0 and 1")
     return values.astype(bool)

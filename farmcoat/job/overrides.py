@@ -25,8 +25,10 @@ def parse_override(text: str) -> tuple[str, object]:
         raise FarmcoatError(f"--set {_shown(text)}: expected KEY=VALUE, e.g. render.spp=4 or coats.0.field.n1=0.6")
     key = key.strip()
     if not all(c.isprintable() for c in key) or len(key.split(".")) > MAX_KEY_PARTS:
-        raise FarmcoatError(f"--set {_shown(key)}: a key is dotted names and numbers, e.g. render.spp "
-                            f"(at most {MAX_KEY_PARTS} parts, no control characters)")
+        raise FarmcoatError(
+            f"--set {_shown(key)}: a key is dotted names and numbers, e.g. render.spp "
+            f"(at most {MAX_KEY_PARTS} parts, no control characters)"
+        )
     value, _ = parse_yaml(value, f"--set {_shown(key)}")
     return key, value
 

@@ -4,7 +4,6 @@ The models validate and hold what the file says; the domain types that compute w
 plain names (:class:`farmcoat.coat.Roots`, :class:`farmcoat.camera.Camera`, ...).
 """
 
-
 import difflib
 import hashlib
 from pathlib import Path
@@ -153,9 +152,16 @@ class KeySpec(Spec):
 
     def curve_of(self, label: str) -> KeyCurve:
         """This key as a :class:`KeyCurve` whose errors start with ``label``."""
-        return KeyCurve(vertex=self.vertex, near=self.near, space=self.space, interpolation=self.interpolation,
-                        frames=[k.frame for k in self.curve], directions=[k.direction for k in self.curve],
-                        lengths=[k.length for k in self.curve], label=label)
+        return KeyCurve(
+            vertex=self.vertex,
+            near=self.near,
+            space=self.space,
+            interpolation=self.interpolation,
+            frames=[k.frame for k in self.curve],
+            directions=[k.direction for k in self.curve],
+            lengths=[k.length for k in self.curve],
+            label=label,
+        )
 
 
 class KeysFileSpec(Spec):
@@ -227,7 +233,9 @@ class AreaLightSpec(Spec):
         return self
 
 
-LightSpec = Annotated[Union[ConstantLightSpec, DirectionalLightSpec, EnvmapLightSpec, AreaLightSpec], Field(discriminator="type")]
+LightSpec = Annotated[
+    Union[ConstantLightSpec, DirectionalLightSpec, EnvmapLightSpec, AreaLightSpec], Field(discriminator="type")
+]
 
 
 class MaterialSpec(Spec):
@@ -286,8 +294,11 @@ class RenderSpec(Spec):
         channels = 5 + sum(AOV_CHANNELS[a] for a in self.aovs)
         values = self.width * self.height * channels
         if values > UINT32_MAX:
-            raise invalid(f"{self.width}x{self.height} pixels x {channels} channels is {values:,} values, more than "
-                          f"the {UINT32_MAX:,} a Mitsuba image can hold", "width")
+            raise invalid(
+                f"{self.width}x{self.height} pixels x {channels} channels is {values:,} values, more than "
+                f"the {UINT32_MAX:,} a Mitsuba image can hold",
+                "width",
+            )
         return self
 
 
@@ -324,8 +335,9 @@ class ExportSpec(Spec):
     lines), as one USD stage per frame (``farmcoat assemble`` merges them); ``meters_per_unit`` is
     the stage's unit (farmcoat's meshes carry none)."""
 
-    usd: Optional[Annotated[list[Literal["coats", "body", "curves"]], Field(min_length=1),
-                            AfterValidator(_unique)]] = None
+    usd: Optional[Annotated[list[Literal["coats", "body", "curves"]], Field(min_length=1), AfterValidator(_unique)]] = (
+        None
+    )
     meters_per_unit: Positive = 1.0
 
 
@@ -403,7 +415,7 @@ class Job(Spec):
         keys = set()
         camera = self.render.camera
         for track in (camera.origin, camera.target, camera.fov):
-            for key in getattr(track, "curve", ())[: limit]:
+            for key in getattr(track, "curve", ())[:limit]:
                 keys.update(frames.around(key.frame))
         return sorted(keys.union(frames.sample(limit)))
 

@@ -5,7 +5,6 @@ mapping ``{interpolation: smooth, curve: [...]}`` (farmcoat.keys describes the i
 none overshoots a keyframe value, so bounds checked on the keyframes hold at every frame).
 """
 
-
 from typing import Annotated, Union
 
 import numpy as np

@@ -5,7 +5,6 @@ Problems are raised as ``PydanticCustomError("farmcoat", message, {"at": path})`
 mapping), so the error can point at the exact YAML line.
 """
 
-
 import difflib
 import os
 import re

@@ -41,23 +41,31 @@ class SafeLineLoader(yaml.SafeLoader):
             if node is not None:
                 if id(node) not in self._sizes:
                     raise yaml.composer.ComposerError(
-                        None, None, f"alias *{event.anchor} is used inside its own anchor &{event.anchor}",
-                        event.start_mark)
+                        None,
+                        None,
+                        f"alias *{event.anchor} is used inside its own anchor &{event.anchor}",
+                        event.start_mark,
+                    )
                 size, depth = self._sizes[id(node)]
                 self._repeated += size
                 if self._repeated > MAX_ALIAS_VALUES:
                     raise yaml.composer.ComposerError(
-                        None, None, f"aliases repeat more than {MAX_ALIAS_VALUES} values (an alias bomb?): "
-                                    "write the values out or use fewer aliases", event.start_mark)
+                        None,
+                        None,
+                        f"aliases repeat more than {MAX_ALIAS_VALUES} values (an alias bomb?): "
+                        "write the values out or use fewer aliases",
+                        event.start_mark,
+                    )
                 if self._depth + depth > MAX_DEPTH:
                     raise yaml.composer.ComposerError(
-                        None, None, f"alias *{event.anchor} nests values more than {MAX_DEPTH} deep",
-                        event.start_mark)
+                        None, None, f"alias *{event.anchor} nests values more than {MAX_DEPTH} deep", event.start_mark
+                    )
             return super().compose_node(parent, index)
         self._depth += 1
         if self._depth > MAX_DEPTH:
-            raise yaml.composer.ComposerError(None, None, f"nested more than {MAX_DEPTH} deep",
-                                              self.peek_event().start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, f"nested more than {MAX_DEPTH} deep", self.peek_event().start_mark
+            )
         try:
             node = super().compose_node(parent, index)
         finally:
@@ -108,8 +116,10 @@ def _reader_problem(exc: yaml.reader.ReaderError, text: str, shown: str) -> Farm
     line, column = before.count("\n") + 1, position - (before.rfind("\n") + 1) + 1
     char = exc.character
     code = f"#x{ord(char):04x}" if isinstance(char, str) else f"#x{char:02x}" if isinstance(char, int) else "?"
-    return FarmcoatError(f"{shown}:{line}:{column}: bad YAML: unacceptable character {code} "
-                         "(control characters and NUL bytes are not allowed)")
+    return FarmcoatError(
+        f"{shown}:{line}:{column}: bad YAML: unacceptable character {code} "
+        "(control characters and NUL bytes are not allowed)"
+    )
 
 
 def parse_yaml(text: str, shown: str):

@@ -104,10 +104,15 @@ def blend_colours(material, ids) -> tuple[np.ndarray, np.ndarray]:
     from dataclasses import replace
 
     tip = material.colour if material.tip_colour is None else material.tip_colour
-    bar = (tuple(0.4 * np.asarray(material.colour, dtype=np.float64)) if material.bar_colour is None
-           else material.bar_colour)
-    return (feather_colours(replace(material, colour=tuple(tip)), ids),
-            feather_colours(replace(material, colour=tuple(bar)), ids))
+    bar = (
+        tuple(0.4 * np.asarray(material.colour, dtype=np.float64))
+        if material.bar_colour is None
+        else material.bar_colour
+    )
+    return (
+        feather_colours(replace(material, colour=tuple(tip)), ids),
+        feather_colours(replace(material, colour=tuple(bar)), ids),
+    )
 
 
 def pattern_colours(material, ids, uv) -> np.ndarray:

@@ -56,12 +56,17 @@ def manifest(names: Sequence[str]) -> dict[str, str]:
 def metadata(layer: str, names: Sequence[str]) -> dict[str, str]:
     """The EXR header attributes that describe Cryptomatte ``layer`` and its objects."""
     key = f"cryptomatte/{layer_key(layer)}"
-    return {f"{key}/name": layer, f"{key}/hash": "MurmurHash3_32", f"{key}/conversion": "uint32_to_float32",
-            f"{key}/manifest": json.dumps(manifest(names), sort_keys=True, separators=(",", ":"))}
+    return {
+        f"{key}/name": layer,
+        f"{key}/hash": "MurmurHash3_32",
+        f"{key}/conversion": "uint32_to_float32",
+        f"{key}/manifest": json.dumps(manifest(names), sort_keys=True, separators=(",", ":")),
+    }
 
 
-def encode(samples: ArrayLike, names: Sequence[str], layer: str, weights: ArrayLike | None = None,
-           ranks: int = RANKS) -> tuple[dict[str, NDArray[np.float32]], dict[str, str]]:
+def encode(
+    samples: ArrayLike, names: Sequence[str], layer: str, weights: ArrayLike | None = None, ranks: int = RANKS
+) -> tuple[dict[str, NDArray[np.float32]], dict[str, str]]:
     """The channels and header attributes of Cryptomatte ``layer``.
 
     ``samples`` (H, W, S) holds, per pixel, the index into ``names`` of the object each sample hit
@@ -101,8 +106,12 @@ def encode(samples: ArrayLike, names: Sequence[str], layer: str, weights: ArrayL
     channels: dict[str, NDArray[np.float32]] = {}
     for level in range(ranks // 2):
         a, b = 2 * level, 2 * level + 1
-        for suffix, values in (("R", id_values[..., a]), ("G", cov_values[..., a]),
-                               ("B", id_values[..., b]), ("A", cov_values[..., b])):
+        for suffix, values in (
+            ("R", id_values[..., a]),
+            ("G", cov_values[..., a]),
+            ("B", id_values[..., b]),
+            ("A", cov_values[..., b]),
+        ):
             channels[f"{layer}{level:02d}.{suffix}"] = np.ascontiguousarray(values, dtype=np.float32)
     hit = np.unique(ids[ids >= 0])
     return channels, metadata(layer, [names[i] for i in hit])

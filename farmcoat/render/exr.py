@@ -47,8 +47,19 @@ LAYERS = {
 
 # Header attributes OpenEXR manages itself; metadata must not clobber them.
 _RESERVED = {
-    "channels", "compression", "dataWindow", "displayWindow", "lineOrder", "pixelAspectRatio",
-    "screenWindowCenter", "screenWindowWidth", "type", "tiles", "name", "version", "chunkCount",
+    "channels",
+    "compression",
+    "dataWindow",
+    "displayWindow",
+    "lineOrder",
+    "pixelAspectRatio",
+    "screenWindowCenter",
+    "screenWindowWidth",
+    "type",
+    "tiles",
+    "name",
+    "version",
+    "chunkCount",
 }
 
 _TYPE_NAMES = {np.dtype(np.float16): "half", np.dtype(np.float32): "float", np.dtype(np.uint32): "uint"}
@@ -70,8 +81,7 @@ def _layer_channels(name: str, array, half: bool, path) -> dict[str, np.ndarray]
     return {c: np.ascontiguousarray(array[:, :, i], dtype=dtype) for i, c in enumerate(names)}
 
 
-def write_exr(path, layers: dict, half: bool = True, metadata: dict | None = None,
-              extra: dict | None = None) -> None:
+def write_exr(path, layers: dict, half: bool = True, metadata: dict | None = None, extra: dict | None = None) -> None:
     """Write ``layers`` (see the module table) to ``path`` as one ZIP-compressed EXR, atomically.
 
     ``half`` stores colour and normal channels as 16-bit floats; depth and feather ids are always
@@ -111,9 +121,20 @@ MAX_HEADER_BYTES = 1 << 24
 _MAGIC = 20000630
 _TILED, _LONG_NAMES, _DEEP, _MULTIPART = 0x200, 0x400, 0x800, 0x1000
 # compression code -> (name, scanlines per chunk)
-_COMPRESSION = {0: ("NONE", 1), 1: ("RLE", 1), 2: ("ZIPS", 1), 3: ("ZIP", 16), 4: ("PIZ", 32), 5: ("PXR24", 16),
-                6: ("B44", 32), 7: ("B44A", 32), 8: ("DWAA", 32), 9: ("DWAB", 256), 10: ("HTJ2K256", 256),
-                11: ("HTJ2K32", 32)}
+_COMPRESSION = {
+    0: ("NONE", 1),
+    1: ("RLE", 1),
+    2: ("ZIPS", 1),
+    3: ("ZIP", 16),
+    4: ("PIZ", 32),
+    5: ("PXR24", 16),
+    6: ("B44", 32),
+    7: ("B44A", 32),
+    8: ("DWAA", 32),
+    9: ("DWAB", 256),
+    10: ("HTJ2K256", 256),
+    11: ("HTJ2K32", 32),
+}
 # Packed bytes can expand at most this much when decoded (deflate's bound is 1032:1; RLE's 64:1).
 _MAX_RATIO = {0: 1, 1: 128, 2: 2048, 3: 2048}
 _PIXEL_BYTES = {0: 4, 1: 2, 2: 4}  # uint, half, float
@@ -186,7 +207,7 @@ def _scan_header(path, p: Path) -> dict:
             at += 4
             if length < 0 or at + length > len(buf):
                 raise _bad(path, f"header.{name}", f"size {length} runs past the end of the file")
-            attrs[name] = (kind, buf[at:at + length])
+            attrs[name] = (kind, buf[at : at + length])
             at += length
         if flags & (_MULTIPART | _DEEP):
             kind = "multi-part" if flags & _MULTIPART else "deep"
@@ -203,12 +224,19 @@ def _scan_header(path, p: Path) -> dict:
             raise _bad(path, "header.dataWindow", f"({x0}, {y0})-({x1}, {y1}) is empty or inverted")
         channels = _channel_list(path, attrs["channels"])
         if width * height > MAX_PIXELS:
-            raise _bad(path, "header.dataWindow", f"claims {width}x{height} = {width * height} pixels, over the "
-                       f"limit of {MAX_PIXELS} pixels")
+            raise _bad(
+                path,
+                "header.dataWindow",
+                f"claims {width}x{height} = {width * height} pixels, over the limit of {MAX_PIXELS} pixels",
+            )
         decoded = width * height * 4 * len(channels)
         if decoded > MAX_DECODED_BYTES:
-            raise _bad(path, "header.channels", f"{len(channels)} channels of {width}x{height} need "
-                       f"{decoded / 2**30:.1f} GiB decoded, over the limit of {MAX_DECODED_BYTES / 2**30:.1f} GiB")
+            raise _bad(
+                path,
+                "header.channels",
+                f"{len(channels)} channels of {width}x{height} need "
+                f"{decoded / 2**30:.1f} GiB decoded, over the limit of {MAX_DECODED_BYTES / 2**30:.1f} GiB",
+            )
         kind, value = attrs["compression"]
         if kind != "compression" or len(value) != 1 or value[0] not in _COMPRESSION:
             raise _bad(path, "header.compression", "unknown compression")
@@ -223,20 +251,32 @@ def _scan_header(path, p: Path) -> dict:
         first_chunk = table + 8 * chunks
         bad = np.flatnonzero((offsets < first_chunk) | (offsets > size - 8))
         if len(bad):
-            raise _bad(path, "file", f"truncated or corrupt: chunk {int(bad[0])} of {chunks} (offset "
-                       f"{int(offsets[bad[0]])}) lies outside the file's {size} bytes, for a {width}x{height} image")
+            raise _bad(
+                path,
+                "file",
+                f"truncated or corrupt: chunk {int(bad[0])} of {chunks} (offset "
+                f"{int(offsets[bad[0]])}) lies outside the file's {size} bytes, for a {width}x{height} image",
+            )
         packed = 0
         for i, offset in enumerate(offsets.tolist()):
             y, length = struct.unpack("<ii", r.read(offset, 8, f"chunk {i}"))
             if not y0 <= y <= y1 or length < 0 or offset + 8 + length > size:
-                raise _bad(path, "file", f"truncated or corrupt: chunk {i} of {chunks} (scanline {y}, {length} "
-                           f"bytes at offset {offset}) does not fit the data window or the file's {size} bytes")
+                raise _bad(
+                    path,
+                    "file",
+                    f"truncated or corrupt: chunk {i} of {chunks} (scanline {y}, {length} "
+                    f"bytes at offset {offset}) does not fit the data window or the file's {size} bytes",
+                )
             packed += length
         ratio = _MAX_RATIO.get(compression)
         raw_bytes = width * height * sum(_PIXEL_BYTES[c] for c in channels.values())
         if ratio and raw_bytes > ratio * max(packed, 1):
-            raise _bad(path, "file", f"{width}x{height} with {len(channels)} channels cannot come from "
-                       f"{packed} bytes of {_COMPRESSION[compression][0]} data (lying header or truncated)")
+            raise _bad(
+                path,
+                "file",
+                f"{width}x{height} with {len(channels)} channels cannot come from "
+                f"{packed} bytes of {_COMPRESSION[compression][0]} data (lying header or truncated)",
+            )
     return {"width": width, "height": height}
 
 

@@ -15,10 +15,21 @@ _COAT_DEFAULT = MaterialSpec(type="diffuse", colour=(0.45, 0.32, 0.2), roughness
 
 def _material(spec: MaterialSpec, seed: int) -> Material:
     optional = lambda c: None if c is None else tuple(c)  # noqa: E731
-    return Material(kind=spec.type, colour=tuple(spec.colour), roughness=spec.roughness,
-                    variation=spec.variation, seed=seed, tip_colour=optional(spec.tip_colour),
-                    tip_length=spec.tip_length, bars=spec.bars, bar_colour=optional(spec.bar_colour),
-                    bar_width=spec.bar_width, outline=spec.outline, barbs=spec.barbs, barb_gap=spec.barb_gap)
+    return Material(
+        kind=spec.type,
+        colour=tuple(spec.colour),
+        roughness=spec.roughness,
+        variation=spec.variation,
+        seed=seed,
+        tip_colour=optional(spec.tip_colour),
+        tip_length=spec.tip_length,
+        bars=spec.bars,
+        bar_colour=optional(spec.bar_colour),
+        bar_width=spec.bar_width,
+        outline=spec.outline,
+        barbs=spec.barbs,
+        barb_gap=spec.barb_gap,
+    )
 
 
 def _light(spec) -> Light:
@@ -47,16 +58,27 @@ def build_scene(job, coats, camera: Camera) -> Scene:
             uv = np.tile(uv, (len(grown.roots), 1))  # FIELD.md's order: template vertices per feather
         else:
             uv = None
-        meshes.append(MeshItem(grown.spec.name, coat.vertices, coat.faces, material,
-                               feather_id=coat.feather_id + offset, uv=uv))
+        meshes.append(
+            MeshItem(grown.spec.name, coat.vertices, coat.faces, material, feather_id=coat.feather_id + offset, uv=uv)
+        )
         offset += coat.id_count
         if "cryptomatte" in render.aovs:  # a feather is named by its coat and its id there, the same every frame
             names += [f"{grown.spec.name}/{i}" for i in range(coat.id_count)]
             owners += [grown.spec.name] * coat.id_count
-    return Scene(meshes=meshes, camera=camera, lights=[_light(light) for light in render.lights],
-                 width=render.width, height=render.height, spp=render.spp, seed=job.seed + coats.frame,
-                 integrator=render.integrator, max_depth=render.max_depth, aovs=tuple(render.aovs),
-                 feather_names=tuple(names), feather_coats=tuple(owners))
+    return Scene(
+        meshes=meshes,
+        camera=camera,
+        lights=[_light(light) for light in render.lights],
+        width=render.width,
+        height=render.height,
+        spp=render.spp,
+        seed=job.seed + coats.frame,
+        integrator=render.integrator,
+        max_depth=render.max_depth,
+        aovs=tuple(render.aovs),
+        feather_names=tuple(names),
+        feather_coats=tuple(owners),
+    )
 
 
 def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, metadata=None) -> dict:
@@ -67,8 +89,14 @@ def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, me
     render = job.render
     renderer = renderer_of(render)
     meta = {"job": job.name, "frame": str(coats.frame), **(metadata or {})}
-    layers = render_to_exr(renderer, build_scene(job, coats, camera), paths["exr"], half=render.half,
-                           threads=threads if threads is not None else env_threads(), metadata=meta)
+    layers = render_to_exr(
+        renderer,
+        build_scene(job, coats, camera),
+        paths["exr"],
+        half=render.half,
+        threads=threads if threads is not None else env_threads(),
+        metadata=meta,
+    )
     if render.png:
         from .preview import tonemap, write_png
 

@@ -89,19 +89,33 @@ def _bitmap_texture(image: np.ndarray) -> dict:
 def _weights(material) -> tuple:
     """The vane textures of a material, (bar weight, tip weight, opacity) images (None where
     unused); one per distinct setting, built once."""
-    return _weight_images(material.tip_colour is not None, float(material.tip_length), int(material.bars),
-                          float(material.bar_width), float(material.outline), int(material.barbs),
-                          float(material.barb_gap))
+    return _weight_images(
+        material.tip_colour is not None,
+        float(material.tip_length),
+        int(material.bars),
+        float(material.bar_width),
+        float(material.outline),
+        int(material.barbs),
+        float(material.barb_gap),
+    )
 
 
 @functools.lru_cache(maxsize=64)
-def _weight_images(tipped: bool, tip_length: float, bars: int, bar_width: float, outline: float, barbs: int,
-                   barb_gap: float) -> tuple:
+def _weight_images(
+    tipped: bool, tip_length: float, bars: int, bar_width: float, outline: float, barbs: int, barb_gap: float
+) -> tuple:
     from types import SimpleNamespace
 
-    material = SimpleNamespace(tip_colour=(1.0, 1.0, 1.0) if tipped else None, tip_length=tip_length, bars=bars,
-                               bar_width=bar_width, outline=outline, barbs=barbs, barb_gap=barb_gap,
-                               cut=outline > 0 or barbs > 0)
+    material = SimpleNamespace(
+        tip_colour=(1.0, 1.0, 1.0) if tipped else None,
+        tip_length=tip_length,
+        bars=bars,
+        bar_width=bar_width,
+        outline=outline,
+        barbs=barbs,
+        barb_gap=barb_gap,
+        cut=outline > 0 or barbs > 0,
+    )
     w, h = _TEXTURE
     u = (np.arange(w) + 0.5) / w
     v = ((np.arange(h) + 0.5) / h)[:, None]
@@ -135,11 +149,19 @@ def _bsdf(material, per_face: bool, textured: bool = False) -> dict:
     if textured:
         bars, tip, opacity = _weights(material)
         if bars is not None:
-            inner = {"type": "blendbsdf", "weight": _bitmap_texture(bars), "bsdf_0": inner,
-                     "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_bar"})}
+            inner = {
+                "type": "blendbsdf",
+                "weight": _bitmap_texture(bars),
+                "bsdf_0": inner,
+                "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_bar"}),
+            }
         if tip is not None:
-            inner = {"type": "blendbsdf", "weight": _bitmap_texture(tip), "bsdf_0": inner,
-                     "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_tip"})}
+            inner = {
+                "type": "blendbsdf",
+                "weight": _bitmap_texture(tip),
+                "bsdf_0": inner,
+                "bsdf_1": _surface(material, {"type": "mesh_attribute", "name": "face_tip"}),
+            }
     bsdf = {"type": "twosided", "bsdf": inner}
     if textured and material.cut:
         bsdf = {"type": "mask", "bsdf": bsdf, "opacity": _bitmap_texture(_weights(material)[2])}
@@ -151,8 +173,17 @@ def _buffer(params, key: str, array: np.ndarray):
     params[key] = type(params[key])(np.ascontiguousarray(array).reshape(-1))
 
 
-def build_mesh(name: str, vertices, faces, bsdf: dict | None = None, emitter: dict | None = None,
-               fids=None, colours=None, uv=None, attributes=None):
+def build_mesh(
+    name: str,
+    vertices,
+    faces,
+    bsdf: dict | None = None,
+    emitter: dict | None = None,
+    fids=None,
+    colours=None,
+    uv=None,
+    attributes=None,
+):
     """A ``mi.Mesh`` filled from numpy arrays, with the feather-id attribute every mesh carries
     (``fids``: feather id per face, -1 for none), an optional ``face_color`` attribute, optional
     texture coordinates ``uv`` (V,2) and more face attributes (``attributes``: name -> (F,3))."""
@@ -194,9 +225,14 @@ def _area_light(light, index: int):
     b = np.cross(n, a)  # (a, b, n) right-handed, so counter-clockwise a -> b faces +n
     h = 0.5 * float(light.size)
     corners = p + h * np.array([-a - b, a - b, a + b, -a + b])
-    return build_mesh(f"area_light_{index}", corners, [[0, 1, 2], [0, 2, 3]], fids=[_LIGHT_FID, _LIGHT_FID],
-                      bsdf={"type": "diffuse", "reflectance": _rgb((0, 0, 0))},
-                      emitter={"type": "area", "radiance": _rgb(light.radiance)})
+    return build_mesh(
+        f"area_light_{index}",
+        corners,
+        [[0, 1, 2], [0, 2, 3]],
+        fids=[_LIGHT_FID, _LIGHT_FID],
+        bsdf={"type": "diffuse", "reflectance": _rgb((0, 0, 0))},
+        emitter={"type": "area", "radiance": _rgb(light.radiance)},
+    )
 
 
 def _light(light, index: int):
@@ -205,8 +241,11 @@ def _light(light, index: int):
     if light.kind == "envmap":
         return {"type": "envmap", "filename": str(light.filename), "scale": float(light.scale)}
     if light.kind == "directional":
-        return {"type": "directional", "direction": [float(c) for c in light.direction],
-                "irradiance": _rgb(light.irradiance)}
+        return {
+            "type": "directional",
+            "direction": [float(c) for c in light.direction],
+            "irradiance": _rgb(light.irradiance),
+        }
     return _area_light(light, index)
 
 
@@ -220,11 +259,16 @@ def _sensor(scene, spp: int, filter_type: str = "box") -> dict:
         "near_clip": float(cam.near),
         "far_clip": float(cam.far),
         "to_world": mi.ScalarTransform4f().look_at(
-            origin=[float(c) for c in cam.origin], target=[float(c) for c in cam.target],
-            up=[float(c) for c in cam.up]),
+            origin=[float(c) for c in cam.origin], target=[float(c) for c in cam.target], up=[float(c) for c in cam.up]
+        ),
         "sampler": {"type": "independent", "sample_count": int(spp), "seed": int(scene.seed)},
-        "film": {"type": "hdrfilm", "width": int(scene.width), "height": int(scene.height),
-                 "pixel_format": "rgba", "rfilter": {"type": filter_type}},
+        "film": {
+            "type": "hdrfilm",
+            "width": int(scene.width),
+            "height": int(scene.height),
+            "pixel_format": "rgba",
+            "rfilter": {"type": filter_type},
+        },
     }
 
 
@@ -250,12 +294,24 @@ def to_mitsuba_dict(scene) -> dict:
             tip, bar = blend_colours(material, ids)
             attributes = {"face_tip": tip, "face_bar": bar}
             if colours is None:
-                colours = face_colours(dataclasses.replace(item, face_colours=np.repeat(
-                    np.asarray(material.colour, dtype=np.float64).reshape(1, 3), len(item.faces), axis=0)))
-        d[f"mesh_{i}"] = build_mesh(item.name, item.vertices, item.faces,
-                                    bsdf=_bsdf(material, colours is not None, textured),
-                                    fids=item.feather_id, colours=colours,
-                                    uv=item.uv if textured else None, attributes=attributes)
+                colours = face_colours(
+                    dataclasses.replace(
+                        item,
+                        face_colours=np.repeat(
+                            np.asarray(material.colour, dtype=np.float64).reshape(1, 3), len(item.faces), axis=0
+                        ),
+                    )
+                )
+        d[f"mesh_{i}"] = build_mesh(
+            item.name,
+            item.vertices,
+            item.faces,
+            bsdf=_bsdf(material, colours is not None, textured),
+            fids=item.feather_id,
+            colours=colours,
+            uv=item.uv if textured else None,
+            attributes=attributes,
+        )
     return d
 
 

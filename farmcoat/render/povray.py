@@ -97,8 +97,11 @@ def _mesh(item, index: int) -> str:
         textures = _vectors(unique, "texture { pigment { rgb <%.9g,%.9g,%.9g> } finish { " + finish + " } }")
         rows = np.column_stack([f, which.reshape(-1)])
         parts.append(f"texture_list {{ {unique.shape[0]},\n{textures} }}")
-        parts.append(f"face_indices {{ {f.shape[0]},\n" + ",\n".join(["<%d,%d,%d>,%d"] * f.shape[0])
-                     % tuple(rows.ravel().tolist()) + " }")
+        parts.append(
+            f"face_indices {{ {f.shape[0]},\n"
+            + ",\n".join(["<%d,%d,%d>,%d"] * f.shape[0]) % tuple(rows.ravel().tolist())
+            + " }"
+        )
     parts.append("}")
     return "\n".join(parts)
 
@@ -197,7 +200,7 @@ def _error_line(output: str) -> str:
     for i in range(len(lines) - 1, -1, -1):
         if "Error" in lines[i]:
             text = [lines[i].strip()]
-            for line in lines[i + 1:]:
+            for line in lines[i + 1 :]:
                 if not line.startswith(" ") or line.startswith("  "):
                     break
                 text.append(line.strip())
@@ -212,8 +215,7 @@ def _antialias(spp: int) -> list[str]:
     return ["-A"] if n == 1 else ["+A0.0", "+AM1", f"+R{n}", "-J"]
 
 
-def render(scene, povray: str | None = None, timeout: float = 600,
-           threads: int | None = None) -> dict[str, np.ndarray]:
+def render(scene, povray: str | None = None, timeout: float = 600, threads: int | None = None) -> dict[str, np.ndarray]:
     """Render ``scene`` with POV-Ray: ``{"rgba": (H, W, 4) float32}`` (premultiplied alpha).
 
     Runs ``povray`` headless (``-D``) in a private temporary directory, with POV-Ray's own EXR
@@ -230,11 +232,30 @@ def render(scene, povray: str | None = None, timeout: float = 600,
         warnings.warn(f"povray: aovs {list(scene.aovs)} are not rendered by povray; writing RGBA only", stacklevel=2)
     with tempfile.TemporaryDirectory(prefix="farmcoat-pov-") as tmp:
         Path(tmp, "scene.pov").write_text(text, encoding="utf-8")
-        cmd = [exe, "+Iscene.pov", "+Oout.exr", "+FE", "+UA", f"+W{scene.width}", f"+H{scene.height}",
-               "-D", "-P", "-V", *_antialias(scene.spp), *([f"+WT{int(threads)}"] if threads else [])]
+        cmd = [
+            exe,
+            "+Iscene.pov",
+            "+Oout.exr",
+            "+FE",
+            "+UA",
+            f"+W{scene.width}",
+            f"+H{scene.height}",
+            "-D",
+            "-P",
+            "-V",
+            *_antialias(scene.spp),
+            *([f"+WT{int(threads)}"] if threads else []),
+        ]
         try:
-            proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=timeout,
-                                  stdin=subprocess.DEVNULL, errors="replace")
+            proc = subprocess.run(
+                cmd,
+                cwd=tmp,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                stdin=subprocess.DEVNULL,
+                errors="replace",
+            )
         except subprocess.TimeoutExpired:
             raise EnvironmentFailure(f"povray: timeout: render took longer than {timeout:g} s") from None
         except OSError as exc:

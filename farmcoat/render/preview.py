@@ -123,5 +123,4 @@ def write_gif(path, exr_paths, fps: float = 24) -> None:
         raise FarmcoatError(f"{path}: fps: {fps} is not positive")
     frames = [Image.fromarray(tonemap(read_rgba(p))) for p in exr_paths]
     with atomic_path(path) as tmp:
-        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
-                       duration=round(1000.0 / fps), loop=0)
+        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=round(1000.0 / fps), loop=0)

@@ -97,8 +97,14 @@ def renderer_of(render_spec: Any) -> Renderer:
     return renderer_for(render_spec.renderer, **options)
 
 
-def render_to_exr(renderer: Renderer, scene: Any, path: str | Path, half: bool = True, threads: int | None = None,
-                  metadata: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+def render_to_exr(
+    renderer: Renderer,
+    scene: Any,
+    path: str | Path,
+    half: bool = True,
+    threads: int | None = None,
+    metadata: dict[str, str] | None = None,
+) -> dict[str, np.ndarray]:
     """Render ``scene`` and write its layers to the EXR ``path`` (atomically), with the renderer,
     variant, spp and seed in the header beside ``metadata``; returns the layers."""
     layers = renderer.render(scene, threads=threads)

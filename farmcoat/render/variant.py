@@ -59,7 +59,7 @@ def elf_soname(path) -> str | None:
             ident = f.read(64)
             if len(ident) < 64 or ident[:4] != b"\x7fELF" or ident[4] != 2 or ident[5] != 1:
                 return None
-            shoff, = struct.unpack_from("<Q", ident, 0x28)
+            (shoff,) = struct.unpack_from("<Q", ident, 0x28)
             shentsize, shnum = struct.unpack_from("<HH", ident, 0x3A)
             f.seek(shoff)
             table = f.read(shentsize * shnum)
@@ -197,8 +197,9 @@ def choose_variant(requested: str = "auto") -> tuple[str, list[str]]:
         if requested == "llvm_ad_rgb":
             raise FarmcoatError(f"variant: llvm_ad_rgb needs libLLVM >= {MIN_LLVM}; none found (set {ENV})")
     if requested == "auto":
-        warnings.warn("farmcoat: no CUDA GPU and no libLLVM >= 16; rendering with the slow scalar_rgb variant",
-                      stacklevel=2)
+        warnings.warn(
+            "farmcoat: no CUDA GPU and no libLLVM >= 16; rendering with the slow scalar_rgb variant", stacklevel=2
+        )
         reasons.append("fallback: scalar_rgb (single-threaded, slow)")
     return "scalar_rgb", reasons
 

@@ -24,24 +24,34 @@ def _obj_text(V, F, fmt="{!r}") -> str:
 
 def _off_text(V, F) -> str:
     head = f"OFF\n{len(V)} {len(F)} 0\n"
-    return head + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in np.asarray(V, dtype=float).tolist()) + \
-        "".join(f"{len(f)} " + " ".join(str(int(i)) for i in f) + "\n" for f in F)
+    return (
+        head
+        + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in np.asarray(V, dtype=float).tolist())
+        + "".join(f"{len(f)} " + " ".join(str(int(i)) for i in f) + "\n" for f in F)
+    )
 
 
 def _ply_ascii(V, F, nv=None, nf=None) -> str:
     nv = len(V) if nv is None else nv
     nf = len(F) if nf is None else nf
-    head = (f"ply\nformat ascii 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
-            f"element face {nf}\nproperty list uchar int vertex_indices\nend_header\n")
-    return head + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in np.asarray(V, dtype=float).tolist()) + \
-        "".join(f"{len(f)} " + " ".join(str(int(i)) for i in f) + "\n" for f in F)
+    head = (
+        f"ply\nformat ascii 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element face {nf}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    return (
+        head
+        + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in np.asarray(V, dtype=float).tolist())
+        + "".join(f"{len(f)} " + " ".join(str(int(i)) for i in f) + "\n" for f in F)
+    )
 
 
 def _ply_binary(V, F, nv=None, nf=None) -> bytes:
     nv = len(V) if nv is None else nv
     nf = len(F) if nf is None else nf
-    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\n"
-            f"property float z\nelement face {nf}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\n"
+        f"property float z\nelement face {nf}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode()
     body = np.asarray(V, dtype="<f4").tobytes()
     for f in F:
         body += struct.pack("<B", len(f)) + np.asarray(f, dtype="<i4").tobytes()
@@ -52,8 +62,12 @@ def mesh_cases(rng: random.Random) -> list[tuple[str, bytes]]:
     """(file name, bytes) of bad meshes: each must be refused by load_body."""
     V, F = sphere(1)
     cases = []
-    good = {"obj": _obj_text(V, F).encode(), "off": _off_text(V, F).encode(), "ply": _ply_ascii(V, F).encode(),
-            "bply": _ply_binary(V, F)}
+    good = {
+        "obj": _obj_text(V, F).encode(),
+        "off": _off_text(V, F).encode(),
+        "ply": _ply_ascii(V, F).encode(),
+        "bply": _ply_binary(V, F),
+    }
     for kind, data in good.items():
         ext = "ply" if kind == "bply" else kind
         for frac in (0.0, 0.02, 0.2):
@@ -116,11 +130,11 @@ def exr_cases(rng: random.Random, tmp_path: Path) -> list[tuple[str, bytes]]:
     good = exr_bytes(tmp_path, 48, 64, seed=rng.randrange(1000))
     cases = [("empty.exr", b""), ("magic-only.exr", good[:4]), ("text.exr", b"not an exr at all\n" * 10)]
     for frac in (0.01, 0.1, 0.3, 0.5, 0.7, 0.9, 0.999):
-        cases.append((f"trunc-{frac}.exr", good[:int(len(good) * frac)]))
+        cases.append((f"trunc-{frac}.exr", good[: int(len(good) * frac)]))
     for x1, y1 in ((39999, 39999), (63, 100000), (2**31 - 2, 0), (1000, 1000), (63, 48)):
         cases.append((f"lying-{x1}x{y1}.exr", set_data_window(good, x1, y1)))
     cases.append(("inverted.exr", set_data_window(good, 0, 0, 63, 47)))
-    cases.append(("negative-origin.exr", set_data_window(good, 63, 47, -2**31, -2**31)))
+    cases.append(("negative-origin.exr", set_data_window(good, 63, 47, -(2**31), -(2**31))))
     for k in range(8):
         data = bytearray(good)
         # flips in the pixel data, the offset table and the header (the version byte excluded so
@@ -135,13 +149,15 @@ def exr_cases(rng: random.Random, tmp_path: Path) -> list[tuple[str, bytes]]:
 def gltf_cases(rng: random.Random) -> list[tuple[str, bytes]]:
     """(file name, bytes) of bad glTFs: each must be refused by load_body."""
     doc, blob = tetra_gltf()
-    cases = [("bad-json.gltf", b'{"asset": {"version": "2.0"}, "nodes": [ {'),
-             ("empty.gltf", b""),
-             ("list.gltf", b"[1, 2, 3]"),
-             ("nul.gltf", json.dumps(doc).encode()[:40] + b"\0" + json.dumps(doc).encode()[40:]),
-             ("deep.gltf", b"[" * 100000 + b"]" * 100000),
-             ("garbage.glb", b"glTF" + bytes(rng.getrandbits(8) for _ in range(300))),
-             ("short.glb", b"glTF\x02\x00\x00\x00")]
+    cases = [
+        ("bad-json.gltf", b'{"asset": {"version": "2.0"}, "nodes": [ {'),
+        ("empty.gltf", b""),
+        ("list.gltf", b"[1, 2, 3]"),
+        ("nul.gltf", json.dumps(doc).encode()[:40] + b"\0" + json.dumps(doc).encode()[40:]),
+        ("deep.gltf", b"[" * 100000 + b"]" * 100000),
+        ("garbage.glb", b"glTF" + bytes(rng.getrandbits(8) for _ in range(300))),
+        ("short.glb", b"glTF\x02\x00\x00\x00"),
+    ]
 
     def mutated(name, fn):
         d = copy.deepcopy(doc)
@@ -150,7 +166,9 @@ def gltf_cases(rng: random.Random) -> list[tuple[str, bytes]]:
 
     mutated("count-negative.gltf", lambda d: d["accessors"][0].update(count=-5))
     mutated("count-huge.gltf", lambda d: d["accessors"][0].update(count=2**40))
-    mutated("count-zero-view.gltf", lambda d: (d["accessors"][0].pop("bufferView"), d["accessors"][0].update(count=10**10)))
+    mutated(
+        "count-zero-view.gltf", lambda d: (d["accessors"][0].pop("bufferView"), d["accessors"][0].update(count=10**10))
+    )
     mutated("offset-negative.gltf", lambda d: d["accessors"][1].update(byteOffset=-2))
     mutated("stride-odd.gltf", lambda d: d["bufferViews"][0].update(byteStride=13))
     mutated("component.gltf", lambda d: d["accessors"][0].update(componentType=1))
@@ -176,15 +194,35 @@ def gltf_cases(rng: random.Random) -> list[tuple[str, bytes]]:
     mutated("mode-lines.gltf", lambda d: d["meshes"][0]["primitives"][0].update(mode=1))
     mutated("no-position.gltf", lambda d: d["meshes"][0]["primitives"][0].update(attributes={}))
     mutated("position-vec2.gltf", lambda d: d["accessors"][0].update(type="VEC2", count=6))
-    mutated("nan-position.gltf", lambda d: d["buffers"][0].update(
-        uri="data:application/octet-stream;base64," + base64.b64encode(
-            np.full(12, np.nan, "<f4").tobytes() + blob[48:]).decode()))
-    mutated("sparse-bad.gltf", lambda d: d["accessors"][0].update(sparse={
-        "count": 99, "indices": {"bufferView": 1, "componentType": 5123}, "values": {"bufferView": 0}}))
-    mutated("anim-bad-sampler.gltf", lambda d: d.update(animations=[{"channels": [
-        {"sampler": -1, "target": {"node": 0, "path": "translation"}}], "samplers": []}]))
-    mutated("anim-bad-input.gltf", lambda d: d.update(animations=[{"channels": [
-        {"sampler": 0, "target": {"node": 0, "path": "translation"}}],
-        "samplers": [{"input": 1, "output": 0}]}]))
+    mutated(
+        "nan-position.gltf",
+        lambda d: d["buffers"][0].update(
+            uri="data:application/octet-stream;base64,"
+            + base64.b64encode(np.full(12, np.nan, "<f4").tobytes() + blob[48:]).decode()
+        ),
+    )
+    mutated(
+        "sparse-bad.gltf",
+        lambda d: d["accessors"][0].update(
+            sparse={"count": 99, "indices": {"bufferView": 1, "componentType": 5123}, "values": {"bufferView": 0}}
+        ),
+    )
+    mutated(
+        "anim-bad-sampler.gltf",
+        lambda d: d.update(
+            animations=[{"channels": [{"sampler": -1, "target": {"node": 0, "path": "translation"}}], "samplers": []}]
+        ),
+    )
+    mutated(
+        "anim-bad-input.gltf",
+        lambda d: d.update(
+            animations=[
+                {
+                    "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+                    "samplers": [{"input": 1, "output": 0}],
+                }
+            ]
+        ),
+    )
     mutated("skin-missing.gltf", lambda d: d["nodes"][0].update(skin=4))
     return cases

@@ -98,7 +98,7 @@ def set_data_window(data: bytes, x1: int, y1: int, x0: int = 0, y0: int = 0) -> 
     at = data.index(key) + len(key)
     (size,) = struct.unpack_from("<i", data, at)
     assert size == 16
-    return data[:at + 4] + struct.pack("<4i", x0, y0, x1, y1) + data[at + 20:]
+    return data[: at + 4] + struct.pack("<4i", x0, y0, x1, y1) + data[at + 20 :]
 
 
 def tetra_gltf(buffer_uri: str | None = "data", *, bin_name: str = "tetra.bin"):
@@ -112,8 +112,11 @@ def tetra_gltf(buffer_uri: str | None = "data", *, bin_name: str = "tetra.bin"):
     positions = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype="<f4")
     indices = np.array([0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3], dtype="<u2")
     blob = positions.tobytes() + indices.tobytes()
-    uri = ("data:application/octet-stream;base64," + base64.b64encode(blob).decode()) if buffer_uri == "data" \
+    uri = (
+        ("data:application/octet-stream;base64," + base64.b64encode(blob).decode())
+        if buffer_uri == "data"
         else buffer_uri
+    )
     doc = {
         "asset": {"version": "2.0"},
         "scene": 0,
@@ -121,11 +124,12 @@ def tetra_gltf(buffer_uri: str | None = "data", *, bin_name: str = "tetra.bin"):
         "nodes": [{"mesh": 0}],
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
         "buffers": [{"byteLength": len(blob), **({"uri": uri} if uri is not None else {})}],
-        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48},
-                        {"buffer": 0, "byteOffset": 48, "byteLength": 24}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 24},
+        ],
         "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3",
-             "min": [0, 0, 0], "max": [1, 1, 1]},
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 1]},
             {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"},
         ],
     }

@@ -23,8 +23,15 @@ def run_limited(*args, memory: int = 2 * GIB, timeout: float = 60, cwd=None, env
         resource.setrlimit(resource.RLIMIT_DATA, (memory, memory))
 
     try:
-        proc = subprocess.run([*exe, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd,
-                              env=full_env, preexec_fn=limit)
+        proc = subprocess.run(
+            [*exe, *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=cwd,
+            env=full_env,
+            preexec_fn=limit,
+        )
     except subprocess.TimeoutExpired as exc:
         return 124, exc.stdout or "", f"timed out after {timeout} s"
     return proc.returncode, proc.stdout, proc.stderr

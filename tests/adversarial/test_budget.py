@@ -30,18 +30,21 @@ def _job(tmp_path, frames="1"):
 
 
 # -- 32-bit limits in the schema ----------------------------------------------------------------------
-@pytest.mark.parametrize("key, value, needle", [
-    ("render.spp", 2**32, "must be <= 4294967295"),
-    ("render.max_depth", 2**32 + 1, "must be <= 2147483647"),
-    ("render.width", "1.0e+30", "too large for a whole number"),
-    ("render.height", "1.0e+30", "too large for a whole number"),
-    ("seed", "1.0e+30", "too large for a whole number"),
-    ("seed", 2**63, "must be <= 2147483647"),
-    ("coats.0.roots.count", 2**40, "must be <= 2147483647"),
-    ("coats.0.field.neighbours", 2**70, "must be <= 2147483647"),
-    ("body.rest_frame", -(2**40), "must be >= -2147483648"),
-    ("render.width", 100_000, "more than the 4,294,967,295 a Mitsuba image can hold"),
-])
+@pytest.mark.parametrize(
+    "key, value, needle",
+    [
+        ("render.spp", 2**32, "must be <= 4294967295"),
+        ("render.max_depth", 2**32 + 1, "must be <= 2147483647"),
+        ("render.width", "1.0e+30", "too large for a whole number"),
+        ("render.height", "1.0e+30", "too large for a whole number"),
+        ("seed", "1.0e+30", "too large for a whole number"),
+        ("seed", 2**63, "must be <= 2147483647"),
+        ("coats.0.roots.count", 2**40, "must be <= 2147483647"),
+        ("coats.0.field.neighbours", 2**70, "must be <= 2147483647"),
+        ("body.rest_frame", -(2**40), "must be >= -2147483648"),
+        ("render.width", 100_000, "more than the 4,294,967,295 a Mitsuba image can hold"),
+    ],
+)
 @pytest.mark.parametrize("command", ["validate", "run"])
 def test_numbers_beyond_what_mitsuba_accepts(tmp_path, key, value, needle, command):
     job = _job(tmp_path)
@@ -78,8 +81,11 @@ def test_the_estimate_grows_with_the_image_and_aovs(tmp_path):
     job = _job(tmp_path)
     small = estimate(prepare_shot(job))
     big = estimate(prepare_shot(job, {"render.width": 1600, "render.height": 1200}))
-    aovs = estimate(prepare_shot(job, {"render.width": 1600, "render.height": 1200,
-                                       "render.aovs": ["depth", "normal", "feather_id"]}))
+    aovs = estimate(
+        prepare_shot(
+            job, {"render.width": 1600, "render.height": 1200, "render.aovs": ["depth", "normal", "feather_id"]}
+        )
+    )
     assert small["image"] < big["image"] < aovs["image"] and big["coats"] == small["coats"]
 
 
@@ -88,8 +94,15 @@ def test_an_image_too_big_for_this_machine(tmp_path, command, monkeypatch):
     monkeypatch.delenv("FARMCOAT_MAX_MEMORY_GIB", raising=False)
     job = _job(tmp_path)
     code, out, err = invoke(command, job, "--set", "render.width=20000", "--set", "render.height=20000")
-    assert_cli_bad(code, err, "render.width", "a frame would need about", "GiB of memory", "image 20000x20000",
-                   "FARMCOAT_MAX_MEMORY_GIB")
+    assert_cli_bad(
+        code,
+        err,
+        "render.width",
+        "a frame would need about",
+        "GiB of memory",
+        "image 20000x20000",
+        "FARMCOAT_MAX_MEMORY_GIB",
+    )
     assert not (tmp_path / "out").exists()
 
 
@@ -114,8 +127,15 @@ def test_run_with_a_huge_template_is_refused_in_bounded_memory(tmp_path, big_tem
     job = _job(tmp_path)
     job.write_text(job.read_text().replace("roots: {count: 20}", "roots: all"))
     start = time.monotonic()
-    code, out, err = run_limited("run", job, "--set", f"coats.0.template={big_template}", memory=3 * GIB,
-                                 timeout=120, env={"FARMCOAT_MAX_MEMORY_GIB": ""})
+    code, out, err = run_limited(
+        "run",
+        job,
+        "--set",
+        f"coats.0.template={big_template}",
+        memory=3 * GIB,
+        timeout=120,
+        env={"FARMCOAT_MAX_MEMORY_GIB": ""},
+    )
     assert_cli_bad(code, err, "coats[0].template", "a frame would need about")
     assert time.monotonic() - start < 90
     assert not (tmp_path / "out").exists()

@@ -111,8 +111,15 @@ def test_progress_says_failed_for_a_frame_that_failed(tmp_path):
 
 
 # -- the farm's state: damaged, or in a read-only directory -----------------------------------------------------
-FARM_COMMANDS = [["status"], ["status", "JOB"], ["cancel", "JOB"], ["retry", "JOB"], ["logs", "JOB", "1"],
-                 ["worker"], ["submit", "JOBFILE"]]
+FARM_COMMANDS = [
+    ["status"],
+    ["status", "JOB"],
+    ["cancel", "JOB"],
+    ["retry", "JOB"],
+    ["logs", "JOB", "1"],
+    ["worker"],
+    ["submit", "JOBFILE"],
+]
 
 
 def _farm_with_a_job(tmp_path):

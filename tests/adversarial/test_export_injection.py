@@ -117,8 +117,9 @@ def _write(tmp_path, text):
 def test_shell_metacharacters_in_paths_and_overrides_stay_literal(tmp_path):
     meta = tmp_path / "o'ut $(touch INJECTED) `touch INJECTED` ;touch INJECTED &"
     job = write_job(tmp_path / "job.yaml", output=str(meta))
-    script = export_slurm(job, tmp_path / "job.sbatch", out_dir=str(meta),
-                          overrides={"render.spp": 2, "output": str(meta)})
+    script = export_slurm(
+        job, tmp_path / "job.sbatch", out_dir=str(meta), overrides={"render.spp": 2, "output": str(meta)}
+    )
     result = _run(script, tmp_path)
     assert result.returncode == 0, result.stderr
     args = result.stdout.splitlines()
@@ -158,7 +159,14 @@ def test_cli_export_refuses_injected_output(tmp_path):
     code, out, err = invoke("export", job, "--slurm", "--script", tmp_path / "job.sbatch")
     assert_cli_bad(code, err, "job.yaml")
     assert not (tmp_path / "job.sbatch").exists()
-    code, out, err = invoke("export", write_job(tmp_path / "ok.yaml"), "--slurm", "--script", tmp_path / "j2.sbatch",
-                            "--sbatch", "partition=a\nb")
+    code, out, err = invoke(
+        "export",
+        write_job(tmp_path / "ok.yaml"),
+        "--slurm",
+        "--script",
+        tmp_path / "j2.sbatch",
+        "--sbatch",
+        "partition=a\nb",
+    )
     assert_cli_bad(code, err, "partition")
     assert not (tmp_path / "j2.sbatch").exists()

@@ -19,9 +19,11 @@ def test_a_worker_120s_ahead_does_not_take_a_live_workers_frame(redis_farm, tmp_
     farm = redis_farm
     hold = tmp_path / "hold"
     hold.write_text("x")
-    stall = (f"import pathlib, time\nimport farmcoat.render.frame as rf\n_render = rf.render_frame_coats\n"
-             f"def render(*a, **k):\n    while pathlib.Path({str(hold)!r}).exists():\n        time.sleep(0.1)\n"
-             f"    return _render(*a, **k)\nrf.render_frame_coats = render\n")
+    stall = (
+        f"import pathlib, time\nimport farmcoat.render.frame as rf\n_render = rf.render_frame_coats\n"
+        f"def render(*a, **k):\n    while pathlib.Path({str(hold)!r}).exists():\n        time.sleep(0.1)\n"
+        f"    return _render(*a, **k)\nrf.render_frame_coats = render\n"
+    )
     job_path = make_job(tmp_path, frames="1")
     result = submit(job_path, farm=farm.farm)
     live = farm.start_worker("live", patch=stall)

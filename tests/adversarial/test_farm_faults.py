@@ -31,12 +31,14 @@ FARMCOAT = ROOT / ".venv" / "bin" / "farmcoat"
 
 def count_renders(tmp_path) -> str:
     """Python run first in a worker: every computed frame appends its number to renders-PID."""
-    return (f"import os, pathlib\nimport farmcoat.runner as r\n_compute = r.compute_frame\n"
-            f"def compute_frame(shot, frame, *a, **k):\n"
-            f"    with open(pathlib.Path({str(tmp_path)!r}) / f'renders-{{os.getpid()}}', 'a') as fh:\n"
-            f"        fh.write(f'{{frame}}\\n')\n"
-            f"    return _compute(shot, frame, *a, **k)\n"
-            f"r.compute_frame = compute_frame\n")
+    return (
+        f"import os, pathlib\nimport farmcoat.runner as r\n_compute = r.compute_frame\n"
+        f"def compute_frame(shot, frame, *a, **k):\n"
+        f"    with open(pathlib.Path({str(tmp_path)!r}) / f'renders-{{os.getpid()}}', 'a') as fh:\n"
+        f"        fh.write(f'{{frame}}\\n')\n"
+        f"    return _compute(shot, frame, *a, **k)\n"
+        f"r.compute_frame = compute_frame\n"
+    )
 
 
 def renders(tmp_path) -> dict[int, int]:
@@ -59,16 +61,25 @@ def farm_env(farm, fault: str | None = None) -> dict:
 
 
 def cli(farm, *args, fault=None):
-    return subprocess.run([str(FARMCOAT), *map(str, args)], env=farm_env(farm, fault), capture_output=True,
-                          text=True, timeout=120, cwd=ROOT)
+    return subprocess.run(
+        [str(FARMCOAT), *map(str, args)],
+        env=farm_env(farm, fault),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
 
 
 def assert_all_done_once(farm, tmp_path, job_path, job_id, frames):
     """Every frame done, its file whole and under its own name once, at most one render per attempt,
     no temporary file anywhere in the output. Waits on the bare records (no `status`, whose reaper
     would send lost frames itself): the workers' own reapers must recover them."""
-    records = farm.wait(lambda: (rs := farm.frames(job_id)) and all(r["state"] not in st.ACTIVE for r in rs.values())
-                        and rs, f"job {job_id} to finish", timeout=90)
+    records = farm.wait(
+        lambda: (rs := farm.frames(job_id)) and all(r["state"] not in st.ACTIVE for r in rs.values()) and rs,
+        f"job {job_id} to finish",
+        timeout=90,
+    )
     assert all(r["state"] == "done" for r in records.values()), records
     check_frames(job_path, frames)
     counted = renders(tmp_path)
@@ -132,8 +143,9 @@ def test_status_killed_during_its_requeue_strands_no_frame(farm, tmp_path):
     job_path = make_job(tmp_path, frames="1-2")
     result = submit(job_path, dispatch_lease=DISPATCH, farm=farm.farm)
     purge(farm)  # a worker took both messages, claimed both frames and died
-    farm.farm.store.update(result.job_id, [1, 2],
-                           lambda f, r: st.claim(r, farm.farm.store.now() - 10, "dead@host", "t", 1.0))
+    farm.farm.store.update(
+        result.job_id, [1, 2], lambda f, r: st.claim(r, farm.farm.store.now() - 10, "dead@host", "t", 1.0)
+    )
     proc = cli(farm, "status", result.job_id, fault="after-record:kill")
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     assert {r["state"] for r in farm.frames(result.job_id).values()} == {"requeued"}  # recorded, never sent
@@ -155,8 +167,10 @@ def test_worker_killed_while_its_claim_waits_for_the_lock(farm, tmp_path):
     blocker.execute("BEGIN IMMEDIATE")
     try:  # the victim takes the message and stalls in its claim, waiting for the lock
         farm.farm.send(farm.farm.store.job(result.job_id), [[1]])
-        farm.wait(lambda: "Task farmcoat.render[" in victim.text() and " received" in victim.text(),
-                  "the victim to receive the message")
+        farm.wait(
+            lambda: "Task farmcoat.render[" in victim.text() and " received" in victim.text(),
+            "the victim to receive the message",
+        )
         time.sleep(0.5)
         victim.process.kill()
         victim.process.wait(10)
@@ -171,8 +185,13 @@ def test_worker_killed_while_its_claim_waits_for_the_lock(farm, tmp_path):
 def test_fault_points_are_named_in_one_place():
     from farmcoat.farm import faults
 
-    assert faults.POINTS == ("after-record", "before-send", "after-receive", "before-claim",
-                             "after-render-before-finish")
+    assert faults.POINTS == (
+        "after-record",
+        "before-send",
+        "after-receive",
+        "before-claim",
+        "after-render-before-finish",
+    )
     env = {**os.environ, "FARMCOAT_FAULT": "before-claim:raise"}
     code = "from farmcoat.farm.faults import fault\nfault('after-receive')\nfault('before-claim')\n"
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)

@@ -55,15 +55,15 @@ def test_povray_that_writes_no_image_is_an_environment_failure(tmp_path):
 
 # -- brokers -----------------------------------------------------------------------------------------------
 def test_unreachable_redis_is_an_environment_failure(tmp_path):
-    farm = open_farm(f"redis://:pw@127.0.0.1:{free_port()}/0", tmp_path / "farm", patience=0.3,
-                     roots=[str(tmp_path)])
+    farm = open_farm(f"redis://:pw@127.0.0.1:{free_port()}/0", tmp_path / "farm", patience=0.3, roots=[str(tmp_path)])
     with pytest.raises(EnvironmentFailure, match="Redis unreachable"):
         farm.store.jobs()
 
 
 def test_unreachable_redis_exits_1_in_one_line(tmp_path):
-    code, out, err = run_cli("status", "--broker", f"redis://:hunter2@127.0.0.1:{free_port()}/0",
-                             "--farm-dir", tmp_path / "farm")
+    code, out, err = run_cli(
+        "status", "--broker", f"redis://:hunter2@127.0.0.1:{free_port()}/0", "--farm-dir", tmp_path / "farm"
+    )
     lines = err.strip().splitlines()
     assert code == 1 and len(lines) == 1 and "Redis unreachable" in lines[0], err
     assert "hunter2" not in err + out and "Traceback" not in err
@@ -79,11 +79,14 @@ def _runtime(tmp_path, frames="1", **options):
     return farm, runtime, farm.store.job(result.job_id), token
 
 
-@pytest.mark.parametrize("raised, retried", [
-    (EnvironmentFailure("povray: timeout: render took longer than 600 s"), True),
-    (OSError(28, "No space left on device"), True),
-    (FarmcoatError("job.yaml: coats.0.keys.0.vertex: 99999 is out of range"), False),
-])
+@pytest.mark.parametrize(
+    "raised, retried",
+    [
+        (EnvironmentFailure("povray: timeout: render took longer than 600 s"), True),
+        (OSError(28, "No space left on device"), True),
+        (FarmcoatError("job.yaml: coats.0.keys.0.vertex: 99999 is out of range"), False),
+    ],
+)
 def test_environment_failures_are_retried_with_backoff_input_errors_never(tmp_path, monkeypatch, raised, retried):
     farm, runtime, job, token = _runtime(tmp_path, max_attempts=3, backoff=7.0)
 
@@ -118,10 +121,15 @@ def test_compute_frame_records_the_kind_of_failure(tmp_path, monkeypatch):
     shot = Shot(load_job(job_path))
     rundir = RunDir(tmp_path / "out")
     paths = rundir.frame_paths(shot.job.name, 1)
-    for raised, kind in ((EnvironmentFailure("povray: timeout"), "environment"), (FarmcoatError("bad key"), "input"),
-                         (OSError(28, "No space left on device", "x.exr"), "environment")):
+    for raised, kind in (
+        (EnvironmentFailure("povray: timeout"), "environment"),
+        (FarmcoatError("bad key"), "input"),
+        (OSError(28, "No space left on device", "x.exr"), "environment"),
+    ):
+
         def boom(*a, raised=raised, **k):
             raise raised
+
         monkeypatch.setattr(runner, "frame_coat", boom)
         record = runner.compute_frame(shot, 1, rundir, paths)
         assert record["status"] == "failed" and record["failure"] == kind, record
@@ -146,8 +154,11 @@ def test_frame_exits_1_when_povray_fails_and_2_on_input(tmp_path):
     png = tmp_path / "sky.png"
     png.write_bytes(b"\x89PNG\r\n\x1a\n")
     bad = tmp_path / "bad.yaml"
-    bad.write_text(job.read_text().replace("    - {type: constant, radiance: [0.35, 0.38, 0.45]}",
-                                           f"    - {{type: envmap, filename: {png}}}"))
+    bad.write_text(
+        job.read_text().replace(
+            "    - {type: constant, radiance: [0.35, 0.38, 0.45]}", f"    - {{type: envmap, filename: {png}}}"
+        )
+    )
     code, out, err = _run_with_path(env_path, "frame", bad, "--frame", 1)
     assert code == 2 and "frame 1: failed" in out and "povray reads only .exr envmaps" in err, (code, out, err)
     assert "Traceback" not in err

@@ -40,8 +40,7 @@ def _refused(fn, *needles):
 def test_submit_refuses_an_output_outside_the_roots(area, tmp_path):
     allowed, outside, job = area
     farm = open_farm(None, tmp_path / "farm", roots=[allowed])
-    _refused(lambda: submit(job, out_dir="/etc", farm=farm), "output /etc", "outside the farm's roots",
-             "--allow-root")
+    _refused(lambda: submit(job, out_dir="/etc", farm=farm), "output /etc", "outside the farm's roots", "--allow-root")
     _refused(lambda: submit(job, out_dir=outside, farm=farm), f"output {outside}", "outside the farm's roots")
     (allowed / "link").symlink_to(outside)  # inside by name, outside once resolved
     _refused(lambda: submit(job, out_dir=allowed / "link", farm=farm), f"resolves to {outside}")
@@ -83,8 +82,7 @@ def test_roots_from_the_environment_and_their_errors(tmp_path, monkeypatch):
     assert all(r.is_absolute() and r != r.parent for r in default_roots(config))  # never "/"
 
 
-def test_a_redis_farm_without_roots_refuses_to_start_a_worker_and_submit(redis_server, tmp_path, monkeypatch,
-                                                                         area):
+def test_a_redis_farm_without_roots_refuses_to_start_a_worker_and_submit(redis_server, tmp_path, monkeypatch, area):
     allowed, outside, job = area
     monkeypatch.setenv("FARMCOAT_BROKER", redis_server.url)
     code, out, err = invoke("worker", "--farm-dir", tmp_path / "farm")
@@ -92,8 +90,7 @@ def test_a_redis_farm_without_roots_refuses_to_start_a_worker_and_submit(redis_s
     assert code == 2 and len(lines) == 1 and "--allow-root" in lines[0] and "Redis" in lines[0], err
     code, out, err = invoke("submit", job, "--farm-dir", tmp_path / "farm")
     assert code == 2 and "no roots" in err and redis_server.password not in err, err
-    code, out, err = invoke("submit", job, "--farm-dir", tmp_path / "farm", "--allow-root", allowed,
-                            "--out", "/etc")
+    code, out, err = invoke("submit", job, "--farm-dir", tmp_path / "farm", "--allow-root", allowed, "--out", "/etc")
     assert code == 2 and "output /etc" in err and "outside the farm's roots" in err, err
     code, out, err = invoke("submit", job, "--farm-dir", tmp_path / "farm", "--allow-root", allowed)
     assert code == 0 and "1 frames enqueued" in out, err

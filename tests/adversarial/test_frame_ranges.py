@@ -25,8 +25,9 @@ from .limited import run_limited
 HUGE = "99999999999999999999"
 
 
-@pytest.mark.parametrize("text", [HUGE, f"-{HUGE}", f"1-{HUGE}", f"1-10x{HUGE}", "9" * 5000, f"{2**31}",
-                                  f"{-(2**31) - 1}-0", f"1,{HUGE}"])
+@pytest.mark.parametrize(
+    "text", [HUGE, f"-{HUGE}", f"1-{HUGE}", f"1-10x{HUGE}", "9" * 5000, f"{2**31}", f"{-(2**31) - 1}-0", f"1,{HUGE}"]
+)
 def test_frame_numbers_beyond_32_bits_are_refused(text):
     raises_one_line(lambda: parse_frames(text), "out of range")
 
@@ -58,8 +59,10 @@ def test_huge_frames_option(tmp_path, command):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("where, line", [("frame: 1, direction", "coats[0].keys[0].curve[0].frame"),
-                                         ("origin: [2.6", "render.camera.origin")])
+@pytest.mark.parametrize(
+    "where, line",
+    [("frame: 1, direction", "coats[0].keys[0].curve[0].frame"), ("origin: [2.6", "render.camera.origin")],
+)
 def test_huge_keyframe_numbers(tmp_path, where, line):
     job = write_job(tmp_path / "job.yaml", frames="1")
     text = job.read_text()
@@ -95,8 +98,9 @@ def test_parsing_a_million_frames_is_quick():
     assert time.monotonic() - start < 1
 
 
-@pytest.mark.parametrize("args", [("validate", "job.yaml"), ("info", "job.yaml"),
-                                  ("validate", "short.yaml", "--frames", "1-1000000")])
+@pytest.mark.parametrize(
+    "args", [("validate", "job.yaml"), ("info", "job.yaml"), ("validate", "short.yaml", "--frames", "1-1000000")]
+)
 def test_a_million_frames_validate_in_seconds(tmp_path, args):
     write_job(tmp_path / "job.yaml", frames="1-1000000")
     write_job(tmp_path / "short.yaml", frames="1")
@@ -110,30 +114,41 @@ def test_a_million_frames_validate_in_seconds(tmp_path, args):
 def test_a_camera_inside_the_body_between_far_keyframes_is_caught(tmp_path):
     job = write_job(tmp_path / "job.yaml", frames="1-1000000")
     inside = "[0.0, 0.15, 0.25]"
-    job.write_text(job.read_text().replace(
-        "origin: [2.6, 0.9, 2.2]",
-        f"origin: {{interpolation: step, curve: [{{frame: 1, value: [2.6, 0.9, 2.2]}}, {{frame: 654321, value: {inside}}}, "
-        "{frame: 654322, value: [2.6, 0.9, 2.2]}]}"))
+    job.write_text(
+        job.read_text().replace(
+            "origin: [2.6, 0.9, 2.2]",
+            "origin: {interpolation: step, curve: [{frame: 1, value: [2.6, 0.9, 2.2]}, "
+            f"{{frame: 654321, value: {inside}}}, "
+            "{frame: 654322, value: [2.6, 0.9, 2.2]}]}",
+        )
+    )
     code, out, err = invoke("validate", job)
     assert_cli_bad(code, err, "render.camera.origin", "inside the body at frame 654321")
 
 
 def test_origin_meeting_target_at_a_far_keyframe_is_caught(tmp_path):
     job = write_job(tmp_path / "job.yaml", frames="1-1000000")
-    job.write_text(job.read_text().replace(
-        "target: [0, 0.1, 0.1]",
-        "target: [{frame: 1, value: [0, 0.1, 0.1]}, {frame: 777777, value: [2.6, 0.9, 2.2]}, "
-        "{frame: 777778, value: [0, 0.1, 0.1]}]"))
+    job.write_text(
+        job.read_text().replace(
+            "target: [0, 0.1, 0.1]",
+            "target: [{frame: 1, value: [0, 0.1, 0.1]}, {frame: 777777, value: [2.6, 0.9, 2.2]}, "
+            "{frame: 777778, value: [0, 0.1, 0.1]}]",
+        )
+    )
     code, out, err = invoke("validate", job)
     assert_cli_bad(code, err, "render.camera", "origin and target are the same point at frame 777777")
 
 
 def test_short_jobs_still_check_every_frame(tmp_path):
     job = write_job(tmp_path / "job.yaml", frames="1-200")
-    job.write_text(job.read_text().replace(
-        "origin: [2.6, 0.9, 2.2]",
-        "origin: {interpolation: step, curve: [{frame: 1, value: [2.6, 0.9, 2.2]}, {frame: 137, value: [0.0, 0.15, 0.25]},"
-        " {frame: 138, value: [2.6, 0.9, 2.2]}]}"))
+    job.write_text(
+        job.read_text().replace(
+            "origin: [2.6, 0.9, 2.2]",
+            "origin: {interpolation: step, curve: [{frame: 1, value: [2.6, 0.9, 2.2]}, "
+            "{frame: 137, value: [0.0, 0.15, 0.25]},"
+            " {frame: 138, value: [2.6, 0.9, 2.2]}]}",
+        )
+    )
     assert_cli_bad(*invoke("validate", job)[::2], "inside the body at frame 137")
 
 

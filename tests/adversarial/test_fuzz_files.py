@@ -26,8 +26,11 @@ def cases(tmp_path_factory):
     """{kind: [(name, bytes)]} from the fixed seed."""
     rng = random.Random(fuzz_cases.SEED)
     tmp = tmp_path_factory.mktemp("fuzz-seed")
-    return {"mesh": fuzz_cases.mesh_cases(rng), "exr": fuzz_cases.exr_cases(rng, tmp),
-            "gltf": fuzz_cases.gltf_cases(rng)}
+    return {
+        "mesh": fuzz_cases.mesh_cases(rng),
+        "exr": fuzz_cases.exr_cases(rng, tmp),
+        "gltf": fuzz_cases.gltf_cases(rng),
+    }
 
 
 def test_enough_cases(cases):

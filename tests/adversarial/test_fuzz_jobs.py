@@ -38,12 +38,43 @@ COUNT = NOT_NUMBERS + NOT_FINITE + [0, -1, 1.5, 2**31, 2**32 + 1, 2**63, -(2**63
 POSITIVE = NOT_NUMBERS + NOT_FINITE + [0, -1, -1e-300, -1e308, 10**400]
 NONNEG = NOT_NUMBERS + NOT_FINITE + [-1, -1e-9, -1e308]
 INDEX = NOT_NUMBERS + NOT_FINITE + [-1, 1.5, 2**31, 2**64, 1e30]
-VEC3 = ["abc", [1, 2], [1, 2, 3, 4], [[1], 2, 3], {"x": 1}, None, True, [float("nan"), 0, 0],
-        [0, float("inf"), 0], ["a", 0, 0], [True, 0, 0], [], 5]
+VEC3 = [
+    "abc",
+    [1, 2],
+    [1, 2, 3, 4],
+    [[1], 2, 3],
+    {"x": 1},
+    None,
+    True,
+    [float("nan"), 0, 0],
+    [0, float("inf"), 0],
+    ["a", 0, 0],
+    [True, 0, 0],
+    [],
+    5,
+]
 DIRECTION = VEC3 + [[0, 0, 0]]
 NAME = UNICODE + [None, 5, [], "", ".", ".."]
-FRAME_RANGE = ["3-1", "1-48x0", "1-48x-2", "abc", "", "   ", "99999999999999999999", "1-99999999999999999999",
-               "1-2000000", "١-٣", "1--", "1,,2", True, 1.5, [1, 2], None, {"a": 1}, "0-1000000,5-2000000"]
+FRAME_RANGE = [
+    "3-1",
+    "1-48x0",
+    "1-48x-2",
+    "abc",
+    "",
+    "   ",
+    "99999999999999999999",
+    "1-99999999999999999999",
+    "1-2000000",
+    "١-٣",
+    "1--",
+    "1,,2",
+    True,
+    1.5,
+    [1, 2],
+    None,
+    {"a": 1},
+    "0-1000000,5-2000000",
+]
 PATHS = [None, 5, "", [], "/nonexistent/x.obj", True]
 
 FIELDS = {
@@ -87,30 +118,93 @@ FIELDS = {
     ("render", "lights", 0, "type"): ["laser", None, 5],
     ("render", "lights", 0, "radiance"): VEC3 + [[-1, 0, 0]],
 }
-MISSING = [("name",), ("output",), ("body",), ("coats",), ("body", "mesh"), ("coats", 0, "field"),
-           ("coats", 0, "keys"), ("coats", 0, "field", "n2"), ("render", "camera"), ("coats", 0, "name"),
-           ("coats", 0, "template"), ("coats", 0, "keys", 0, "curve")]
-UNKNOWN = [(), ("body",), ("coats", 0), ("coats", 0, "field"), ("render",), ("render", "camera"),
-           ("coats", 0, "keys", 0), ("render", "lights", 0)]
+MISSING = [
+    ("name",),
+    ("output",),
+    ("body",),
+    ("coats",),
+    ("body", "mesh"),
+    ("coats", 0, "field"),
+    ("coats", 0, "keys"),
+    ("coats", 0, "field", "n2"),
+    ("render", "camera"),
+    ("coats", 0, "name"),
+    ("coats", 0, "template"),
+    ("coats", 0, "keys", 0, "curve"),
+]
+UNKNOWN = [
+    (),
+    ("body",),
+    ("coats", 0),
+    ("coats", 0, "field"),
+    ("render",),
+    ("render", "camera"),
+    ("coats", 0, "keys", 0),
+    ("render", "lights", 0),
+]
 
 BOMB = 'lol0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' + "".join(
-    f"lol{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 10))
+    f"lol{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 10)
+)
 CONTROL = [chr(c) for c in (*range(0, 9), 0x0B, 0x0C, *range(0x0E, 0x20), 0x7F)] + ["\ufffe", "\uffff"]
-TAGS = ["!!python/object/apply:os.system ['touch PWNED']", "!!python/name:os.system", "!custom 3", "!!int abc",
-        "!!float abc", "!!timestamp 2024-13-45", "!!binary '!!!'", "!!set {a: null}", "!!omap [a: 1]",
-        "!!str", "!!null ''", "!!bool maybe"]
+TAGS = [
+    "!!python/object/apply:os.system ['touch PWNED']",
+    "!!python/name:os.system",
+    "!custom 3",
+    "!!int abc",
+    "!!float abc",
+    "!!timestamp 2024-13-45",
+    "!!binary '!!!'",
+    "!!set {a: null}",
+    "!!omap [a: 1]",
+    "!!str",
+    "!!null ''",
+    "!!bool maybe",
+]
 
-SETS = [["render.spp=abc"], ["render.spp=0"], ["render.width=1.0e+30"], ["coats.0.field.n1=.nan"],
-        ["frames=99999999999999999999"], ["render.aovs=" + "[" * 5000 + "]" * 5000], ["render.spp=*a"],
-        ["seed=!!python/object/apply:os.system [true]"], ["coats.9.name=x"], ["render.spp"], ["=4"],
-        ["render.spp=4\x00"], ["render.max_depth=4294967297"], ["coats.0.field.n2=-1"],
-        ["render.aovs=[" + ", ".join(f"&a{i} [" + ", ".join([f"*a{i - 1}" if i else "1"] * 9) + "]"
-                                     for i in range(10)) + "]"],
-        ["frames=1-1000001"], ["render.camera.origin=[0, 0.1]"], ["render.spp=4", "render.spp=" + "9" * 5000],
-        ["name=" + "x" * 10 + "\x1b[2J"], ["render.camera.origin.x=1"], ["coats.-5.name=x"],
-        ["render.lights.0.type=laser"], ["body.mesh=/dev/null"], ["output=job.yaml/o"], ["fps=-.inf"]]
-FRAMES_OPTIONS = ["3-1", "abc", "99999999999999999999", "1-48x0", "", "1-2000000", "١-٣", "1-" + "9" * 5000,
-                  "-99999999999-1", "1,,2"]
+SETS = [
+    ["render.spp=abc"],
+    ["render.spp=0"],
+    ["render.width=1.0e+30"],
+    ["coats.0.field.n1=.nan"],
+    ["frames=99999999999999999999"],
+    ["render.aovs=" + "[" * 5000 + "]" * 5000],
+    ["render.spp=*a"],
+    ["seed=!!python/object/apply:os.system [true]"],
+    ["coats.9.name=x"],
+    ["render.spp"],
+    ["=4"],
+    ["render.spp=4\x00"],
+    ["render.max_depth=4294967297"],
+    ["coats.0.field.n2=-1"],
+    [
+        "render.aovs=["
+        + ", ".join(f"&a{i} [" + ", ".join([f"*a{i - 1}" if i else "1"] * 9) + "]" for i in range(10))
+        + "]"
+    ],
+    ["frames=1-1000001"],
+    ["render.camera.origin=[0, 0.1]"],
+    ["render.spp=4", "render.spp=" + "9" * 5000],
+    ["name=" + "x" * 10 + "\x1b[2J"],
+    ["render.camera.origin.x=1"],
+    ["coats.-5.name=x"],
+    ["render.lights.0.type=laser"],
+    ["body.mesh=/dev/null"],
+    ["output=job.yaml/o"],
+    ["fps=-.inf"],
+]
+FRAMES_OPTIONS = [
+    "3-1",
+    "abc",
+    "99999999999999999999",
+    "1-48x0",
+    "",
+    "1-2000000",
+    "١-٣",
+    "1-" + "9" * 5000,
+    "-99999999999-1",
+    "1,,2",
+]
 
 
 def _set(data, path, value):
@@ -155,8 +249,10 @@ def cases(rng: random.Random) -> list[dict]:
         node[rng.choice(["bogus", "seeed", "Name", "名前", "rest-frame"])] = 1
         add("unknown", _dump(data), path=path)
     lines = GOOD.splitlines(keepends=True)
-    for key_line in rng.sample([i for i, line in enumerate(lines) if ":" in line and not line.strip().startswith("-")], 6):
-        dup = lines[:key_line + 1] + [lines[key_line]] + lines[key_line + 1:]
+    for key_line in rng.sample(
+        [i for i, line in enumerate(lines) if ":" in line and not line.strip().startswith("-")], 6
+    ):
+        dup = lines[: key_line + 1] + [lines[key_line]] + lines[key_line + 1 :]
         add("duplicate", "".join(dup))
     for tag in TAGS:
         add("tag", GOOD.replace("seed: 1", f"seed: {tag}"))
@@ -177,7 +273,7 @@ def cases(rng: random.Random) -> list[dict]:
         add("bytes", (GOOD[:at].encode() + bytes([rng.choice([0x80, 0xC3, 0xFF, 0xFE])]) + GOOD[at:].encode()))
     coats_at = GOOD.index("coats:")
     for _ in range(6):
-        add("truncated", GOOD[:rng.randrange(0, coats_at + 60)])
+        add("truncated", GOOD[: rng.randrange(0, coats_at + 60)])
     add("document", "")
     add("document", "- just\n- a list\n")
     add("document", "just text")
@@ -210,8 +306,22 @@ def all_cases():
 def test_enough_cases(all_cases):
     assert len(all_cases) >= 200
     kinds = {c["id"].split("-", 1)[1] for c in all_cases}
-    assert {"value", "missing", "unknown", "duplicate", "tag", "alias", "nesting", "control", "truncated", "set",
-            "frames", "frames-option", "numbers", "unicode"} <= kinds
+    assert {
+        "value",
+        "missing",
+        "unknown",
+        "duplicate",
+        "tag",
+        "alias",
+        "nesting",
+        "control",
+        "truncated",
+        "set",
+        "frames",
+        "frames-option",
+        "numbers",
+        "unicode",
+    } <= kinds
     assert cases(random.Random(SEED)) == all_cases  # the same cases from the same seed
 
 
@@ -220,8 +330,11 @@ def _write(tmp_path: Path, case) -> Path:
     directory.mkdir()
     job = directory / "job.yaml"
     text = case["text"]
-    text = text.replace(b"OUT", str(directory / "out").encode()) if isinstance(text, bytes) else \
-        text.replace("OUT", str(directory / "out"))
+    text = (
+        text.replace(b"OUT", str(directory / "out").encode())
+        if isinstance(text, bytes)
+        else text.replace("OUT", str(directory / "out"))
+    )
     job.write_bytes(text if isinstance(text, bytes) else text.encode("utf-8", "surrogatepass"))
     return job
 

@@ -29,8 +29,11 @@ def test_valid_tetra_loads(tmp_path):
 ACCESSOR_CASES = {
     "count-negative": (lambda d: d["accessors"][0].update(count=-5), "accessors[0]", "count"),
     "count-huge": (lambda d: d["accessors"][0].update(count=10**12), "accessors[0]"),
-    "count-no-view-huge": (lambda d: (d["accessors"][0].pop("bufferView"), d["accessors"][0].update(count=10**11)),
-                           "accessors[0]", "count"),
+    "count-no-view-huge": (
+        lambda d: (d["accessors"][0].pop("bufferView"), d["accessors"][0].update(count=10**11)),
+        "accessors[0]",
+        "count",
+    ),
     "offset-negative": (lambda d: d["accessors"][0].update(byteOffset=-12), "accessors[0]", "byteOffset"),
     "offset-past-end": (lambda d: d["accessors"][1].update(byteOffset=10**9), "accessors[1]"),
     "offset-unaligned": (lambda d: d["accessors"][0].update(byteOffset=1), "accessors[0]", "byteOffset"),
@@ -47,12 +50,20 @@ ACCESSOR_CASES = {
     "stride-huge": (lambda d: d["bufferViews"][0].update(byteStride=10**6), "bufferViews[0]", "byteStride"),
     "buffer-length": (lambda d: d["buffers"][0].update(byteLength=10**6), "buffers[0]", "byteLength"),
     "index-out-of-range": (lambda d: d["accessors"][1].update(componentType=5125, count=6), "indices"),
-    "sparse-negative": (lambda d: d["accessors"][0].update(sparse={
-        "count": -3, "indices": {"bufferView": 1, "componentType": 5123},
-        "values": {"bufferView": 0}}), "accessors[0]", "sparse"),
-    "sparse-index-type": (lambda d: d["accessors"][0].update(sparse={
-        "count": 1, "indices": {"bufferView": 1, "componentType": 5126},
-        "values": {"bufferView": 0}}), "accessors[0]", "sparse"),
+    "sparse-negative": (
+        lambda d: d["accessors"][0].update(
+            sparse={"count": -3, "indices": {"bufferView": 1, "componentType": 5123}, "values": {"bufferView": 0}}
+        ),
+        "accessors[0]",
+        "sparse",
+    ),
+    "sparse-index-type": (
+        lambda d: d["accessors"][0].update(
+            sparse={"count": 1, "indices": {"bufferView": 1, "componentType": 5126}, "values": {"bufferView": 0}}
+        ),
+        "accessors[0]",
+        "sparse",
+    ),
     "mesh-negative": (lambda d: d["nodes"][0].update(mesh=-1), "nodes[0]", "mesh"),
     "scene-index": (lambda d: d.update(scene=5), "scene"),
     "translation-short": (lambda d: d["nodes"][0].update(translation=[1, 2]), "nodes[0]", "translation"),
@@ -107,8 +118,7 @@ def test_percent_encoded_uri_is_listed(tmp_path):
     assert gltf_input_files(path) == [(tmp_path / "my tetra.bin").resolve()]
 
 
-@pytest.mark.parametrize("uri", ["../outside.bin", "sub/../../outside.bin", "%2E%2E/outside.bin",
-                                 "..%2Foutside.bin"])
+@pytest.mark.parametrize("uri", ["../outside.bin", "sub/../../outside.bin", "%2E%2E/outside.bin", "..%2Foutside.bin"])
 def test_buffer_uri_escaping_upwards_is_refused(tmp_path, uri):
     from farmcoat.animation.gltf import gltf_input_files
 
@@ -121,8 +131,9 @@ def test_buffer_uri_escaping_upwards_is_refused(tmp_path, uri):
     raises_one_line(lambda: gltf_input_files(path), "t.gltf", "buffers[0]")
 
 
-@pytest.mark.parametrize("uri", ["/etc/passwd", "file:///etc/passwd", "%2Fetc%2Fpasswd", "http://example.com/t.bin",
-                                 "C:/x.bin", "a\0b.bin"])
+@pytest.mark.parametrize(
+    "uri", ["/etc/passwd", "file:///etc/passwd", "%2Fetc%2Fpasswd", "http://example.com/t.bin", "C:/x.bin", "a\0b.bin"]
+)
 def test_buffer_uri_absolute_or_remote_is_refused(tmp_path, uri):
     path, _ = _external(tmp_path, uri)
     raises_one_line(_load(path), "t.gltf", "buffers[0]", "uri")

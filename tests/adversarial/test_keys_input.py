@@ -56,7 +56,9 @@ def test_cli_near_1e308(tmp_path):
     V, F = sphere()
     mesh = write_obj(tmp_path / "s.obj", V, F)
     keys = tmp_path / "keys.yaml"
-    keys.write_text("keys:\n  - near: [1e308, 1e308, 1e308]\n    curve: [{frame: 1, direction: [0, 0, -1], length: 0.1}]\n")
+    keys.write_text(
+        "keys:\n  - near: [1e308, 1e308, 1e308]\n    curve: [{frame: 1, direction: [0, 0, -1], length: 0.1}]\n"
+    )
     code, out, err = invoke("coat", mesh, "--keys", keys, "--out", tmp_path / "coat.ply")
     assert_cli_bad(code, err, "keys.yaml", "near")
     assert not (tmp_path / "coat.ply").exists()

@@ -18,6 +18,7 @@ def _enter(path):
     def go():
         with file_lock(path):
             pass
+
     return go
 
 

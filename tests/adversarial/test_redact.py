@@ -21,7 +21,15 @@ def _password(rng) -> str:
 
 
 PASSWORDS = [_password(RNG) for _ in range(40)] + [
-    "ab/cd", "ab?cd", "ab#cd", "a@b", "p@ss:w/o?r#d", "://@", "x@host:6379/0", "%2F%3F%23", "password=x",
+    "ab/cd",
+    "ab?cd",
+    "ab#cd",
+    "a@b",
+    "p@ss:w/o?r#d",
+    "://@",
+    "x@host:6379/0",
+    "%2F%3F%23",
+    "password=x",
 ]
 
 FORMS = [
@@ -37,7 +45,7 @@ def _leaks(text: str, pw: str, url: str = "") -> list[str]:
     """Pieces of ``pw`` (6 characters or more, letters or digits among them) found in ``text``
     (pieces that the rest of ``url``, e.g. its host, also holds do not count)."""
     rest = url.replace(pw, "\0")
-    pieces = {pw[i:i + 6] for i in range(len(pw) - 5)} | {pw}
+    pieces = {pw[i : i + 6] for i in range(len(pw) - 5)} | {pw}
     return sorted(p for p in pieces if p in text and p not in rest and any(c.isalnum() for c in p))
 
 

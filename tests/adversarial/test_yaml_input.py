@@ -20,7 +20,8 @@ from .limited import run_limited
 
 # 19 lines: 10 anchors of 9 aliases each, 9^9 (387 million) strings when expanded.
 BOMB = 'lol0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' + "".join(
-    f"lol{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 10))
+    f"lol{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 10)
+)
 DEEP = 100_000
 
 
@@ -77,8 +78,13 @@ def test_an_alias_inside_its_own_anchor(tmp_path):
 
 
 def test_modest_aliases_and_merge_keys_still_work(tmp_path):
-    job = _job(tmp_path, replace=("    field: {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}",
-                                  "    field: &f {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}"))
+    job = _job(
+        tmp_path,
+        replace=(
+            "    field: {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}",
+            "    field: &f {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}",
+        ),
+    )
     text = job.read_text().replace("render:\n", "check: &c {fail: 0.03}\nquality: {<<: {max_pairs: 3}}\nrender:\n")
     job.write_text(text)
     loaded = load_job(job)
@@ -115,8 +121,14 @@ def test_control_characters_in_a_set_key_are_escaped(tmp_path):
 
 
 # -- nesting -----------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("nest", ["[" * DEEP + "]" * DEEP, "{a: " * DEEP + "1" + "}" * DEEP,
-                                  "".join(f"\n{'  ' * (i + 1)}- " for i in range(2000)) + "1"])
+@pytest.mark.parametrize(
+    "nest",
+    [
+        "[" * DEEP + "]" * DEEP,
+        "{a: " * DEEP + "1" + "}" * DEEP,
+        "".join(f"\n{'  ' * (i + 1)}- " for i in range(2000)) + "1",
+    ],
+)
 def test_deep_nesting_in_a_job_file(tmp_path, nest):
     job = _job(tmp_path, replace=("seed: 1", f"seed: {nest}"))
     start = time.monotonic()
@@ -143,14 +155,17 @@ def test_aliases_cannot_nest_deeper_than_the_limit(tmp_path):
 
 
 # -- scalars Python cannot hold ------------------------------------------------------------------------
-@pytest.mark.parametrize("value, needle", [
-    ("9" * 5000, "more than 4300 digits"),
-    ("!!int abc", "cannot read the value 'abc'"),
-    ("!!float abc", "cannot read the value 'abc'"),
-    ("!!timestamp 2024-99-99", "cannot read the value"),
-    ("!!python/object/apply:os.system [touch PWNED]", "could not determine a constructor"),
-    ("!custom 3", "could not determine a constructor"),
-])
+@pytest.mark.parametrize(
+    "value, needle",
+    [
+        ("9" * 5000, "more than 4300 digits"),
+        ("!!int abc", "cannot read the value 'abc'"),
+        ("!!float abc", "cannot read the value 'abc'"),
+        ("!!timestamp 2024-99-99", "cannot read the value"),
+        ("!!python/object/apply:os.system [touch PWNED]", "could not determine a constructor"),
+        ("!custom 3", "could not determine a constructor"),
+    ],
+)
 def test_scalars_python_cannot_hold(tmp_path, value, needle):
     job = _job(tmp_path, replace=("seed: 1", f"seed: {value}"))
     code, out, err = invoke("validate", job)

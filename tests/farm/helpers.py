@@ -95,7 +95,16 @@ class FarmUnderTest:
     def start_worker(self, name: str, patch: str = "", lease: float = LEASE, concurrency: int = 1) -> Worker:
         """A worker process (Celery solo pool; with concurrency N, a parent of N such processes named
         NAME-1@test ..); ``patch``: Python run first in it (a fault to inject)."""
-        args = ["--lease", str(lease), "--name", f"{name}@test", "--loglevel", "INFO", "--concurrency", str(concurrency)]
+        args = [
+            "--lease",
+            str(lease),
+            "--name",
+            f"{name}@test",
+            "--loglevel",
+            "INFO",
+            "--concurrency",
+            str(concurrency),
+        ]
         code = f"{patch}\nimport sys\nfrom farmcoat.farm.worker import main\nsys.exit(main({args!r}))\n"
         env = {**os.environ, "FARMCOAT_FARM_DIR": str(self.farm_dir), "FARMCOAT_THREADS": "1"}
         env.pop("FARMCOAT_BROKER", None)
@@ -103,8 +112,9 @@ class FarmUnderTest:
             env["FARMCOAT_BROKER"] = self.broker  # the environment, not argv, carries the password
         log = self.tmp / f"worker-{name}.log"
         with open(log, "w") as handle:
-            process = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=handle, stderr=subprocess.STDOUT,
-                                       cwd=ROOT)
+            process = subprocess.Popen(
+                [sys.executable, "-c", code], env=env, stdout=handle, stderr=subprocess.STDOUT, cwd=ROOT
+            )
         worker = Worker(name, process, log)
         self.workers.append(worker)
         return worker
@@ -127,8 +137,9 @@ class FarmUnderTest:
         return self.farm.store.frames(job_id)
 
     def wait_finished(self, job_id: str, timeout: float = 120.0):
-        return self.wait(lambda: (s := status(job_id, farm=self.farm)[0]).finished and s, f"job {job_id} to finish",
-                         timeout)
+        return self.wait(
+            lambda: (s := status(job_id, farm=self.farm)[0]).finished and s, f"job {job_id} to finish", timeout
+        )
 
     def close(self) -> None:
         for w in self.workers:

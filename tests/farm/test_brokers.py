@@ -14,14 +14,17 @@ from farmcoat.farm import (
 
 
 # -- brokers ---------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("url, shown", [
-    ("redis://:hunter2@host:6379/0", "redis://:***@host:6379/0"),
-    ("rediss://farm:hunter2@host:6380/1", "rediss://farm:***@host:6380/1"),
-    ("redis://host:6379/0?password=hunter2", "redis://host:6379/0?password=***"),
-    ("redis://:p@ss@host/0", "redis://:***@host/0"),
-    ("redis://host:6379/0", "redis://host:6379/0"),
-    ("sqla+sqlite:////tmp/farm/broker.sqlite", "sqla+sqlite:////tmp/farm/broker.sqlite"),
-])
+@pytest.mark.parametrize(
+    "url, shown",
+    [
+        ("redis://:hunter2@host:6379/0", "redis://:***@host:6379/0"),
+        ("rediss://farm:hunter2@host:6380/1", "rediss://farm:***@host:6380/1"),
+        ("redis://host:6379/0?password=hunter2", "redis://host:6379/0?password=***"),
+        ("redis://:p@ss@host/0", "redis://:***@host/0"),
+        ("redis://host:6379/0", "redis://host:6379/0"),
+        ("sqla+sqlite:////tmp/farm/broker.sqlite", "sqla+sqlite:////tmp/farm/broker.sqlite"),
+    ],
+)
 def test_redact(url, shown):
     assert redact(url) == shown
 
@@ -49,13 +52,16 @@ def test_rediss_url_takes_tls_options():
     assert farm_config("rediss://h/0").tls["ssl_cert_reqs"] == 2  # CERT_REQUIRED unless told otherwise
 
 
-@pytest.mark.parametrize("url, problem", [
-    ("amqp://guest:secret@host//", "unsupported broker"),
-    ("redis://:secret@host:notaport/0", "not a valid URL"),
-    ("redis://:secret@host:6379/zero", "the database must be a number"),
-    ("redis:///0", "no host"),
-    ("rediss://:secret@host/0?ssl_cert_reqs=maybe", "ssl_cert_reqs must be required, optional or none"),
-])
+@pytest.mark.parametrize(
+    "url, problem",
+    [
+        ("amqp://guest:secret@host//", "unsupported broker"),
+        ("redis://:secret@host:notaport/0", "not a valid URL"),
+        ("redis://:secret@host:6379/zero", "the database must be a number"),
+        ("redis:///0", "no host"),
+        ("rediss://:secret@host/0?ssl_cert_reqs=maybe", "ssl_cert_reqs must be required, optional or none"),
+    ],
+)
 def test_bad_broker_url_names_the_problem_without_the_password(url, problem):
     with pytest.raises(FarmcoatError, match=problem) as info:
         farm_config(url)

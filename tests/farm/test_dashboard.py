@@ -31,8 +31,10 @@ from farmcoat.rundir import RunDir
 from .helpers import ROOT, FarmUnderTest, make_job
 
 CHROMIUM = Path("/usr/bin/chromium")
-needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is absent (Debian's `chromium` "
-                                    "package; scripts/setup.sh installs it)")
+needs_chromium = pytest.mark.skipif(
+    not CHROMIUM.exists(),
+    reason="/usr/bin/chromium is absent (Debian's `chromium` package; scripts/setup.sh installs it)",
+)
 HOSTILE = "<img src=x onerror=window.__pwned=1><script>window.__pwned=2</script>&amp;\"'"
 
 
@@ -98,9 +100,22 @@ def served(embedded):
 
 def fake_job(farm, tmp_path, job_id="fake-00000001", name="shot", frames=(1, 2, 3), records=None) -> dict:
     """A job record and frame records put straight into the farm's store (no job file, no worker)."""
-    job = {"id": job_id, "name": name, "job_file": str(tmp_path / "shot.yaml"), "out_dir": str(tmp_path / "out"),
-           "frames": list(frames), "priority": 0, "chunk": 1, "queue": "farmcoat", "max_attempts": 3, "backoff": 1.0,
-           "write_coats": False, "overrides": {}, "cancelled": False, "submitted": time.time()}
+    job = {
+        "id": job_id,
+        "name": name,
+        "job_file": str(tmp_path / "shot.yaml"),
+        "out_dir": str(tmp_path / "out"),
+        "frames": list(frames),
+        "priority": 0,
+        "chunk": 1,
+        "queue": "farmcoat",
+        "max_attempts": 3,
+        "backoff": 1.0,
+        "write_coats": False,
+        "overrides": {},
+        "cancelled": False,
+        "submitted": time.time(),
+    }
     farm.store.put_job(job)
     now = time.time()
     records = records or {}
@@ -186,8 +201,12 @@ def test_a_given_token_and_refused_hosts_and_origins(embedded, tmp_path):
         assert code == 403 and "cross-site" in err["error"]
         code, done = s.post(f"/api/jobs/{result.job_id}/cancel", token="a-token-of-mine")
         assert code == 200 and done["cancelled"] == [1]
-        code, _, _ = s.request(f"/api/jobs/{result.job_id}/cancel", method="POST", data=b"x" * 70000,
-                               headers={TOKEN_HEADER: "a-token-of-mine"})
+        code, _, _ = s.request(
+            f"/api/jobs/{result.job_id}/cancel",
+            method="POST",
+            data=b"x" * 70000,
+            headers={TOKEN_HEADER: "a-token-of-mine"},
+        )
         assert code == 413
     finally:
         s.close()
@@ -205,16 +224,29 @@ def test_the_page_is_self_contained_and_locked_down(served):
     assert headers["X-Content-Type-Options"] == "nosniff" and headers["X-Frame-Options"] == "DENY"
     assert served.request("/")[1]["Content-Security-Policy"] != csp  # a new nonce every time
     # No external asset, no HTML built from data, and the token is not in the page.
-    for bad in ("http://", "https://", "src=\"//", "innerHTML", "outerHTML", "insertAdjacentHTML", "document.write",
-                served.token):
+    for bad in (
+        "http://",
+        "https://",
+        'src="//',
+        "innerHTML",
+        "outerHTML",
+        "insertAdjacentHTML",
+        "document.write",
+        served.token,
+    ):
         assert bad not in page, bad
     assert page.count("<script") == 1 and page.count("<style") == 1
 
 
 def test_escaping_and_paths_outside_the_run_directory(embedded, served, tmp_path):
-    hostile = fake_job(embedded, tmp_path, records={
-        1: {"state": "failed", "attempts": 3, "worker": HOSTILE, "error": HOSTILE, "seconds": 1.5},
-        2: {"state": "done", "attempts": 1, "worker": "w@host", "seconds": 0.5}})
+    hostile = fake_job(
+        embedded,
+        tmp_path,
+        records={
+            1: {"state": "failed", "attempts": 3, "worker": HOSTILE, "error": HOSTILE, "seconds": 1.5},
+            2: {"state": "done", "attempts": 1, "worker": "w@host", "seconds": 0.5},
+        },
+    )
     code, job = served.json(f"/api/jobs/{hostile['id']}")
     assert code == 200 and job["frames"][0]["worker"] == HOSTILE and job["frames"][0]["error"] == HOSTILE  # as data
     code, _, raw = served.request(f"/api/jobs/{hostile['id']}")
@@ -223,8 +255,14 @@ def test_escaping_and_paths_outside_the_run_directory(embedded, served, tmp_path
     outside = tmp_path / "secret"
     outside.mkdir()
     (outside / "passwords.0001.log").write_text("root:hunter2\n")
-    climber = fake_job(embedded, tmp_path, job_id="climb-00000002", name="../../secret/passwords", frames=(1,),
-                       records={1: {"state": "done"}})
+    climber = fake_job(
+        embedded,
+        tmp_path,
+        job_id="climb-00000002",
+        name="../../secret/passwords",
+        frames=(1,),
+        records={1: {"state": "done"}},
+    )
     for what in ("log", "thumb.png"):
         code, err = served.json(f"/api/jobs/{climber['id']}/frames/1/{what}")
         assert code == 403 and "outside the output directory" in err["error"]
@@ -235,8 +273,11 @@ def test_escaping_and_paths_outside_the_run_directory(embedded, served, tmp_path
     code, err = served.json(f"/api/jobs/{hostile['id']}/frames/2/log")
     assert code == 403 and "hunter2" not in json.dumps(err)
     # Path tricks in the URL name no file at all.
-    for path in (f"/api/jobs/{hostile['id']}/frames/..%2F..%2Fsecret/log", "/api/jobs/..%2F..%2Fetc/frames/1/log",
-                 f"/api/jobs/{hostile['id']}/frames/2/log/../../../../secret/passwords.log"):
+    for path in (
+        f"/api/jobs/{hostile['id']}/frames/..%2F..%2Fsecret/log",
+        "/api/jobs/..%2F..%2Fetc/frames/1/log",
+        f"/api/jobs/{hostile['id']}/frames/2/log/../../../../secret/passwords.log",
+    ):
         code, _, body = served.request(path)
         assert code in (400, 403, 404) and b"hunter2" not in body, path
 
@@ -291,8 +332,9 @@ def test_serve_prints_its_address_and_token_and_stops_on_ctrl_c(tmp_path):
     import sys
 
     code = f"from farmcoat.farm.dashboard import serve\nserve(farm_dir={str(tmp_path / 'farm')!r}, port=0)\n"
-    process = subprocess.Popen([sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True, cwd=ROOT)
+    process = subprocess.Popen(
+        [sys.executable, "-u", "-c", code], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT
+    )
     try:
         lines = [process.stdout.readline() for _ in range(4)]
         assert lines[0].startswith("farmcoat dashboard of sqla+sqlite:///"), lines
@@ -314,13 +356,16 @@ def test_serve_prints_its_address_and_token_and_stops_on_ctrl_c(tmp_path):
 def _faults(fail: Path, stall: Path | None = None, fail_frame: int = 2, stall_frame: int = 4) -> str:
     """Python run first in a worker: frame ``fail_frame`` fails while ``fail`` exists (disk full);
     frame ``stall_frame`` waits while ``stall`` exists (a long frame, to watch a job in progress)."""
-    code = (f"import pathlib, time\nimport farmcoat.runner as p\n_run = p.compute_frame\n"
-            f"def compute_frame(shot, frame, *a, **k):\n"
-            f"    if frame == {fail_frame} and pathlib.Path({str(fail)!r}).exists():\n"
-            f"        raise OSError('No space left on device')\n")
+    code = (
+        f"import pathlib, time\nimport farmcoat.runner as p\n_run = p.compute_frame\n"
+        f"def compute_frame(shot, frame, *a, **k):\n"
+        f"    if frame == {fail_frame} and pathlib.Path({str(fail)!r}).exists():\n"
+        f"        raise OSError('No space left on device')\n"
+    )
     if stall is not None:
-        code += (f"    while frame == {stall_frame} and pathlib.Path({str(stall)!r}).exists():\n"
-                 f"        time.sleep(0.1)\n")
+        code += (
+            f"    while frame == {stall_frame} and pathlib.Path({str(stall)!r}).exists():\n        time.sleep(0.1)\n"
+        )
     return code + "    return _run(shot, frame, *a, **k)\np.compute_frame = compute_frame\n"
 
 
@@ -365,15 +410,31 @@ class Chromium:
         profile.mkdir(parents=True)
         to_child_r, self._to_child = os.pipe()
         self._from_child, from_child_w = os.pipe()
-        args = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--disable-extensions", "--hide-scrollbars", "--mute-audio", f"--user-data-dir={profile}",
-                "--remote-debugging-pipe", "about:blank"]
+        args = [
+            str(CHROMIUM),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-extensions",
+            "--hide-scrollbars",
+            "--mute-audio",
+            f"--user-data-dir={profile}",
+            "--remote-debugging-pipe",
+            "about:blank",
+        ]
         self._stderr = tempfile.TemporaryFile()
         # /usr/bin/chromium is a shell script: bash puts the pipe ends on fds 3 and 4 and execs it.
-        self.process = subprocess.Popen(["bash", "-c", f'exec "$0" "$@" 3<&{to_child_r} 4>&{from_child_w}', *args],
-                                        pass_fds=(to_child_r, from_child_w), stdout=subprocess.DEVNULL,
-                                        stderr=self._stderr)
+        self.process = subprocess.Popen(
+            ["bash", "-c", f'exec "$0" "$@" 3<&{to_child_r} 4>&{from_child_w}', *args],
+            pass_fds=(to_child_r, from_child_w),
+            stdout=subprocess.DEVNULL,
+            stderr=self._stderr,
+        )
         os.close(to_child_r)
         os.close(from_child_w)
         self._buffer, self._id = b"", 0
@@ -427,9 +488,11 @@ class Chromium:
 
     def click(self, selector: str) -> None:
         """A real mouse click (pressed and released) at the middle of the element."""
-        where = self.js(f"(() => {{ const e = document.querySelector({json.dumps(selector)}); if (!e) return null; "
-                        f"e.scrollIntoView({{block: 'center'}}); const r = e.getBoundingClientRect(); "
-                        f"return [r.x + r.width / 2, r.y + r.height / 2]; }})()")
+        where = self.js(
+            f"(() => {{ const e = document.querySelector({json.dumps(selector)}); if (!e) return null; "
+            f"e.scrollIntoView({{block: 'center'}}); const r = e.getBoundingClientRect(); "
+            f"return [r.x + r.width / 2, r.y + r.height / 2]; }})()"
+        )
         assert where, f"no element {selector} on the page"
         x, y = where
         for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
@@ -466,22 +529,27 @@ def _cell(frame: int, what: str = "") -> str:
 
 
 def _rect(browser: Chromium, selector: str) -> list:
-    return browser.js(f"(() => {{ const r = document.querySelector({json.dumps(selector)})"
-                      f".getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }})()")
+    return browser.js(
+        f"(() => {{ const r = document.querySelector({json.dumps(selector)})"
+        f".getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }})()"
+    )
 
 
 def _colour_at(image: np.ndarray, browser: Chromium, selector: str) -> np.ndarray:
     """The median colour of an element's lower edge in a screenshot (its padding: no text, no image)."""
     x, y, w, h = _rect(browser, selector)
-    patch = image[int(y + h - 6): int(y + h - 3), int(x + 8): int(x + w - 8)]
+    patch = image[int(y + h - 6) : int(y + h - 3), int(x + 8) : int(x + w - 8)]
     return np.median(patch.reshape(-1, 3), axis=0)
 
 
 @pytest.mark.slow
 @needs_chromium
 def test_hostile_text_stays_text_in_the_page(embedded, served, tmp_path, chromium):
-    job = fake_job(embedded, tmp_path, records={1: {"state": "failed", "attempts": 3, "worker": HOSTILE,
-                                                    "error": HOSTILE, "seconds": 2.0}})
+    job = fake_job(
+        embedded,
+        tmp_path,
+        records={1: {"state": "failed", "attempts": 3, "worker": HOSTILE, "error": HOSTILE, "seconds": 2.0}},
+    )
     chromium.page("Page.navigate", url=f"{served.base}#job={job['id']}&frame=1")
     chromium.wait_for(_cell(1, "?.dataset.state === 'failed'"), "the failed frame")
     chromium.wait_for("document.getElementById('logerror').textContent.length > 0", "the frame's error")
@@ -514,18 +582,21 @@ def test_the_page_in_chromium_progress_failed_log_and_cancel(tmp_path, warm_kern
         stall.write_text("x")
         worker = farm.start_worker("w", patch=_faults(fail, stall, fail_frame=3, stall_frame=4))
         job_path = make_job(tmp_path, name="wingfold", frames="1-8")
-        result = submit(job_path, max_attempts=1, overrides={"render.width": 128, "render.height": 96},
-                        farm=farm.farm)
+        result = submit(job_path, max_attempts=1, overrides={"render.width": 128, "render.height": 96}, farm=farm.farm)
         jid = result.job_id
         farm.wait(lambda: farm.frames(jid)[4]["state"] == "running", "frame 4 to be held running")
 
         # 1. A job in progress: the page opened with the token in its fragment, updated in place.
         chromium.page("Page.navigate", url=s.server.url)
         chromium.wait_for(f"document.querySelector('.job.sel')?.dataset.job === '{jid}'", "the job selected")
-        chromium.wait_for(_cell(4, "?.dataset.state === 'running'") + " && " + _cell(3, "?.dataset.state === 'failed'"),
-                          "frames 3 and 4 failed and running")
-        chromium.wait_for(" && ".join(_cell(f, ".querySelector('img').naturalWidth > 0") for f in (1, 2)),
-                          "the thumbnails of frames 1 and 2")
+        chromium.wait_for(
+            _cell(4, "?.dataset.state === 'running'") + " && " + _cell(3, "?.dataset.state === 'failed'"),
+            "frames 3 and 4 failed and running",
+        )
+        chromium.wait_for(
+            " && ".join(_cell(f, ".querySelector('img').naturalWidth > 0") for f in (1, 2)),
+            "the thumbnails of frames 1 and 2",
+        )
         chromium.js("document.activeElement && document.activeElement.blur()")
         assert chromium.js("location.hash").find("token") < 0  # the token left the address bar
         assert chromium.js(_cell(1, ".querySelector('.w').textContent")) == worker.name
@@ -542,13 +613,14 @@ def test_the_page_in_chromium_progress_failed_log_and_cancel(tmp_path, warm_kern
         assert running_colour[2] > running_colour[0] + 80, running_colour  # blue
         x, y, w, h = _rect(chromium, '.cell[data-frame="1"] img')
         assert w > 60 and h > 40
-        thumb = progress[int(y) + 2: int(y + h) - 2, int(x) + 2: int(x + w) - 2]
+        thumb = progress[int(y) + 2 : int(y + h) - 2, int(x) + 2 : int(x + w) - 2]
         assert thumb.size and thumb.std() > 5  # a picture, not a flat cell
 
         # 2. A failed frame's log, opened by clicking its cell.
         chromium.click('.cell[data-frame="3"]')
-        chromium.wait_for("document.getElementById('log').textContent.includes('No space left on device')",
-                          "frame 3's log")
+        chromium.wait_for(
+            "document.getElementById('log').textContent.includes('No space left on device')", "frame 3's log"
+        )
         assert chromium.js("location.hash") == f"#job={jid}&frame=3"
         assert "failed, attempts 1" in chromium.js("document.getElementById('loginfo').textContent")
         assert "OSError: No space left on device" in chromium.js("document.getElementById('logerror').textContent")
@@ -559,8 +631,10 @@ def test_the_page_in_chromium_progress_failed_log_and_cancel(tmp_path, warm_kern
         # 3. Cancel, clicked: the queued frames are cancelled at once, the running one finishes.
         chromium.click("#cancel")
         chromium.wait_for("document.getElementById('message').textContent.startsWith('cancelled')", "the cancel")
-        chromium.wait_for(" && ".join(_cell(f, ".dataset.state === 'cancelled'") for f in range(5, 9)),
-                          "frames 5-8 cancelled on the page")
+        chromium.wait_for(
+            " && ".join(_cell(f, ".dataset.state === 'cancelled'") for f in range(5, 9)),
+            "frames 5-8 cancelled on the page",
+        )
         chromium.wait_for("document.querySelector('.job.sel .badge')?.textContent === 'cancelled'", "the job's badge")
         assert chromium.js("document.getElementById('cancel').disabled")
         assert chromium.js("document.getElementById('message').textContent") == "cancelled 5 frames"  # 4 to 8
@@ -569,10 +643,11 @@ def test_the_page_in_chromium_progress_failed_log_and_cancel(tmp_path, warm_kern
         assert farm.farm.store.get_job(jid)["cancelled"]
         stall.unlink()  # frame 4, being rendered when cancelled, finishes and is kept
         farm.wait(lambda: farm.frames(jid)[4]["state"] == "done", "frame 4 to finish")
-        farm.wait(lambda: worker.text().count("skipped") >= 4,
-                  "the worker to drop the messages of frames 5-8")
-        chromium.wait_for(_cell(4, ".dataset.state === 'done'") + " && " +
-                          _cell(4, ".querySelector('img').naturalWidth > 0"), "frame 4 done on the page")
+        farm.wait(lambda: worker.text().count("skipped") >= 4, "the worker to drop the messages of frames 5-8")
+        chromium.wait_for(
+            _cell(4, ".dataset.state === 'done'") + " && " + _cell(4, ".querySelector('img').naturalWidth > 0"),
+            "frame 4 done on the page",
+        )
         chromium.click('.cell[data-frame="8"]')
         chromium.wait_for("document.getElementById('log').textContent.includes('no log yet')", "frame 8 has no log")
         cancelled = chromium.screenshot(shots / "dashboard-cancelled.png")

@@ -23,16 +23,20 @@ from .helpers import make_job
 # -- SLURM export --------------------------------------------------------------------------------------
 def _run_array_task(script: Path, index: int, stub: Path) -> str:
     env = {**os.environ, "SLURM_ARRAY_TASK_ID": str(index), "FARMCOAT": str(stub)}
-    return subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True, check=True,
-                          timeout=120).stdout
+    return subprocess.run(
+        ["bash", str(script)], env=env, capture_output=True, text=True, check=True, timeout=120
+    ).stdout
 
 
-@pytest.mark.parametrize("frames, array, tasks", [
-    ("1-8", "1-8", {1: 1, 4: 4, 8: 8}),
-    ("1-8x2", "1-7:2", {1: 1, 3: 3, 7: 7}),
-    ("1,3,4,9", "0-3", {0: 1, 1: 3, 2: 4, 3: 9}),  # gaps: a mapping
-    ("995-1004", "0-9", {0: 995, 9: 1004}),  # past SLURM's default array bound: a mapping
-])
+@pytest.mark.parametrize(
+    "frames, array, tasks",
+    [
+        ("1-8", "1-8", {1: 1, 4: 4, 8: 8}),
+        ("1-8x2", "1-7:2", {1: 1, 3: 3, 7: 7}),
+        ("1,3,4,9", "0-3", {0: 1, 1: 3, 2: 4, 3: 9}),  # gaps: a mapping
+        ("995-1004", "0-9", {0: 995, 9: 1004}),  # past SLURM's default array bound: a mapping
+    ],
+)
 def test_slurm_script_maps_array_indices_to_frames(tmp_path, frames, array, tasks):
     job_path = make_job(tmp_path, frames="1-2000")
     script = export_slurm(job_path, tmp_path / "job.sbatch", frames=frames)
@@ -52,7 +56,15 @@ def test_slurm_script_passes_overrides(tmp_path):
     stub.write_text('#!/bin/sh\nfor a in "$@"; do echo "$a"; done\n')
     stub.chmod(0o755)
     assert _run_array_task(script, 2, stub).splitlines() == [
-        "frame", str(job_path), "--frame", "2", "--set", "render.spp=4", "--set", "coats.0.scale=1.5"]
+        "frame",
+        str(job_path),
+        "--frame",
+        "2",
+        "--set",
+        "render.spp=4",
+        "--set",
+        "coats.0.scale=1.5",
+    ]
 
 
 def test_overrides_make_a_different_job(tmp_path):

@@ -47,15 +47,32 @@ def _records(job_path) -> dict:
 
 # -- OpenCue ----------------------------------------------------------------------------------------------
 def _layers(xml: str) -> list[Et.Element]:
-    return Et.fromstring(xml.split("?>", 1)[1].split(".dtd\">", 1)[1]).find("job/layers").findall("layer")
+    return Et.fromstring(xml.split("?>", 1)[1].split('.dtd">', 1)[1]).find("job/layers").findall("layer")
 
 
 #: The cjsl DTD's content models for what farmcoat writes, in order (spec, job, layer).
 ORDER = {
     "spec": ["facility", "dept", "show", "shot", "user", "email", "uid", "job", "depends"],
     "job": ["paused", "priority", "maxretries", "maxcores", "maxgpus", "autoeat", "localbook", "os", "env", "layers"],
-    "layer": ["cmd", "range", "chunk", "slots_required", "cores", "threadable", "memory", "gpus", "gpu",
-              "gpu_memory", "timeout", "timeout_llu", "tags", "limits", "env", "services", "outputs"],
+    "layer": [
+        "cmd",
+        "range",
+        "chunk",
+        "slots_required",
+        "cores",
+        "threadable",
+        "memory",
+        "gpus",
+        "gpu",
+        "gpu_memory",
+        "timeout",
+        "timeout_llu",
+        "tags",
+        "limits",
+        "env",
+        "services",
+        "outputs",
+    ],
 }
 REQUIRED = {"spec": ["show", "shot", "user"], "layer": ["cmd", "range", "chunk"]}
 
@@ -72,7 +89,7 @@ def test_opencue_spec_follows_the_cjsl_dtd(job):
     xml = managers.opencue_outline(job, frames=[1, 2, 3, 5, 7], chunk=2, cores=2, memory="4g", user="artist")
     assert xml.startswith('<?xml version="1.0"?>')
     assert f'"http://localhost:8080/spcue/dtd/cjsl-{managers.CJSL_VERSION}.dtd"' in xml
-    root = Et.fromstring(xml.split(".dtd\">", 1)[1])
+    root = Et.fromstring(xml.split('.dtd">', 1)[1])
     _check_order(root)
     _check_order(root.find("job"))
     assert root.find("job").get("name") == "farmcoat-tiny" and root.findtext("user") == "artist"
@@ -82,7 +99,9 @@ def test_opencue_spec_follows_the_cjsl_dtd(job):
         assert layer.get("type") == "Render"
         assert layer.findtext("cores") == "2.0" and layer.findtext("memory") == "4g"
     assert [(la.get("name"), la.findtext("range"), la.findtext("chunk")) for la in layers] == [
-        ("frames_1-3", "1-3", "2"), ("frames_5-7x2", "5-7x2", "2")]
+        ("frames_1-3", "1-3", "2"),
+        ("frames_5-7x2", "5-7x2", "2"),
+    ]
 
 
 @pytest.mark.parametrize(("frames", "chunk"), [(None, 1), (None, 3), ([1, 2, 3, 5, 7], 1), ("2-8x3", 2)])
@@ -96,15 +115,21 @@ def test_opencue_spec_is_what_pyoutline_serialises(job, frames, chunk):
     ours = managers.opencue_outline(job, frames=frames, chunk=chunk, show="testing", shot="tiny", user="artist")
     ol = outline.Outline("farmcoat-tiny", shot="tiny", show="testing", user="artist")
     for layer in _layers(ours):
-        ol.add_layer(outline.modules.shell.Shell(layer.get("name"), command=layer.findtext("cmd"),
-                                                 range=layer.findtext("range"), chunk=int(layer.findtext("chunk"))))
+        ol.add_layer(
+            outline.modules.shell.Shell(
+                layer.get("name"),
+                command=layer.findtext("cmd"),
+                range=layer.findtext("range"),
+                chunk=int(layer.findtext("chunk")),
+            )
+        )
     launcher = outline.cuerun.OutlineLauncher(ol, user="artist", nomail=True, priority=100)
     theirs = cue.serialize_simple(launcher)
     doctype = re.compile(r"<!DOCTYPE[^>]*>")
     assert doctype.search(theirs).group() == doctype.search(ours).group()
 
     def shape(xml):
-        root = Et.fromstring(xml.split(".dtd\">", 1)[1])
+        root = Et.fromstring(xml.split('.dtd">', 1)[1])
         for optional in ("facility", "uid"):  # pyoutline adds the site's facility and the submitter's uid
             for e in root.findall(optional):
                 root.remove(e)
@@ -130,8 +155,7 @@ def test_an_opencue_task_of_one_frame_runs(coat_job):
 
 
 def test_an_opencue_chunk_runs_its_frames(coat_job):
-    xml = managers.opencue_outline(coat_job, frames="1-7x3", chunk=2, farmcoat=FARMCOAT,
-                                   overrides={"seed": 11})
+    xml = managers.opencue_outline(coat_job, frames="1-7x3", chunk=2, farmcoat=FARMCOAT, overrides={"seed": 11})
     (layer,) = _layers(xml)
     assert layer.findtext("range") == "1-7x3" and layer.findtext("chunk") == "2"
     cmd = layer.findtext("cmd").replace("#FRAME_START#", "4").replace("#FRAME_END#", "7")  # the chunk 4, 7
@@ -162,11 +186,14 @@ def _chunks(job) -> list[str]:
     return [str(task["Frame"].value) for task in StepParameterSpaceIterator(space=job.steps[0].parameterSpace)]
 
 
-@pytest.mark.parametrize(("frames", "chunk", "expected"), [
-    (None, 3, [[1, 2, 3], [4, 5, 6], [7, 8]]),
-    ([1, 2, 3, 5, 7, 8], 2, [[1, 2], [3, 5], [7, 8]]),
-    ("1-8x3", 1, [[1], [4], [7]]),
-])
+@pytest.mark.parametrize(
+    ("frames", "chunk", "expected"),
+    [
+        (None, 3, [[1, 2, 3], [4, 5, 6], [7, 8]]),
+        ([1, 2, 3, 5, 7, 8], 2, [[1, 2], [3, 5], [7, 8]]),
+        ("1-8x3", 1, [[1], [4], [7]]),
+    ],
+)
 def test_deadline_template_validates_and_chunks(job, frames, chunk, expected):
     pytest.importorskip("openjd.model", reason="openjd-model is not installed")
     template = managers.deadline_template(job, frames=frames, chunk=chunk)
@@ -190,8 +217,11 @@ def _task_command(template: dict, chunk: str, values: dict, script: Path) -> lis
     """The onRun command of the task for ``chunk``, its format strings resolved as a worker would."""
     action = template["steps"][0]["script"]["actions"]["onRun"]
     script.write_text(template["steps"][0]["script"]["embeddedFiles"][0]["data"])
-    names = {"{{Task.File.Run}}": str(script), "{{Task.Param.Frame}}": chunk,
-             **{f"{{{{Param.{k}}}}}": str(v) for k, v in values.items()}}
+    names = {
+        "{{Task.File.Run}}": str(script),
+        "{{Task.Param.Frame}}": chunk,
+        **{f"{{{{Param.{k}}}}}": str(v) for k, v in values.items()},
+    }
     return [action["command"], *(names.get(a, a) for a in action["args"])]
 
 
@@ -202,8 +232,9 @@ def test_a_deadline_task_runs_its_chunk(coat_job, tmp_path):
     chunks = _chunks(job_)
     assert chunks == ["1,3", "5,6"]
     values = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
-    out = subprocess.run(_task_command(template, chunks[0], values, tmp_path / "run.sh"), capture_output=True,
-                         text=True, timeout=300)
+    out = subprocess.run(
+        _task_command(template, chunks[0], values, tmp_path / "run.sh"), capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr
     assert "farmcoat: frame 1" in out.stdout and "farmcoat: frame 3" in out.stdout
     assert sorted(_records(coat_job), key=int) == ["1", "3"]
@@ -218,14 +249,16 @@ def test_the_task_script_expands_range_expressions(job, tmp_path):
     frames = [line.split("--frame ")[1] for line in out.stdout.splitlines() if "--frame" in line]
     assert frames == ["-3", "-2", "-1", "2", "4", "6", "9"]
     assert all(shlex.split(line)[1] == str(job) for line in out.stdout.splitlines() if "--frame" in line)
-    bad = subprocess.run(_task_command(template, "1-x", values, tmp_path / "run.sh"), capture_output=True,
-                         text=True, timeout=60)
+    bad = subprocess.run(
+        _task_command(template, "1-x", values, tmp_path / "run.sh"), capture_output=True, text=True, timeout=60
+    )
     assert bad.returncode == 2 and "bad frame range item" in bad.stderr
 
 
 def test_deadline_template_with_out_coats_and_settings(job, tmp_path):
-    template = managers.deadline_template(job, out_dir=tmp_path / "o", write_coats=True, overrides={"seed": 5},
-                                          target_runtime_seconds=600)
+    template = managers.deadline_template(
+        job, out_dir=tmp_path / "o", write_coats=True, overrides={"seed": 5}, target_runtime_seconds=600
+    )
     args = template["steps"][0]["script"]["actions"]["onRun"]["args"]
     assert args[4:] == ["--out", "{{Param.OutDir}}", "--coats", "--set", "seed=5"]
     defaults = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
@@ -253,16 +286,19 @@ def test_export_writes_both_files(job, tmp_path):
 
 
 @pytest.mark.parametrize("make", [managers.opencue_outline, managers.deadline_template])
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"chunk": 0}, "chunk size"),
-    ({"chunk": True}, "chunk size"),
-    ({"chunk": "2"}, "chunk size"),
-    ({"overrides": {"output": "/tmp/x#IFRAME#"}}, "substitution syntax"),
-    ({"overrides": {"output": "/tmp/{{Param.Frames}}"}}, "substitution syntax"),
-    ({"farmcoat": "farm\x1bcoat"}, "control character"),
-    ({"out_dir": "/tmp/a\rb"}, "control character"),
-    ({"frames": "8-1"}, "end before start"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"chunk": 0}, "chunk size"),
+        ({"chunk": True}, "chunk size"),
+        ({"chunk": "2"}, "chunk size"),
+        ({"overrides": {"output": "/tmp/x#IFRAME#"}}, "substitution syntax"),
+        ({"overrides": {"output": "/tmp/{{Param.Frames}}"}}, "substitution syntax"),
+        ({"farmcoat": "farm\x1bcoat"}, "control character"),
+        ({"out_dir": "/tmp/a\rb"}, "control character"),
+        ({"frames": "8-1"}, "end before start"),
+    ],
+)
 def test_bad_input_is_one_line(job, make, kwargs, message):
     with pytest.raises(FarmcoatError, match=message) as e:
         make(job, **kwargs)
@@ -296,10 +332,13 @@ def test_export_writes_each_managers_file_and_says_how_to_submit(job, tmp_path):
     assert json.loads((tmp_path / "shot.template.json").read_text())["specificationVersion"] == managers.OJD_VERSION
 
 
-@pytest.mark.parametrize("args, problem", [
-    ([], "export: choose a farm manager: --slurm, --opencue or --deadline"),
-    (["--opencue", "--sbatch", "time=1"], "--sbatch: only for --slurm"),
-])
+@pytest.mark.parametrize(
+    "args, problem",
+    [
+        ([], "export: choose a farm manager: --slurm, --opencue or --deadline"),
+        (["--opencue", "--sbatch", "time=1"], "--sbatch: only for --slurm"),
+    ],
+)
 def test_export_without_a_manager_or_with_the_wrong_options_is_one_line(job, args, problem):
     result = _cli("export", job, *args)
     assert result.exit_code == 2

@@ -76,8 +76,12 @@ def test_store_fail_backs_off_then_fails_for_good(store):
 
 def test_unknown_job_id_is_a_clear_error(tmp_path):
     farm = open_farm(None, tmp_path / "farm")
-    for call in (lambda: status("nope-123", farm=farm), lambda: cancel("nope-123", farm=farm),
-                 lambda: retry("nope-123", farm=farm), lambda: logs("nope-123", 1, farm=farm)):
+    for call in (
+        lambda: status("nope-123", farm=farm),
+        lambda: cancel("nope-123", farm=farm),
+        lambda: retry("nope-123", farm=farm),
+        lambda: logs("nope-123", 1, farm=farm),
+    ):
         with pytest.raises(FarmcoatError, match=r"job id 'nope-123': unknown job \(no jobs submitted"):
             call()
 

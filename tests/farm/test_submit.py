@@ -16,14 +16,17 @@ from .helpers import make_job
 
 
 # -- submit's options ------------------------------------------------------------------------------------
-@pytest.mark.parametrize("option, value, problem", [
-    ("priority", 10, "--priority: must be an integer from 0 to 9"),
-    ("priority", -1, "--priority: must be an integer from 0 to 9"),
-    ("chunk", 0, "--chunk: must be >= 1"),
-    ("max_attempts", 0, "--max-attempts: must be >= 1"),
-    ("backoff", -1.0, "--backoff: must be >= 0"),
-    ("queue", "a b", "--queues: 'a b' is not a queue name"),
-])
+@pytest.mark.parametrize(
+    "option, value, problem",
+    [
+        ("priority", 10, "--priority: must be an integer from 0 to 9"),
+        ("priority", -1, "--priority: must be an integer from 0 to 9"),
+        ("chunk", 0, "--chunk: must be >= 1"),
+        ("max_attempts", 0, "--max-attempts: must be >= 1"),
+        ("backoff", -1.0, "--backoff: must be >= 0"),
+        ("queue", "a b", "--queues: 'a b' is not a queue name"),
+    ],
+)
 def test_bad_submit_option_names_the_problem(tmp_path, option, value, problem):
     with pytest.raises(FarmcoatError, match=problem):
         submit(make_job(tmp_path, frames="1"), farm=open_farm(None, tmp_path / "farm"), **{option: value})

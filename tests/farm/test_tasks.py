@@ -17,19 +17,22 @@ from .helpers import make_job
 
 
 # -- messages ----------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("args, kwargs, problem", [
-    (["j", [1]], {}, "positional arguments are not accepted"),
-    ([], {"frames": [1]}, "message: job: missing"),
-    ([], {"job": "j"}, "message: frames: missing"),
-    ([], {"job": "j", "frames": [1], "out": "/etc"}, "unknown field 'out'"),
-    ([], {"job": "../j", "frames": [1]}, "message: job: not a job id"),
-    ([], {"job": 7, "frames": [1]}, "message: job: not a job id"),
-    ([], {"job": "j", "frames": "1-8"}, "frames: must be a non-empty list"),
-    ([], {"job": "j", "frames": []}, "frames: must be a non-empty list"),
-    ([], {"job": "j", "frames": [1, "2"]}, "frames: '2' is not a frame number"),
-    ([], {"job": "j", "frames": [True]}, "frames: True is not a frame number"),
-    ([], {"job": "j", "frames": list(range(10_001))}, "more than 10000 frames"),
-])
+@pytest.mark.parametrize(
+    "args, kwargs, problem",
+    [
+        (["j", [1]], {}, "positional arguments are not accepted"),
+        ([], {"frames": [1]}, "message: job: missing"),
+        ([], {"job": "j"}, "message: frames: missing"),
+        ([], {"job": "j", "frames": [1], "out": "/etc"}, "unknown field 'out'"),
+        ([], {"job": "../j", "frames": [1]}, "message: job: not a job id"),
+        ([], {"job": 7, "frames": [1]}, "message: job: not a job id"),
+        ([], {"job": "j", "frames": "1-8"}, "frames: must be a non-empty list"),
+        ([], {"job": "j", "frames": []}, "frames: must be a non-empty list"),
+        ([], {"job": "j", "frames": [1, "2"]}, "frames: '2' is not a frame number"),
+        ([], {"job": "j", "frames": [True]}, "frames: True is not a frame number"),
+        ([], {"job": "j", "frames": list(range(10_001))}, "more than 10000 frames"),
+    ],
+)
 def test_bad_message_names_the_problem(args, kwargs, problem):
     with pytest.raises(FarmcoatError, match=problem.replace("(", r"\(")):
         parse_message(args, kwargs)

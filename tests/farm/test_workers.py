@@ -48,14 +48,20 @@ def test_kill9_mid_frame_is_rendered_by_the_other_worker(farm, tmp_path):
     job_path = make_job(tmp_path)
     marker = tmp_path / "victim-is-rendering"
     # The victim computes the frame's coat, then stalls inside the render: killed there, mid-frame.
-    stall = (f"import pathlib, time\nimport farmcoat.render.frame as rf\n"
-             f"def stalled(*args, **kwargs):\n    pathlib.Path({str(marker)!r}).write_text('x')\n    time.sleep(600)\n"
-             f"rf.render_frame_coats = stalled\n")
+    stall = (
+        f"import pathlib, time\nimport farmcoat.render.frame as rf\n"
+        f"def stalled(*args, **kwargs):\n    pathlib.Path({str(marker)!r}).write_text('x')\n    time.sleep(600)\n"
+        f"rf.render_frame_coats = stalled\n"
+    )
     victim = farm.start_worker("victim", patch=stall)
     result = submit(job_path, farm=farm.farm)
     farm.wait(marker.exists, "the victim to start a frame")
-    held = farm.wait(lambda: [f for f, r in farm.frames(result.job_id).items()
-                              if r["state"] == "running" and r["worker"] == victim.name], "the victim's frame")
+    held = farm.wait(
+        lambda: [
+            f for f, r in farm.frames(result.job_id).items() if r["state"] == "running" and r["worker"] == victim.name
+        ],
+        "the victim's frame",
+    )
     victim.process.send_signal(signal.SIGKILL)
     victim.process.wait(10)
     other = farm.start_worker("other")
@@ -99,9 +105,15 @@ def test_submitting_twice_renders_each_frame_once(farm, tmp_path):
 
 def _publish_raw(farm, body, content_type="application/json", headers=None):
     with farm.farm.app.connection_for_write() as conn:
-        conn.Producer().publish(body, exchange="", routing_key="farmcoat", content_type=content_type,
-                                content_encoding="utf-8" if content_type == "application/json" else "binary",
-                                headers=headers or {}, serializer=None)
+        conn.Producer().publish(
+            body,
+            exchange="",
+            routing_key="farmcoat",
+            content_type=content_type,
+            content_encoding="utf-8" if content_type == "application/json" else "binary",
+            headers=headers or {},
+            serializer=None,
+        )
 
 
 def test_malformed_messages_and_unknown_job_do_not_crash_the_worker(farm, tmp_path):
@@ -109,8 +121,9 @@ def test_malformed_messages_and_unknown_job_do_not_crash_the_worker(farm, tmp_pa
     worker = farm.start_worker("w")
     app, task = farm.farm.app, "farmcoat.render"
     task_headers = lambda name=task: {"lang": "py", "task": name, "id": str(uuid.uuid4())}
-    _publish_raw(farm, pickle.dumps(([], {"job": "x", "frames": [1]}, {})), "application/x-python-serialize",
-                 task_headers())
+    _publish_raw(
+        farm, pickle.dumps(([], {"job": "x", "frames": [1]}, {})), "application/x-python-serialize", task_headers()
+    )
     _publish_raw(farm, b"{not json", headers=task_headers())
     _publish_raw(farm, json.dumps({"hello": "world"}), headers=task_headers())
     _publish_raw(farm, json.dumps([["ls"], {}, {}]), headers=task_headers("os.system"))
@@ -123,9 +136,16 @@ def test_malformed_messages_and_unknown_job_do_not_crash_the_worker(farm, tmp_pa
     farm.wait(lambda: "has no frame 99" in worker.text(), "the frame-99 message to be rejected")
     text = worker.text()
     assert worker.process.poll() is None, text[-3000:]
-    for expected in ("untrusted content", "Can't decode message body", "malformed message (the body must be",
-                     "message: job: not a job id", "positional arguments are not accepted",
-                     "'no-such-job': unknown job", "unregistered task", f"job {result.job_id} has no frame 99"):
+    for expected in (
+        "untrusted content",
+        "Can't decode message body",
+        "malformed message (the body must be",
+        "message: job: not a job id",
+        "positional arguments are not accepted",
+        "'no-such-job': unknown job",
+        "unregistered task",
+        f"job {result.job_id} has no frame 99",
+    ):
         assert expected in text, expected
     check_frames(job_path, [1, 2])
 
@@ -134,11 +154,13 @@ def test_failed_frame_retries_with_backoff_then_retry_failed(farm, tmp_path):
     job_path = make_job(tmp_path, frames="1-3")
     flag = tmp_path / "disk-is-full"
     flag.write_text("x")
-    faulty = (f"import pathlib\nimport farmcoat.runner as p\n_run = p.compute_frame\n"
-              f"def compute_frame(shot, frame, *a, **k):\n"
-              f"    if frame == 2 and pathlib.Path({str(flag)!r}).exists():\n"
-              f"        raise OSError('No space left on device')\n"
-              f"    return _run(shot, frame, *a, **k)\np.compute_frame = compute_frame\n")
+    faulty = (
+        f"import pathlib\nimport farmcoat.runner as p\n_run = p.compute_frame\n"
+        f"def compute_frame(shot, frame, *a, **k):\n"
+        f"    if frame == 2 and pathlib.Path({str(flag)!r}).exists():\n"
+        f"        raise OSError('No space left on device')\n"
+        f"    return _run(shot, frame, *a, **k)\np.compute_frame = compute_frame\n"
+    )
     cancelled_job = make_job(tmp_path, name="dropped", frames="1-2")
     dropped = submit(cancelled_job, farm=farm.farm)
     assert cancel(dropped.job_id, farm=farm.farm) == [1, 2]
@@ -184,8 +206,7 @@ def test_redis_priority_runs_first(redis_farm, tmp_path):
     farm.start_worker("w")
     farm.wait_finished(low.job_id)
     farm.wait_finished(high.job_id)
-    started = sorted((r["started_at"], jid) for jid in (low.job_id, high.job_id)
-                     for r in farm.frames(jid).values())
+    started = sorted((r["started_at"], jid) for jid in (low.job_id, high.job_id) for r in farm.frames(jid).values())
     assert [jid for _, jid in started] == [high.job_id] * 3 + [low.job_id] * 3
 
 

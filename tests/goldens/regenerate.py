@@ -30,12 +30,17 @@ from tests.test_goldens import GOLDEN, GOLDENS, JOBS, overrides
 def command_lines(name: str, out: Path, check: bool) -> list[str]:
     """The farmcoat commands that do what this script does for job ``name``."""
     out = Path(os.path.relpath(out, ROOT))
-    sets = " ".join(f"--set {key}={str(value).lower() if isinstance(value, bool) else value}"
-                    for key, value in overrides(name).items())
+    sets = " ".join(
+        f"--set {key}={str(value).lower() if isinstance(value, bool) else value}"
+        for key, value in overrides(name).items()
+    )
     limits = " ".join(f"--{key} {value:g}" for key, value in GOLDEN[name][1].as_dict().items())
-    return [f"farmcoat run jobs/{name}.yaml --force --out {out} {sets}",
-            f"farmcoat check {out} --golden tests/goldens/{name} {limits}" if check
-            else f"farmcoat bless {out} --golden tests/goldens/{name}"]
+    return [
+        f"farmcoat run jobs/{name}.yaml --force --out {out} {sets}",
+        f"farmcoat check {out} --golden tests/goldens/{name} {limits}"
+        if check
+        else f"farmcoat bless {out} --golden tests/goldens/{name}",
+    ]
 
 
 def regenerate(name: str, out: Path, check: bool) -> bool:
