@@ -1,6 +1,7 @@
 """Golden-image regression checking: compare rendered frames with approved ("golden") ones.
 
-Every frame EXR in ``OUT/frames/`` is compared with the golden EXR of the same file name:
+Every frame EXR of a run (:attr:`farmcoat.rundir.RunDir.frames_dir`) is compared with the golden
+EXR of the same file name:
 
 * **HDR-FLIP** mean error (NVIDIA's ``flip_evaluator``, HDR mode on linear RGB, FLIP's default
   exposure range except on mostly black frames: see :func:`flip_exposures`), perceptual, in [0, 1];
@@ -217,7 +218,7 @@ def _severity(result: FrameResult) -> tuple:
 
 def thresholds_for(out_dir, overrides: dict | None = None) -> Thresholds:
     """The thresholds for checking a run: the job's ``check:`` section (copied into
-    ``OUT/manifest.json`` as ``"check"``) if any, else the defaults, then ``overrides`` (e.g.
+    the run's manifest as ``"check"``) if any, else the defaults, then ``overrides`` (e.g.
     command-line options; ``None`` values are ignored)."""
     out_dir = Path(out_dir)
     manifest = RunDir(out_dir).read_manifest()
@@ -226,7 +227,7 @@ def thresholds_for(out_dir, overrides: dict | None = None) -> Thresholds:
 
 
 def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report_dir=None) -> CheckReport:
-    """Compare every frame in ``OUT/frames/`` with the golden of the same name in ``golden_dir``.
+    """Compare every frame of the run in ``out_dir`` with the golden of the same name in ``golden_dir``.
 
     ``thresholds`` defaults to :func:`thresholds_for` ``(out_dir)``. Writes per-frame diff
     heatmaps and ``report.html`` into ``report_dir`` (default ``OUT/check/``). Raises
@@ -319,7 +320,7 @@ def _blessed_frames(meta_path: Path) -> dict:
 def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> list[Path]:
     """Accept a run's frames as the goldens of ``golden_dir``; return the golden paths written.
 
-    ``frames`` (frame numbers; default every frame in ``OUT/manifest.json``) must all have
+    ``frames`` (frame numbers; default every frame in the run's manifest) must all have
     rendered cleanly (status ``done``, EXR present and readable, no NaN/Inf in colour), otherwise
     nothing is written and :class:`FarmcoatError` lists every refused frame. Each EXR is copied
     atomically; ``golden.json`` records farmcoat version, Mitsuba variant, spp, seed and job hash

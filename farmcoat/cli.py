@@ -474,7 +474,7 @@ def doctor():
 @click.option("--gif", type=click.Path(dir_okay=False, path_type=Path), default=None, help="Animated GIF.")
 @click.option("--fps", type=float, default=24.0, show_default=True, help="GIF frame rate.")
 def preview(out_dir, png, sheet, columns, gif, fps):
-    """Previews of a run's frames (OUT_DIR/frames/*.exr): PNGs, a contact sheet, an animated GIF."""
+    """Previews of a run's frames (its EXRs): PNGs, a contact sheet, an animated GIF."""
     from .render import preview as pv
     from .rundir import RunDir
 

@@ -23,7 +23,7 @@ from farmcoat.check import CheckReport, Thresholds, check_dirs
 
 
 def assert_frames_match(out_dir, golden_dir, thresholds: Thresholds | None = None, report_dir=None) -> CheckReport:
-    """Check ``OUT/frames/`` against ``golden_dir`` (see :func:`farmcoat.check.check_dirs`).
+    """Check the frames of the run in ``out_dir`` against ``golden_dir`` (see :func:`farmcoat.check.check_dirs`).
 
     Returns the :class:`CheckReport` when no frame failed; raises AssertionError with the summary,
     the failed frames' verdict lines and the report's path otherwise. Bad input (a missing
