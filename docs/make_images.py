@@ -1,10 +1,22 @@
 """Make the README's pictures from finished runs of the example jobs.
 
 docs/demo.png is frame 1 of the demo; docs/examples.png is a contact sheet of one frame of each
-example, labelled with the job's name. Run the jobs first (their preview settings, as committed):
+example, labelled with the job's name, led by the bird: frame 12 of its flap (the downstroke) and a
+close-up of its left wing (coverts over the remiges' vanes, rachis and barbs). Run the jobs first
+(their preview settings, as committed; the wing close-up is the bird's frame 12 seen from nearer):
 
     for j in demo wingfold elephant scales quills cow bunny povray; do .venv/bin/farmcoat run jobs/$j.yaml -j 2; done
+    .venv/bin/farmcoat run jobs/bird.yaml --frames 12
+    .venv/bin/farmcoat run jobs/bird.yaml --frames 12 --out out/bird-wing --set render.visible_only=true \
+        --set 'render.camera.origin=[2.75, 0.65, 1.25]' --set 'render.camera.target=[1.2, -0.45, -0.25]' \
+        --set render.camera.fov=26
     .venv/bin/python docs/make_images.py
+
+docs/bird-flap.gif is the flap, every second frame, small and at 4 spp (about 10 s a frame on 2 cores):
+
+    .venv/bin/farmcoat run jobs/bird.yaml --frames 1-48x2 -j 2 --out out/bird-flap \
+        --set render.width=200 --set render.height=112 --set render.spp=4
+    .venv/bin/farmcoat preview out/bird-flap --gif docs/bird-flap.gif --fps 12
 """
 
 from __future__ import annotations
@@ -14,8 +26,10 @@ from pathlib import Path
 from farmcoat.render.preview import contact_sheet, read_rgba, tonemap, write_png
 
 ROOT = Path(__file__).resolve().parents[1]
-#: (job, frame) shown on the sheet, in order.
+#: (job, frame) shown on the sheet, in order; a job "NAME/RUN" reads job NAME's frames from out/RUN.
 SHEET = [
+    ("bird", 12),
+    ("bird/bird-wing", 12),
     ("demo", 1),
     ("wingfold", 21),
     ("wingfold", 48),
@@ -29,13 +43,18 @@ SHEET = [
 
 
 def frame_image(job: str, frame: int):
-    return tonemap(read_rgba(ROOT / "out" / job / "frames" / f"{job}.{frame:04d}.exr"))
+    name, _, run = job.partition("/")
+    return tonemap(read_rgba(ROOT / "out" / (run or name) / "frames" / f"{name}.{frame:04d}.exr"))
+
+
+def label(job: str, frame: int) -> str:
+    return "bird, wing close-up" if job == "bird/bird-wing" else f"{job}, frame {frame}"
 
 
 def main() -> None:
     write_png(ROOT / "docs" / "demo.png", frame_image("demo", 1))
     images = [frame_image(job, frame) for job, frame in SHEET]
-    labels = [f"{job}, frame {frame}" for job, frame in SHEET]
+    labels = [label(job, frame) for job, frame in SHEET]
     write_png(ROOT / "docs" / "examples.png", contact_sheet(images, labels, columns=3))
 
 

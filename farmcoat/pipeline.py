@@ -17,7 +17,7 @@ import numpy as np
 
 from ._version import __version__
 from .animation import load_body
-from .camera import Camera, spheres_in_frustum
+from .camera import Camera, spheres_casting_into_frustum
 from .coat import Coat, CoatInputs, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
@@ -228,27 +228,54 @@ def _cull_for(shot: Shot, frame: int):
     if render is None or not render.visible_only:
         return None
     camera = shot.camera(frame)
-    return lambda centres, radii: spheres_in_frustum(
-        camera, render.width, render.height, centres, radii, margin=render.visible_margin
-    )
+    # Everything seen lies in the body's box grown by its feathers (a quarter of its diagonal, or the
+    # coat's largest sphere), no deeper than the (opaque) body; feathers that can shadow it through any
+    # light are kept too.
+    V = shot.body.vertices_at(frame)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    diagonal = float(np.linalg.norm(hi - lo))
+
+    def cull(centres, radii):
+        grow = max(0.1 * diagonal, 2.0 * float(np.max(radii, initial=0.0)))
+        bounds = np.stack([lo - grow, hi + grow])
+        return spheres_casting_into_frustum(
+            camera,
+            render.width,
+            render.height,
+            centres,
+            radii,
+            render.lights,
+            margin=render.visible_margin,
+            bounds=bounds,
+            occluder=(V, shot.body.faces),
+        )
+
+    return cull
 
 
-def frame_coat(shot: Shot | Job, frame: int) -> FrameCoats:
-    """Every coat of the job at ``frame``, computed from the job alone (no other frame's state)."""
+def frame_coat(shot: Shot | Job, frame: int, roots: list | None = None) -> FrameCoats:
+    """Every coat of the job at ``frame``, computed from the job alone (no other frame's state).
+
+    ``roots`` (one array of surface root indices per coat, e.g. ``[g.roots for g in
+    other.grown]``) grows exactly those feathers, bypassing the camera cull: a neighbour frame
+    computed for another frame's kept feathers then has the same vertex order (motion vectors)."""
     if isinstance(shot, Job):
         shot = Shot(shot, frames=[frame])
     job = shot.job
+    if roots is not None and len(roots) != len(job.coats):
+        raise FarmcoatError(f"frame {frame}: roots: {len(roots)} root lists for {len(job.coats)} coats")
     V = shot.body.vertices_at(frame)
     F = shot.body.faces
     surface = shot.surface.moved(V)
     normals = surface.body_normals()
-    cull = _cull_for(shot, frame)
+    cull = _cull_for(shot, frame) if roots is None else None
     out = FrameCoats(frame, V, F)
     for i in range(len(job.coats)):
         keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
         spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
-            out.grown.append(grow(surface, spec, roots=shot.root_indices[i], cull=cull, plan=shot.plan(i)))
+            chosen = shot.root_indices[i] if roots is None else np.asarray(roots[i], dtype=np.int64)
+            out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=shot.plan(i)))
         except FarmcoatError as exc:
             raise job.error(f"frame {frame}: {exc}", "coats", i) from None
     return out

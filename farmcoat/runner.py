@@ -121,6 +121,23 @@ def is_up_to_date(shot: Shot, frame: int, rundir: RunDir, record: dict[str, Any]
 
 
 # -- one frame -----------------------------------------------------------------------------------------
+def motion_neighbour(shot: Shot, frame: int, coats) -> tuple[Any, Any, int] | None:
+    """The neighbour frame the ``motion`` AOV of ``frame`` is measured against, computed from the
+    job alone: ``(coats, camera, step)`` of frame ``frame + 1`` (step 1), grown for exactly the
+    feathers ``coats`` keeps (so the vertices correspond, culled or not). At the last frame of an
+    animated body (no frame after it) it is the frame before (step -1: the motion is mirrored, the
+    motion of ``t - 1 -> t`` carried on); a one-frame animation has none (None: zero motion)."""
+    span = shot.body.frame_range
+    step = 1
+    if span is not None and frame + 1 > span[1]:
+        step = -1
+        if frame - 1 < span[0]:
+            return None
+    other = frame + step
+    roots = [g.roots for g in coats.grown]
+    return frame_coat(shot, other, roots=roots), shot.camera(other), step
+
+
 def compute_frame(
     shot: Shot, frame: int, rundir: RunDir, paths: dict[str, Path], write_coat: bool = False, threads: int | None = None
 ) -> dict[str, Any]:
@@ -167,8 +184,15 @@ def compute_frame(
             from .render.frame import render_frame_coats
 
             t0 = time.perf_counter()
+            neighbour = motion_neighbour(shot, frame, coats) if "motion" in job.render.aovs else None
             info = render_frame_coats(
-                job, coats, shot.camera(frame), paths, threads=threads, metadata={"job_hash": shot.hash}
+                job,
+                coats,
+                shot.camera(frame),
+                paths,
+                threads=threads,
+                metadata={"job_hash": shot.hash},
+                neighbour=neighbour,
             )
             record["render_seconds"] = round(time.perf_counter() - t0, 4)
             record.update(info)

@@ -248,3 +248,26 @@ def test_visible_only_close_up_matches_the_full_coat(close_up):
     name, runs = close_up
     report = check_dirs(runs[True][0], runs[False][0] / "frames", thresholds=GOLDEN[name][1])
     assert report.passed, "\n".join(report.lines())
+
+
+#: A close-up of Spot's flank, lit by the demo's sun from above and behind: feathers outside the view
+#: on her back and shoulder shadow it. The frustum with ``visible_margin`` alone (the cull before issue
+#: 12) generated 1534 of 2930 feathers and failed here (2.61% of the pixels over 0.04, FLIP 0.0206);
+#: keeping the feathers that can shadow the view (farmcoat.camera.spheres_casting_into_frustum)
+#: generates 1876 and passes (0 pixels over 0.04, FLIP 7e-4).
+FLANK = {
+    "render.camera.origin": [1.5, 0.0, 0.6],
+    "render.camera.target": [0.36, -0.1, 0.45],
+    "render.camera.fov": 30,
+}
+
+
+def test_visible_only_keeps_the_shadows_cast_into_a_close_up(tmp_path):
+    runs = {}
+    for visible in (False, True):
+        job = load_job(JOBS / "demo.yaml", overrides("demo", frames="1", **FLANK, **{"render.visible_only": visible}))
+        coats = frame_coat(Shot(job), 1)
+        runs[visible] = _render(job, [coats], tmp_path / str(visible)), sum(len(g.roots) for g in coats.grown)
+    assert runs[True][1] < 0.7 * runs[False][1], runs
+    report = check_dirs(runs[True][0], runs[False][0] / "frames", thresholds=GOLDEN["demo"][1])
+    assert report.passed, "\n".join(report.lines())

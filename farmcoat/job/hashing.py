@@ -16,6 +16,7 @@ from .schema import Job
 #: default, so a job written before them keeps its hash (and its finished frames stay up to date).
 LATER_FIELDS = {
     "Job": {"quality", "export"},
+    "RenderSpec": {"channel_names"},
     "MaterialSpec": {"tip_colour", "tip_length", "bars", "bar_colour", "bar_width", "outline", "barbs", "barb_gap"},
 }
 

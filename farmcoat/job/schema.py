@@ -279,7 +279,12 @@ class RenderSpec(Spec):
     integrator: Literal["path", "direct", "volpath"] = "path"
     max_depth: Count = 6
     half: bool = True
-    aovs: Annotated[list[Literal["depth", "normal", "feather_id", "cryptomatte"]], AfterValidator(_unique)] = []
+    aovs: Annotated[
+        list[Literal["depth", "normal", "feather_id", "cryptomatte", "motion", "position"]], AfterValidator(_unique)
+    ] = []
+    #: EXR channel names: ``openexr`` (``Z``, ``N.X``..; the default, as the goldens have them) or
+    #: ``nuke`` (``depth.Z``, ``N.X``.., ``P.X``.., ``motion.X/Y``), see :mod:`farmcoat.render.exr`
+    channel_names: Literal["openexr", "nuke"] = "openexr"
     visible_only: bool = False
     visible_margin: NonNegative = 0.1
     camera: CameraSpec
@@ -303,7 +308,14 @@ class RenderSpec(Spec):
 
 
 #: Values per pixel of each AOV.
-AOV_CHANNELS = {"depth": 1, "normal": 3, "feather_id": 1, "cryptomatte": 9 * 16}  # cryptomatte: a 4x4-finer data pass
+AOV_CHANNELS = {
+    "depth": 1,
+    "normal": 3,
+    "feather_id": 1,
+    "cryptomatte": 9 * 16,
+    "motion": 3,
+    "position": 3,
+}  # cryptomatte: a 4x4-finer data pass
 
 
 class CheckSpec(Spec):

@@ -11,7 +11,14 @@ layer          shape                channels (pixel type)
 ``normal``     (H, W, 3)            ``N.X``, ``N.Y``, ``N.Z`` (half or float)
 ``feather_id`` (H, W)               ``feather_id`` (always float: ids stay exact
                                     integers up to 2**24)
+``position``   (H, W, 3)            ``P.X``, ``P.Y``, ``P.Z`` (always float: world
+                                    position of the first hit)
+``motion``     (H, W, 2)            ``motion.X``, ``motion.Y`` (always float:
+                                    pixels per frame, x right, y down)
 =============  ===================  ==========================================
+
+``names="nuke"`` (:data:`NAMINGS`) writes depth as ``depth.Z`` instead, so Nuke shows a
+``depth`` layer next to ``N``, ``P`` and ``motion``; the other channels are the same.
 
 Files are single-part scanline images with ZIP compression, written atomically. ``metadata``
 becomes string header attributes (e.g. job name, frame, renderer) readable with
@@ -43,6 +50,14 @@ LAYERS = {
     "depth": (("Z",), 0, True),
     "normal": (("N.X", "N.Y", "N.Z"), 3, False),
     "feather_id": (("feather_id",), 0, True),
+    "position": (("P.X", "P.Y", "P.Z"), 3, True),
+    "motion": (("motion.X", "motion.Y"), 2, True),
+}
+
+#: channel naming -> layer -> channel names replacing :data:`LAYERS`' (``openexr``: as LAYERS)
+NAMINGS: dict[str, dict[str, tuple[str, ...]]] = {
+    "openexr": {},
+    "nuke": {"depth": ("depth.Z",)},
 }
 
 # Header attributes OpenEXR manages itself; metadata must not clobber them.
@@ -65,11 +80,12 @@ _RESERVED = {
 _TYPE_NAMES = {np.dtype(np.float16): "half", np.dtype(np.float32): "float", np.dtype(np.uint32): "uint"}
 
 
-def _layer_channels(name: str, array, half: bool, path) -> dict[str, np.ndarray]:
+def _layer_channels(name: str, array, half: bool, path, naming: str = "openexr") -> dict[str, np.ndarray]:
     """Split one layer into its named 2-D channel arrays, validating its shape."""
     if name not in LAYERS:
         raise FarmcoatError(f"{path}: layers: unknown layer {name!r} (valid: {', '.join(LAYERS)})")
     names, comps, always_float = LAYERS[name]
+    names = NAMINGS[naming].get(name, names)
     array = np.asarray(array)
     expected = 2 if comps == 0 else 3
     if array.ndim != expected or (comps and array.shape[2] != comps):
@@ -81,18 +97,28 @@ def _layer_channels(name: str, array, half: bool, path) -> dict[str, np.ndarray]
     return {c: np.ascontiguousarray(array[:, :, i], dtype=dtype) for i, c in enumerate(names)}
 
 
-def write_exr(path, layers: dict, half: bool = True, metadata: dict | None = None, extra: dict | None = None) -> None:
+def write_exr(
+    path,
+    layers: dict,
+    half: bool = True,
+    metadata: dict | None = None,
+    extra: dict | None = None,
+    names: str = "openexr",
+) -> None:
     """Write ``layers`` (see the module table) to ``path`` as one ZIP-compressed EXR, atomically.
 
     ``half`` stores colour and normal channels as 16-bit floats; depth and feather ids are always
     32-bit. ``metadata`` (str -> str) becomes string header attributes. ``extra`` adds channels by
     their full names, (H, W) float32 each (e.g. :func:`farmcoat.render.cryptomatte.encode`'s).
+    ``names``: the channel naming, ``openexr`` or ``nuke`` (:data:`NAMINGS`).
     """
+    if names not in NAMINGS:
+        raise FarmcoatError(f"{path}: names: unknown channel naming {names!r} (valid: {', '.join(NAMINGS)})")
     if not layers:
         raise FarmcoatError(f"{path}: layers: nothing to write")
     channels: dict[str, np.ndarray] = {}
     for name, array in layers.items():
-        channels.update(_layer_channels(name, array, half, path))
+        channels.update(_layer_channels(name, array, half, path, names))
     for name, array in (extra or {}).items():
         if name in channels:
             raise FarmcoatError(f"{path}: channels: {name} is given twice")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..camera import project
 from ..job import MaterialSpec
 from ..threads import env_threads
 from .renderers import render_to_exr, renderer_of
@@ -40,12 +41,48 @@ def _light(spec) -> Light:
     return Light(kind=kind, **values)
 
 
-def build_scene(job, coats, camera: Camera) -> Scene:
+def screen_motion(
+    camera: Camera, width: int, height: int, points, next_camera: Camera, next_points, step: int = 1
+) -> np.ndarray:
+    """(V,2) screen-space motion in pixels per frame of points seen by ``camera`` that are at
+    ``next_points`` seen by ``next_camera`` ``step`` frames later (-1: the frame before, so the
+    motion is mirrored): ``(xy(next) - xy(now)) / step`` with :func:`farmcoat.camera.project`'s
+    pixel coordinates (x right, y down). A point behind either camera gets 0 (no meaningful motion)."""
+    now, z0 = project(camera, width, height, np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    then, z1 = project(next_camera, width, height, np.asarray(next_points, dtype=np.float64).reshape(-1, 3))
+    motion = (then - now) / float(step)
+    bad = ~((z0 > 0) & (z1 > 0) & np.isfinite(motion).all(axis=1))
+    motion[bad] = 0.0
+    return motion
+
+
+def build_scene(job, coats, camera: Camera, neighbour=None) -> Scene:
     """The scene of one frame seen by ``camera``: the body, each coat as one mesh with per-face
     feather ids, unique across the frame's coats (as in :meth:`farmcoat.coat.Coat.concatenate`) for
-    the feather_id AOV."""
+    the feather_id AOV.
+
+    ``neighbour`` (for the ``motion`` AOV): ``(coats, camera, step)`` of the frame ``step`` frames
+    away (+1 the next, -1 the previous: the motion is mirrored), its coats grown for exactly this
+    frame's feathers (``frame_coat(shot, t + step, roots=[g.roots for g in coats.grown])``) so the
+    vertices correspond; each mesh gets its per-vertex motion (:func:`screen_motion`). None with
+    ``motion`` asked: zero motion."""
     render = job.render
-    meshes = [MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed))]
+    want_motion = "motion" in render.aovs
+    if neighbour is not None and want_motion:
+        other, other_camera, step = neighbour
+
+        def motion_of(points, next_points):
+            return screen_motion(camera, render.width, render.height, points, other_camera, next_points, step)
+    else:
+        other = None
+    body_motion = None
+    if want_motion:
+        body_motion = (
+            motion_of(coats.vertices, other.vertices) if other is not None else np.zeros((len(coats.vertices), 2))
+        )
+    meshes = [
+        MeshItem("body", coats.vertices, coats.faces, _material(render.body_material, job.seed), motion=body_motion)
+    ]
     offset = 0
     names: list[str] = []
     owners: list[str] = []
@@ -58,8 +95,22 @@ def build_scene(job, coats, camera: Camera) -> Scene:
             uv = np.tile(uv, (len(grown.roots), 1))  # FIELD.md's order: template vertices per feather
         else:
             uv = None
+        motion = None
+        if want_motion:
+            if other is not None:
+                motion = motion_of(coat.vertices, other.grown[index].coat().vertices)
+            else:
+                motion = np.zeros((len(coat.vertices), 2))
         meshes.append(
-            MeshItem(grown.spec.name, coat.vertices, coat.faces, material, feather_id=coat.feather_id + offset, uv=uv)
+            MeshItem(
+                grown.spec.name,
+                coat.vertices,
+                coat.faces,
+                material,
+                feather_id=coat.feather_id + offset,
+                uv=uv,
+                motion=motion,
+            )
         )
         offset += coat.id_count
         if "cryptomatte" in render.aovs:  # a feather is named by its coat and its id there, the same every frame
@@ -81,8 +132,9 @@ def build_scene(job, coats, camera: Camera) -> Scene:
     )
 
 
-def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, metadata=None) -> dict:
+def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, metadata=None, neighbour=None) -> dict:
     """Render a frame with the job's renderer to ``paths["exr"]`` (and a PNG preview on request).
+    ``neighbour``: as for :func:`build_scene` (the motion AOV).
 
     Returns what the manifest records of the render (renderer, variant).
     """
@@ -91,9 +143,10 @@ def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, me
     meta = {"job": job.name, "frame": str(coats.frame), **(metadata or {})}
     layers = render_to_exr(
         renderer,
-        build_scene(job, coats, camera),
+        build_scene(job, coats, camera, neighbour),
         paths["exr"],
         half=render.half,
+        names=render.channel_names,
         threads=threads if threads is not None else env_threads(),
         metadata=meta,
     )

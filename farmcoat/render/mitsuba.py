@@ -24,6 +24,9 @@ Choices that matter downstream:
   neighbouring surfaces into values that exist nowhere in the scene, so each pixel holds the
   exact value of one point it covers. Mitsuba's own ``aov`` integrator cannot read mesh
   attributes and reports its ``shape_index`` as an internal registry id, so it is not used.
+  ``position`` is the world position of that hit (0 on background); ``motion`` interpolates the
+  ``vertex_farmcoat_motion`` vertex attribute (``MeshItem.motion``: pixels per frame, x right,
+  y down) at the hit (0 on background).
 * **Per-face colours** (``MeshItem.face_colours``, or ``Material.variation > 0`` through
   :func:`farmcoat.render.colours.feather_colours`) are a ``face_color`` face attribute read by a
   ``mesh_attribute`` texture, so 4000 feathers in one mesh cost one BSDF.
@@ -54,6 +57,8 @@ from farmcoat.render.validate import validate_scene
 # Mitsuba wants the face_ prefix.
 _FID = "face_farmcoat_fid"
 _LIGHT_FID = -2
+# Per-vertex screen-space motion (x, y, 0) in pixels per frame, for the motion AOV (vertex_ prefix).
+_MOTION = "vertex_farmcoat_motion"
 
 
 def _mi():
@@ -183,10 +188,12 @@ def build_mesh(
     colours=None,
     uv=None,
     attributes=None,
+    motion=None,
 ):
     """A ``mi.Mesh`` filled from numpy arrays, with the feather-id attribute every mesh carries
     (``fids``: feather id per face, -1 for none), an optional ``face_color`` attribute, optional
-    texture coordinates ``uv`` (V,2) and more face attributes (``attributes``: name -> (F,3))."""
+    texture coordinates ``uv`` (V,2), more face attributes (``attributes``: name -> (F,3)) and an
+    optional ``vertex_farmcoat_motion`` vertex attribute (``motion``: (V,2) pixels per frame)."""
     mi = _mi()
     v = np.asarray(vertices, dtype=np.float32)
     f = np.asarray(faces, dtype=np.uint32)
@@ -212,10 +219,14 @@ def build_mesh(
         mesh.add_attribute("face_color", 3, float_array(np.asarray(colours, dtype=np.float32).reshape(-1)))
     for key, values in (attributes or {}).items():
         mesh.add_attribute(key, 3, float_array(np.asarray(values, dtype=np.float32).reshape(-1)))
+    if motion is not None:
+        m = np.zeros((len(v), 3), dtype=np.float32)
+        m[:, :2] = np.asarray(motion, dtype=np.float32).reshape(len(v), 2)
+        mesh.add_attribute(_MOTION, 3, float_array(m.reshape(-1)))
     return mesh
 
 
-def _area_light(light, index: int):
+def _area_light(light, index: int, motion: bool = False):
     """A square mesh of side ``size`` at ``position`` whose emitting front faces ``target``."""
     p = np.asarray(light.position, dtype=np.float64)
     n = np.asarray(light.target, dtype=np.float64) - p
@@ -232,10 +243,11 @@ def _area_light(light, index: int):
         fids=[_LIGHT_FID, _LIGHT_FID],
         bsdf={"type": "diffuse", "reflectance": _rgb((0, 0, 0))},
         emitter={"type": "area", "radiance": _rgb(light.radiance)},
+        motion=np.zeros((4, 2)) if motion else None,
     )
 
 
-def _light(light, index: int):
+def _light(light, index: int, motion: bool = False):
     if light.kind == "constant":
         return {"type": "constant", "radiance": _rgb(light.radiance)}
     if light.kind == "envmap":
@@ -246,7 +258,7 @@ def _light(light, index: int):
             "direction": [float(c) for c in light.direction],
             "irradiance": _rgb(light.irradiance),
         }
-    return _area_light(light, index)
+    return _area_light(light, index, motion)
 
 
 def _sensor(scene, spp: int, filter_type: str = "box") -> dict:
@@ -280,8 +292,9 @@ def to_mitsuba_dict(scene) -> dict:
     if scene.integrator == "path":
         integrator["max_depth"] = int(scene.max_depth)
     d = {"type": "scene", "integrator": integrator, "sensor": _sensor(scene, scene.spp)}
+    motion = "motion" in scene.aovs  # then every mesh carries the motion attribute the data pass reads
     for i, light in enumerate(scene.lights):
-        d[f"light_{i}"] = _light(light, i)
+        d[f"light_{i}"] = _light(light, i, motion)
     for i, item in enumerate(scene.meshes):
         if len(item.faces) == 0:
             continue  # an empty region of the coat: nothing to draw, and Mitsuba rejects it
@@ -311,6 +324,7 @@ def to_mitsuba_dict(scene) -> dict:
             colours=colours,
             uv=item.uv if textured else None,
             attributes=attributes,
+            motion=(np.zeros((len(item.vertices), 2)) if item.motion is None else item.motion) if motion else None,
         )
     return d
 
@@ -326,15 +340,27 @@ def _data_integrator_class(variant: str):
     jit = dr.is_jit_v(mi.Float)
 
     class DataIntegrator(mi.SamplingIntegrator):
-        def __init__(self, origin, forward, far, lights: int):
+        def __init__(self, origin, forward, far, lights: int, motion: bool = False, position: bool = False):
             super().__init__(mi.Properties())
             self.origin = mi.ScalarPoint3f([float(c) for c in origin])
             self.forward = mi.ScalarVector3f([float(c) for c in forward])
             self.far = float(far)
             self.lights = lights
+            self.motion, self.position = motion, position
 
         def aov_names(self):
-            return ["Z", "N.X", "N.Y", "N.Z", "fid"]
+            names = ["Z", "N.X", "N.Y", "N.Z", "fid"]
+            if self.motion:
+                names += ["motion.X", "motion.Y", "motion.Z"]
+            if self.position:
+                names += ["P.X", "P.Y", "P.Z"]
+            return names
+
+        @staticmethod
+        def _motion(si, hit):
+            if jit:
+                return dr.select(hit, si.shape.eval_attribute_3(_MOTION, si, hit), 0.0)
+            return si.shape.eval_attribute_3(_MOTION, si, True) if hit else mi.Color3f(0.0)
 
         @staticmethod
         def _fid(si, hit):
@@ -353,7 +379,13 @@ def _data_integrator_class(variant: str):
             hit = si.is_valid() & (fid > -0.5)
             z = dr.select(hit, dr.dot(si.p - self.origin, self.forward), self.far)
             n = dr.select(hit, si.sh_frame.n, 0.0)
-            return mi.Spectrum(0.0), hit, [z, n.x, n.y, n.z, dr.select(hit, fid, 0.0)]
+            aovs = [z, n.x, n.y, n.z, dr.select(hit, fid, 0.0)]
+            if self.motion:  # barycentric interpolation of the vertices' motion at the hit
+                m = self._motion(si, hit)
+                aovs += [dr.select(hit, m[0], 0.0), dr.select(hit, m[1], 0.0), mi.Float(0.0)]
+            if self.position:
+                aovs += [dr.select(hit, si.p.x, 0.0), dr.select(hit, si.p.y, 0.0), dr.select(hit, si.p.z, 0.0)]
+            return mi.Spectrum(0.0), hit, aovs
 
     return DataIntegrator
 
@@ -361,7 +393,10 @@ def _data_integrator_class(variant: str):
 def _data_pass(mi, mscene, scene) -> dict[str, np.ndarray]:
     _, _, forward = camera_basis(scene.camera)
     lights = sum(light.kind == "area" for light in scene.lights)
-    integrator = _data_integrator_class(mi.variant())(scene.camera.origin, forward, scene.camera.far, lights)
+    motion, position = "motion" in scene.aovs, "position" in scene.aovs
+    integrator = _data_integrator_class(mi.variant())(
+        scene.camera.origin, forward, scene.camera.far, lights, motion=motion, position=position
+    )
     sensor = mi.load_dict(_sensor(scene, 1))
     out = np.array(mi.render(mscene, sensor=sensor, integrator=integrator, spp=1, seed=int(scene.seed)))
     layers = {}
@@ -371,6 +406,12 @@ def _data_pass(mi, mscene, scene) -> dict[str, np.ndarray]:
         layers["normal"] = out[:, :, 5:8].astype(np.float32)
     if "feather_id" in scene.aovs:
         layers["feather_id"] = np.rint(out[:, :, 8]).astype(np.int32) - 1
+    at = 9
+    if motion:
+        layers["motion"] = out[:, :, at : at + 2].astype(np.float32)
+        at += 3
+    if position:
+        layers["position"] = out[:, :, at : at + 3].astype(np.float32)
     if "cryptomatte" in scene.aovs:
         layers["cryptomatte"] = _crypto_samples(mi, mscene, scene, integrator)
     return layers

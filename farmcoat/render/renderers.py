@@ -104,9 +104,11 @@ def render_to_exr(
     half: bool = True,
     threads: int | None = None,
     metadata: dict[str, str] | None = None,
+    names: str = "openexr",
 ) -> dict[str, np.ndarray]:
     """Render ``scene`` and write its layers to the EXR ``path`` (atomically), with the renderer,
-    variant, spp and seed in the header beside ``metadata``; returns the layers."""
+    variant, spp and seed in the header beside ``metadata``; returns the layers. ``names``: the
+    EXR channel naming (``openexr`` or ``nuke``, see :data:`farmcoat.render.exr.NAMINGS`)."""
     layers = renderer.render(scene, threads=threads)
     header = {**renderer.record(), "spp": str(scene.spp), "seed": str(scene.seed), **(metadata or {})}
     extra: dict[str, np.ndarray] = {}
@@ -114,7 +116,7 @@ def render_to_exr(
     if samples is not None:
         extra, crypto_header = _cryptomattes(scene, samples)
         header.update(crypto_header)
-    write_exr(path, layers, half=half, metadata=header, extra=extra)
+    write_exr(path, layers, half=half, metadata=header, extra=extra, names=names)
     return layers
 
 

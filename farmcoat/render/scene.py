@@ -84,7 +84,9 @@ class MeshItem:
     """A triangle mesh to render. ``feather_id`` (one int per face, or None) names the feather a face
     belongs to; ``face_colours`` (F,3), when given, overrides the material colour per face;
     ``uv`` (V,2), when given, places each vertex on its feather's vane for the material's
-    patterns (a coat's template uv, repeated per feather)."""
+    patterns (a coat's template uv, repeated per feather); ``motion`` (V,2), when given, is each
+    vertex's screen-space motion to the next frame in pixels (x right, y down, as
+    :func:`farmcoat.camera.project` gives), for the ``motion`` AOV (None: no motion)."""
 
     name: str
     vertices: np.ndarray
@@ -93,6 +95,7 @@ class MeshItem:
     feather_id: np.ndarray | None = None
     face_colours: np.ndarray | None = None
     uv: np.ndarray | None = None
+    motion: np.ndarray | None = None
 
 
 @dataclass
@@ -108,7 +111,7 @@ class Scene:
     seed: int = 0
     integrator: str = "path"
     max_depth: int = 6
-    aovs: tuple = ()  # any of "depth", "normal", "feather_id", "cryptomatte"
+    aovs: tuple = ()  # any of "depth", "normal", "feather_id", "cryptomatte", "motion", "position"
     #: Cryptomatte object names: per feather id (``COAT/ID``) and the coat of each feather id
     feather_names: tuple = ()
     feather_coats: tuple = ()

@@ -13,7 +13,7 @@ import numpy as np
 from farmcoat.camera import finite_vector, validate_camera
 from farmcoat.errors import FarmcoatError
 
-AOVS = ("depth", "normal", "feather_id", "cryptomatte")
+AOVS = ("depth", "normal", "feather_id", "cryptomatte", "motion", "position")
 INTEGRATORS = ("path", "direct")
 LIGHTS = ("constant", "envmap", "directional", "area")
 MATERIALS = ("principled", "diffuse", "roughplastic")
@@ -98,6 +98,11 @@ def validate_mesh(item, where: str) -> None:
         uv = np.asarray(item.uv, dtype=np.float64)
         if uv.shape != (v.shape[0], 2) or not np.isfinite(uv).all():
             raise FarmcoatError(f"{where}.uv: must be ({v.shape[0]}, 2) finite values")
+    motion = getattr(item, "motion", None)
+    if motion is not None:
+        m = np.asarray(motion, dtype=np.float64)
+        if m.shape != (v.shape[0], 2) or not np.isfinite(m).all():
+            raise FarmcoatError(f"{where}.motion: must be ({v.shape[0]}, 2) finite values")
     validate_material(item.material, f"{where}.material")
 
 
