@@ -242,6 +242,17 @@ def template(name, family, out, **shape):
 
 
 # -- jobs -----------------------------------------------------------------------------------------------
+def out_option(fn):
+    """``--out DIR``: the run directory, in place of the job's ``output``."""
+    return click.option(
+        "--out",
+        "out_dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=None,
+        help="Output directory (default: the job's output).",
+    )(fn)
+
+
 def frames_option(fn):
     return click.option(
         "--frames",
@@ -379,13 +390,7 @@ def measure(job_file, frames_text, settings, deform, json_path):
     show_default=True,
     help="Frames computed at once, each in its own spawned process.",
 )
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Output directory (default: the job's output).",
-)
+@out_option
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat as OUT/coats/NAME.####.ply.")
 @click.option("--force", is_flag=True, help="Run frames even when their outputs are up to date.")
 @set_option
@@ -420,13 +425,7 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings, u
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--frame", type=int, required=True, help="The frame to compute.")
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Output directory (default: the job's output).",
-)
+@out_option
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
 @set_option
 @usd_option
@@ -591,13 +590,7 @@ def allow_root_option(fn):
     "--priority", type=click.IntRange(0, 9), default=0, show_default=True, help="Higher runs first (Redis brokers)."
 )
 @click.option("--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task.")
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Output directory (default: the job's output).",
-)
+@out_option
 @click.option("--queue", default=None, help="Queue to send the tasks to (default: farmcoat).")
 @click.option(
     "--max-attempts",
@@ -768,13 +761,7 @@ def logs(job_id, frame, broker, farm_dir):
 )
 @frames_option
 @set_option
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Output directory (default: the job's output).",
-)
+@out_option
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
 @click.option(
     "--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task (OpenCue, Deadline)."
