@@ -200,9 +200,20 @@ def blob():
 
 # -- markers -------------------------------------------------------------------------------------------
 #: modules whose every test renders whole jobs or starts worker processes
-SLOW_MODULES = {"test_goldens.py", "test_examples.py", "test_workers.py"}
+SLOW_MODULES = {
+    "test_goldens.py",
+    "test_examples.py",
+    "test_workers.py",
+    "test_farm_faults.py",
+    "test_farm_clock.py",
+}
 #: single tests that render, spawn processes or walk whole animations
 SLOW_TESTS = {
+    "test_a_sample_through_the_installed_command",
+    "test_cli_coat_subprocess_sample",
+    "test_unreachable_redis_exits_1_in_one_line",
+    "test_frame_exits_1_when_povray_fails_and_2_on_input",
+    "test_the_script_rebuilds_the_committed_files",
     "test_frames_are_the_same_in_any_order_and_process",
     "test_wing_fold_does_not_pop",
     "test_run_writes_manifest_and_skips_done_frames",
