@@ -227,21 +227,16 @@ class LevelPlan:
         reach = float(np.sqrt((t[:, 0] ** 2 + t[:, 1] ** 2).max()))
         radius = 1.3 * sm * reach + 1e-12
         vf_ptr, vf_idx, FF = _adjacency(F, nv)
-        face = np.zeros((M, J), np.int64)
-        bary = np.zeros((M, J, 3))
-        K.foot_points(
-            V,
-            F,
-            vf_ptr,
-            vf_idx,
-            FF.indptr.astype(np.int64),
-            FF.indices.astype(np.int64),
-            roots,
-            radius,
-            np.ascontiguousarray(targets),
-            face,
-            bary,
-        )
+        ptr, idx = FF.indptr.astype(np.int64), FF.indices.astype(np.int64)
+
+        def feet(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """Foot points (face, barycentrics) of (M, P, 3) points on each feather's own patch."""
+            face = np.zeros(points.shape[:2], np.int64)
+            bary = np.zeros((*points.shape[:2], 3))
+            K.foot_points(V, F, vf_ptr, vf_idx, ptr, idx, roots, radius, np.ascontiguousarray(points), face, bary)
+            return face, bary
+
+        face, bary = feet(targets)
         lam_foot = foot_levels(V, F, lam, grad, face, bary, smooth)
         z = t[:, 2]
         zt = (z - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(J)
@@ -257,21 +252,7 @@ class LevelPlan:
         xt = V[roots][:, None, :] + sm[:, None, None] * (
             extra[None, :, 0:1] * U[roots][:, None, :] + extra[None, :, 1:2] * T[roots][:, None, :]
         )
-        xface = np.zeros((M, len(extra)), np.int64)
-        xbary = np.zeros((M, len(extra), 3))
-        K.foot_points(
-            V,
-            F,
-            vf_ptr,
-            vf_idx,
-            FF.indptr.astype(np.int64),
-            FF.indices.astype(np.int64),
-            roots,
-            radius,
-            np.ascontiguousarray(xt),
-            xface,
-            xbary,
-        )
+        xface, xbary = feet(xt)
         ez = extra[:, 2]
         ezt = (ez - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(len(extra))
         hv_ = h0 + alpha * (lam_foot - lam_min[:, None] + theta * d * zt[None, :])

@@ -23,10 +23,10 @@ from .errors import FarmcoatError
 from .feather import Template
 from .frameranges import FrameSet, format_frames
 from .geometry import winding_number
-from .job import Job, job_hash, load_job, read_mask
+from .job import Job, job_hash, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
 
-__all__ = ["FrameCoats", "Shot", "describe", "frame_coat", "load_job"]
+__all__ = ["FrameCoats", "Shot", "describe", "frame_coat"]
 
 
 class Shot:

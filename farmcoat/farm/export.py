@@ -73,7 +73,8 @@ def slurm_script(
     e.g. ``{"partition": "render", "time": "01:00:00"}``.
     The script runs ``$FARMCOAT`` (default ``farmcoat``) so a site can point it at its install.
     """
-    from ..pipeline import Shot, load_job
+    from ..job import load_job
+    from ..pipeline import Shot
 
     job = load_job(job_path, overrides)
     frames = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames).frames
@@ -133,7 +134,7 @@ def export_slurm(
 ) -> Path:
     """Write the SLURM array script (default OUT/NAME.sbatch, executable) and create OUT/logs,
     where SLURM writes each task's output. Returns the script's path."""
-    from ..pipeline import load_job
+    from ..job import load_job
 
     job = load_job(job_path, overrides)
     out = Path(os.path.abspath(out_dir or job.output))

@@ -57,7 +57,8 @@ def _runs(frames: list[int]) -> list[tuple[int, int, int]]:
 
 
 def _job_frames(job_path, frames, overrides) -> tuple[Any, list[int]]:
-    from ..pipeline import Shot, load_job
+    from ..job import load_job
+    from ..pipeline import Shot
 
     job = load_job(job_path, overrides)
     frames = Shot(job, frames=parse_frames(frames) if isinstance(frames, str) else frames).frames
@@ -320,7 +321,7 @@ def template_text(template: dict[str, Any], fmt: str = "yaml") -> str:
 
 # -- writing them --------------------------------------------------------------------------------------------
 def _target(job_path, path, out_dir, overrides, suffix: str) -> Path:
-    from ..pipeline import load_job
+    from ..job import load_job
 
     job = load_job(job_path, overrides)
     if path is not None:
