@@ -1,49 +1,33 @@
-"""Coat quality of every example job, field-line against rigid placement (../shared/LAYERS.md's table),
-the wing fold frame by frame, and the time to measure the demo coat (farmcoat.measure).
+"""Coat quality of every example job in the three deform modes (field-line, rigid, levels; the table
+of ../shared/LAYERS.md extended), closed bodies no job was tuned on, the wing fold frame by frame in
+field and levels, and the time to measure the demo coat (farmcoat.measure).
 
 Per job (its first frame, the whole coat: the render section and its camera culling are dropped, so
-the POV-Ray job needs no povray): feathers, intersecting feather pairs for `deform: field` and
-`deform: rigid`, % of feathers in a pair (field), % of feather vertices inside the body in the outer
-3/4 of each feather (field / rigid), bald % (field). Several coats: one row each, then the pairs
-between them. The wing fold: field-line pairs per frame (range over the frames), and pops (tip
-motion in the root frame, in feather lengths, frame to frame).
+the POV-Ray job needs no povray): feathers; intersecting feather pairs for `deform: field`, `rigid`
+and `levels`; % of feathers in a pair; % of feather vertices inside the body in the outer 3/4 of
+each feather and in all of it; the worst penetration (feather lengths); bald %; the time of
+`frame_coat` (best of 3) and, for levels, of the per-shot plans. Several coats: one row each, then
+the pairs between them. The wing fold: pairs per frame (range over the frames), and pops (tip
+motion in the root's skin frame, in feather lengths, frame to frame).
 
     .venv/bin/python benchmarks/bench_quality.py [--jobs demo,quills] [--frames 1-48] [--quick]
 
-Figures on this machine (2 cores shared with other work), 2026-12-15; F: `deform: field`
-(field-line), R: `deform: rigid`, L: feather lengths:
+Figures on this machine (2 cores shared with other work), 2026-12-15, in full in
+benchmarks/bench_quality.md (F: `deform: field`, R: `rigid`, L: `levels`). In short, pairs F / R / L:
+demo 8007 / 9693 / 2693 (inside 1.34 / 21.3 / 0.20 %), bunny 15833 / 15611 / 2113, cow 10354 /
+11717 / 7354, elephant 6905 / 11001 / 391, scales 533 / 1394 / 3, the bird's contour coat 243497 /
+243974 / 38112, sphere, bumpy sphere, torus and random blob 3-14 / 10-25 / 0; the wing fold's
+contour coat 8726-10551 pairs a frame and 188 pops over 0.1 L (max 1.70) for F, 415-810 and 26
+(max 0.385) for L. Levels' frame_coat is 0.5-0.9x field's; its plans take 0.4-77 s once per shot.
 
-    | case | feathers | pairs F | pairs R | in a pair F | inside 3/4 F / R | inside all F / R | depth F (L) | bald F |
-    | --- | --- | --- | --- | --- | --- | --- | --- | --- |
-    | bunny / fur (frame 1) | 5095 | 15833 | 15611 | 97.4 % | 3.73 % / 31.0 % | 7.93 % / 33.2 % | 0.901 | 11.1 % |
-    | bunny: the body is open (223 boundary edges) | | | | | | | | |
-    | cow / contour (frame 1) | 2903 | 10354 | 11717 | 90.1 % | 2.03 % / 26.0 % | 2.69 % / 25.6 % | 0.581 | 4.5 % |
-    | demo / contour (frame 1) | 2930 | 8007 | 9693 | 79.5 % | 0.97 % / 22.5 % | 1.34 % / 21.3 % | 0.190 | 8.4 % |
-    | elephant / fur (frame 0) | 6034 | 6905 | 11001 | 68.9 % | 0.10 % / 28.8 % | 2.95 % / 31.0 % | 0.104 | 37.7 % |
-    | povray / contour (frame 1) | 2930 | 8007 | 9693 | 79.5 % | 0.97 % / 22.5 % | 1.34 % / 21.3 % | 0.190 | 8.4 % |
-    | quills / quills (frame 1) | 967 | 0 | 1192 | 0.0 % | 0.00 % / 8.9 % | 0.00 % / 13.9 % | 0.000 | 41.4 % |
-    | quills / fur (frame 1) | 2562 | 631 | 2013 | 20.3 % | 2.78 % / 26.4 % | 6.79 % / 28.9 % | 0.097 | 41.4 % |
-    | quills / quills x fur | - | 826 (0 shared root) | 4337 (852) | - | - | - | - | - |
-    | scales / scales (frame 1) | 320 | 533 | 1394 | 92.2 % | 0.00 % / 0.0 % | 0.00 % / 0.0 % | 0.000 | 1.9 % |
-    | wingfold / contour (frame 1) | 2880 | 10551 | 19257 | 83.2 % | 0.00 % / 16.5 % | 0.00 % / 14.6 % | 0.000 | 6.2 % |
-    | wingfold / flight (frame 1) | 39 | 12 | 96 | 48.7 % | 0.00 % / 0.0 % | 0.00 % / 0.0 % | 0.000 | 6.2 % |
-    | wingfold / contour x flight | - | 384 (0 shared root) | 284 (39) | - | - | - | - | - |
+    Before this session's changes to levels (same machine, 2026-12-15 morning): demo L 3786 pairs,
+    0.15 % inside; the wing fold's contour coat in levels 466-1093 pairs a frame and 1.1-1.5 s a frame
+    (the clearance's KD-tree pair search), pops not measured; the bird's six plans 415 s. The pops of
+    field were measured in the coat's U, T frame then (179 over 0.1 L, max 1.70); in the skin frame
+    they are 188, max 1.70: the metric change does not flatter field.
 
-    | wing fold, F | feathers | pairs a frame | inside 3/4 | pop max (L) | pop p99 (L) | pops > 0.1 L | frames |
-    | --- | --- | --- | --- | --- | --- | --- | --- |
-    | wingfold / contour, frames 1-48 (48) | 2880 | 8726-10551 | 0.00-0.71 % | 1.702 (frame 43) | 0.040 | 179 | 39 |
-    | wingfold / flight, frames 1-48 (48) | 39 | 2-58 | 0.00-0.00 % | 0.157 (frame 10) | 0.143 | 7 | 5 |
-    | wingfold / contour x flight | - | 283-384 | - | - | - | - | - |
-    | wingfold: bald 6.0-6.2 %; measured in 0.81 s a frame | | | | | | | |
-
-    measuring the demo coat (2930 feathers, frame 1): 1.07 s (best of 3, after compile); whole benchmark 89 s
-
-    Against ../shared/LAYERS.md: every pair count, % in a pair and the demo's, quills' and scales'
-    inside figures agree exactly; the bunny's inside 3.73 % (LAYERS.md 3.71 %). Pops are defined
-    here as tip motion in the root frame over 0.1 feather lengths (LAYERS.md: over 5x the usual
-    step and 0.05 lengths: 147, up to 0.69), so those figures differ by definition. The demo coat
-    measured in 0.57-1.07 s over several runs (other work sharing the cores); the first call of a
-    fresh checkout compiles the kernels for about 20-40 s.
+    Against ../shared/LAYERS.md: every field and rigid pair count, % in a pair and the demo's,
+    quills' and scales' inside figures agree exactly; the bunny's inside 3.73 % (LAYERS.md 3.71 %).
 """
 
 from __future__ import annotations
@@ -52,14 +36,20 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+import trimesh
+
 from farmcoat import measure, quality
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Table headers (F: deform field, the field-line feathers; R: deform rigid).
+MODES = ("field", "rigid", "levels")
+#: Table headers (F: deform field, the field-line feathers; R: deform rigid; L: deform levels).
 H1 = (
-    "| case | feathers | pairs F | pairs R | in a pair F | inside 3/4 F / R | inside all F / R | depth F (L) | bald F |"
+    "| case | feathers | pairs F / R / L | in a pair F / L | inside 3/4 F / R / L | inside all F / L "
+    "| depth F / L (L) | bald F / L | coat s F / L (plan s) |"
 )
-H2 = "| wing fold, F | feathers | pairs a frame | inside 3/4 | pop max (L) | pop p99 (L) | pops > 0.1 L | frames |"
+H2 = "| wing fold | feathers | pairs a frame | inside 3/4 | pop max (L) | pop p99 (L) | pops > 0.1 L | frames |"
+H3 = "| body (not tuned for) | feathers | pairs F / R / L | inside all F / R / L | bald F / L |"
 
 
 def first_frame(path: Path) -> int:
@@ -68,33 +58,55 @@ def first_frame(path: Path) -> int:
     return load_job(path, {"render": None}).frame_list()[0]
 
 
+def coat_seconds(path: Path, frame: int, mode: str) -> tuple[float, float]:
+    """(best of 3 frame_coat seconds, the shot's per-shot preparation: the levels plans) at ``frame``."""
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot, frame_coat
+
+    job = load_job(path, {"render": None})
+    job = load_job(path, {"render": None, **{f"coats.{i}.deform": mode for i in range(len(job.coats))}})
+    shot = Shot(job, frames=[frame])
+    t = time.perf_counter()
+    for i in range(len(job.coats)):
+        shot.plan(i)
+    plan = time.perf_counter() - t
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        frame_coat(shot, frame)
+        best = min(best, time.perf_counter() - t)
+    return best, plan
+
+
 def job_rows(path: Path) -> list[str]:
     """Rows of the table for one job (frame: its first)."""
     frame = first_frame(path)
-    field = quality.measure_job(path, frames=[frame], deform="field")[0]
-    rigid = quality.measure_job(path, frames=[frame], deform="rigid")[0]
+    q = {mode: quality.measure_job(path, frames=[frame], deform=mode)[0] for mode in MODES}
+    (tf, _), (tl, plan) = coat_seconds(path, frame, "field"), coat_seconds(path, frame, "levels")
     rows = []
-    for f, r in zip(field.coats, rigid.coats):
+    for f, r, lv in zip(q["field"].coats, q["rigid"].coats, q["levels"].coats):
         rows.append(
-            f"| {path.stem} / {f.name} (frame {frame}) | {f.feathers} | {f.pairs} | {r.pairs} | "
-            f"{f.feathers_in_pair_percent:.1f} % | "
-            f"{f.outer_inside_percent:.2f} % / {r.outer_inside_percent:.1f} % | "
-            f"{f.inside_percent:.2f} % / {r.inside_percent:.1f} % | {f.worst_depth:.3f} | "
-            f"{100 * field.bald:.1f} % |"
+            f"| {path.stem} / {f.name} (frame {frame}) | {f.feathers} | {f.pairs} / {r.pairs} / {lv.pairs} | "
+            f"{f.feathers_in_pair_percent:.1f} / {lv.feathers_in_pair_percent:.1f} % | "
+            f"{f.outer_inside_percent:.2f} / {r.outer_inside_percent:.1f} / {lv.outer_inside_percent:.2f} % | "
+            f"{f.inside_percent:.2f} / {lv.inside_percent:.2f} % | {f.worst_depth:.3f} / {lv.worst_depth:.3f} | "
+            f"{100 * q['field'].bald:.1f} / {100 * q['levels'].bald:.1f} % | {tf:.3f} / {tl:.3f} ({plan:.1f}) |"
         )
-    for x, y in zip(field.cross, rigid.cross):
+    for x, y, z in zip(q["field"].cross, q["rigid"].cross, q["levels"].cross):
         rows.append(
-            f"| {path.stem} / {x['a']} x {x['b']} | - | {x['pairs']} ({x['shared_root_pairs']} shared root) | "
-            f"{y['pairs']} ({y['shared_root_pairs']}) | - | - | - | - | - |"
+            f"| {path.stem} / {x['a']} x {x['b']} | - | {x['pairs']} / {y['pairs']} / {z['pairs']} "
+            f"({x['shared_root_pairs']} / {y['shared_root_pairs']} / {z['shared_root_pairs']} shared root) "
+            "| - | - | - | - | - | - |"
         )
-    if field.open:
-        rows.append(f"| {path.stem}: the body is open ({field.boundary_edges} boundary edges) | | | | | | | | |")
+    if q["field"].open:
+        rows.append(f"| {path.stem}: the body is open ({q['field'].boundary_edges} boundary edges) | | | | | | | | |")
     return rows
 
 
-def fold_rows(frames: list[int]) -> list[str]:
-    """The wing fold, field-line, frame by frame: per coat, pairs range and pops."""
-    qs = quality.measure_job(ROOT / "jobs" / "wingfold.yaml", frames=frames, deform="field")
+def fold_rows(frames: list[int], mode: str) -> list[str]:
+    """The wing fold in one deform mode, frame by frame: per coat, pairs range and pops."""
+    qs = quality.measure_job(ROOT / "jobs" / "wingfold.yaml", frames=frames, deform=mode)
+    tag = {"field": "F", "rigid": "R", "levels": "L"}[mode]
     rows = []
     for i, name in enumerate(c.name for c in qs[0].coats):
         pairs = [q.coats[i].pairs for q in qs]
@@ -102,7 +114,7 @@ def fold_rows(frames: list[int]) -> list[str]:
         pops = [q.coats[i].pops for q in qs if q.coats[i].pops is not None]
         at = max((q for q in qs if q.coats[i].pops is not None), key=lambda q: q.coats[i].pops.max).frame
         rows.append(
-            f"| wingfold / {name}, frames {frames[0]}-{frames[-1]} ({len(frames)}) | "
+            f"| {tag}: {name}, frames {frames[0]}-{frames[-1]} ({len(frames)}) | "
             f"{qs[0].coats[i].feathers} | "
             f"{min(pairs)}-{max(pairs)} | {min(inside):.2f}-{max(inside):.2f} % | "
             f"{max(p.max for p in pops):.3f} (frame {at}) | {max(p.p99 for p in pops):.3f} | "
@@ -111,14 +123,72 @@ def fold_rows(frames: list[int]) -> list[str]:
     cross = [q.cross[0]["pairs"] for q in qs] if qs[0].cross else []
     if cross:
         rows.append(
-            f"| wingfold / {qs[0].cross[0]['a']} x {qs[0].cross[0]['b']} | - | "
-            f"{min(cross)}-{max(cross)} | - | - | - | - | - |"
+            f"| {tag}: {qs[0].cross[0]['a']} x {qs[0].cross[0]['b']} | - | {min(cross)}-{max(cross)} "
+            "| - | - | - | - | - |"
         )
     bald = [100 * q.bald for q in qs]
     rows.append(
-        f"| wingfold: bald {min(bald):.1f}-{max(bald):.1f} %; measured in "
+        f"| {tag}: bald {min(bald):.1f}-{max(bald):.1f} %; measured in "
         f"{sum(q.seconds for q in qs) / len(qs):.2f} s a frame | | | | | | | |"
     )
+    return rows
+
+
+def untuned_bodies() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Closed bodies no example job was tuned on: a sphere, a bumpy sphere, a torus, a random blob."""
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    V = sphere.vertices
+    bumpy = V * (1 + 0.15 * np.sin(3 * V[:, :1]) * np.cos(2 * V[:, 1:2]))
+    rng = np.random.default_rng(7)
+    waves = sum(
+        a * np.sin(V @ rng.normal(size=3) * k + rng.uniform(0, 6.3))
+        for a, k in zip((0.25, 0.12, 0.06), (1.5, 3.0, 5.0))
+    )
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=48, minor_sections=24)
+    return {
+        "sphere": (V, sphere.faces),
+        "bumpy sphere": (bumpy, sphere.faces),
+        "torus": (torus.vertices, torus.faces),
+        "random blob": (V * (1 + waves[:, None]), sphere.faces),
+    }
+
+
+def body_rows(count: int = 160) -> list[str]:
+    """Each untuned body with ``count`` contour feathers from two keys, in the three modes."""
+    from farmcoat.coat import CoatInputs, Roots, Surface, grow
+    from farmcoat.feather import Template
+
+    rows = []
+    for name, (V, F) in untuned_bodies().items():
+        surface = Surface(V, F)
+        base = dict(
+            template=Template.builtin("contour"),
+            key_vertices=np.array([0, 40]),
+            key_vectors=np.array([[0, 0, -1.0], [1.0, 0.2, 0.0]]),
+            n1=0.3,
+            n2=0.05,
+            k1=8,
+            k2=8,
+            b=0.01,
+            roots=Roots("count", count),
+            scale=0.3,
+        )
+        figures = {}
+        for mode in MODES:
+            spec = CoatInputs(**base, deform=mode)
+            g = grow(surface, spec)  # levels: grow builds the plan on this (rest) pose
+            t = spec.template
+            pairs = len(measure.feather_pairs(g.feathers, t.faces, t.base))
+            outer = np.delete(np.arange(g.feathers.shape[1]), t.base)
+            inside = 100 * measure.inside_fraction(V, F, g.feathers[:, outer].reshape(-1, 3))
+            bound = float(np.ptp(g.feathers, axis=1).max())
+            bald = 100 * measure.bald_fraction(V, F, [(g.feathers, t.faces)], bound)
+            figures[mode] = (pairs, inside, bald, len(g.roots))
+        f, r, lv = (figures[m] for m in MODES)
+        rows.append(
+            f"| {name} | {f[3]} | {f[0]} / {r[0]} / {lv[0]} | {f[1]:.2f} / {r[1]:.2f} / {lv[1]:.2f} % | "
+            f"{f[2]:.1f} / {lv[2]:.1f} % |"
+        )
     return rows
 
 
@@ -153,14 +223,20 @@ def main():
     for name in names:
         for row in job_rows(ROOT / "jobs" / f"{name}.yaml"):
             print(row, flush=True)
+    print()
+    print(f"{H3}")
+    print("| --- | --- | --- | --- | --- |")
+    for row in body_rows():
+        print(row, flush=True)
     frames = parse_frames(args.frames)
     if args.quick:
         frames = frames[::8]
     print()
     print(f"{H2}")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for row in fold_rows(frames):
-        print(row, flush=True)
+    for mode in ("field", "levels"):
+        for row in fold_rows(frames, mode):
+            print(row, flush=True)
     print()
     print(
         f"measuring the demo coat ({n_demo} feathers, frame 1): {t_demo:.2f} s (best of {1 if args.quick else 3}, "

@@ -68,6 +68,8 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
     for block in prange(nblocks):
         stamp = np.full(nf, -1, dtype=np.int64)
         queue = np.empty(nf, dtype=np.int64)
+        centre = np.empty((nf, 3))
+        reach = np.empty(nf)
         for m in range(block * FEATHERS_PER_BLOCK, min(M, (block + 1) * FEATHERS_PER_BLOCK)):
             w = roots[m]
             r2 = radius[m] * radius[m]
@@ -95,20 +97,54 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                         stamp[g] = m
                         queue[tail] = g
                         tail += 1
+            # Each patch face's bounding sphere, so that most faces are ruled out for a target by
+            # one distance: a face whose sphere lies farther than a known bound cannot hold the
+            # closest point (nor tie with it).
+            for qi in range(tail):
+                f = queue[qi]
+                for k in range(3):
+                    centre[qi, k] = (V[F[f, 0], k] + V[F[f, 1], k] + V[F[f, 2], k]) / 3.0
+                r2 = 0.0
+                for corner in range(3):
+                    d = V[F[f, corner]] - centre[qi]
+                    r2 = max(r2, d @ d)
+                reach[qi] = np.sqrt(r2)
+            # Faces sorted by their centres' x: a target need only visit the slab of faces whose
+            # centres lie within its bound plus the largest sphere of x.
+            by_x = np.argsort(centre[:tail, 0], kind="mergesort")
+            xs = centre[by_x, 0]
+            rmax = reach[:tail].max()
+            seed = 0  # the previous target's face (template order is coherent in space)
             # Closest point over the patch (ties: first face in BFS order, which is deterministic).
             for j in range(J):
                 p = targets[m, j]
+                f = queue[seed]
+                a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
+                u, v, t = _closest_bary(p, a, b, c)
+                x = u * a + v * b + t * c - p
+                bound = np.sqrt(x @ x)
+                slab = (bound + rmax) * (1.0 + 1e-9)
+                lo = np.searchsorted(xs, p[0] - slab, side="left")
+                hi = np.searchsorted(xs, p[0] + slab, side="right")
                 best = np.inf
-                for qi in range(tail):
+                best_qi = tail
+                for k in range(lo, hi):
+                    qi = by_x[k]
+                    dc = p - centre[qi]
+                    lim = (bound + reach[qi]) * (1.0 + 1e-9)  # slack for rounding: ties are kept
+                    if dc @ dc > lim * lim:
+                        continue
                     f = queue[qi]
                     a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
                     u, v, t = _closest_bary(p, a, b, c)
                     x = u * a + v * b + t * c - p
                     d = x @ x
-                    if d < best:
+                    if d < best or (d == best and qi < best_qi):
                         best = d
+                        best_qi = qi
                         face_out[m, j] = f
                         bary_out[m, j, 0], bary_out[m, j, 1], bary_out[m, j, 2] = u, v, t
+                seed = best_qi
 
 
 @njit(**_OPTS)
@@ -203,17 +239,129 @@ def radii_kernel(out, rows, roots, V, F, pf_ptr, pf_idx, hmax, beta):
 
 
 @njit(parallel=True, **_OPTS)
-def clearance_kernel(out, V, N, cand_ptr, cand_idx, cosine):
-    """Per vertex v, the distance to the nearest candidate u in front of it ((u - v) . N_v >
-    cosine |u - v|): another layer of the body facing this one (a fold, a crease). inf if none."""
+def clearance_kernel(out, V, N, reach, origin, cell, dims, cell_ptr, cell_idx, cosine, edge):
+    """Per vertex v, the least distance to a vertex u within ``reach[v]`` in front of it
+    ((u - v) . N_v > edge |u - v|): another layer of the body facing this one (a fold, a crease),
+    each distance divided by a weight that is 1 within ``cosine`` of the normal and falls smoothly
+    to 0 at ``edge``; inf if none.
+    The vertices are binned in a uniform grid (``origin``, ``cell``, ``dims``; CSR ``cell_ptr`` /
+    ``cell_idx`` in x-major cell order); each vertex visits only the cells its own reach overlaps,
+    and the minimum does not depend on the order of the visit."""
     for v in prange(V.shape[0]):
         best = np.inf
-        for e in range(cand_ptr[v], cand_ptr[v + 1]):
-            u = cand_idx[e]
-            dx = V[u, 0] - V[v, 0]
-            dy = V[u, 1] - V[v, 1]
-            dz = V[u, 2] - V[v, 2]
-            d = np.sqrt((dx * dx + dy * dy) + dz * dz)
-            if (dx * N[v, 0] + dy * N[v, 1]) + dz * N[v, 2] > cosine * d and d < best:
-                best = d
+        r = reach[v]
+        if r > 0:
+            lo = np.empty(3, np.int64)
+            hi = np.empty(3, np.int64)
+            for k in range(3):
+                lo[k] = max(0, int(np.floor((V[v, k] - r - origin[k]) / cell)))
+                hi[k] = min(dims[k] - 1, int(np.floor((V[v, k] + r - origin[k]) / cell)))
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        c = (i * dims[1] + j) * dims[2] + k
+                        for e in range(cell_ptr[c], cell_ptr[c + 1]):
+                            u = cell_idx[e]
+                            dx = V[u, 0] - V[v, 0]
+                            dy = V[u, 1] - V[v, 1]
+                            dz = V[u, 2] - V[v, 2]
+                            d = np.sqrt((dx * dx + dy * dy) + dz * dz)
+                            along = (dx * N[v, 0] + dy * N[v, 1]) + dz * N[v, 2]
+                            if d < r and along > edge * d:
+                                # Weighted by a smoothstep of the angle off the normal, which is 0
+                                # at the cone's edge: a vertex entering the cone moves the distance
+                                # in from infinity continuously (no pops).
+                                s = min(1.0, (along / d - edge) / (cosine - edge))
+                                w = s * s * (3.0 - 2.0 * s)
+                                if d < best * w:
+                                    best = d / w
         out[v] = best
+
+
+# -- footprint overlap (rest pose, once per shot) ---------------------------------------------------
+@njit(**_INLINE)
+def _segment_distance_2d(p0, p1, q0, q1):
+    """Least distance between 2D segments p0p1 and q0q1 (0 when they cross)."""
+    d1x, d1y = p1[0] - p0[0], p1[1] - p0[1]
+    d2x, d2y = q1[0] - q0[0], q1[1] - q0[1]
+    rx, ry = p0[0] - q0[0], p0[1] - q0[1]
+    den = d1x * d2y - d1y * d2x
+    if den != 0.0:
+        s = (d2x * ry - d2y * rx) / den
+        t = (d1x * ry - d1y * rx) / den
+        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
+            return 0.0
+    best = np.inf
+    # endpoint to segment, four ways
+    for k in range(4):
+        if k == 0:
+            px, py, ax, ay, bx, by = p0[0], p0[1], q0[0], q0[1], q1[0], q1[1]
+        elif k == 1:
+            px, py, ax, ay, bx, by = p1[0], p1[1], q0[0], q0[1], q1[0], q1[1]
+        elif k == 2:
+            px, py, ax, ay, bx, by = q0[0], q0[1], p0[0], p0[1], p1[0], p1[1]
+        else:
+            px, py, ax, ay, bx, by = q1[0], q1[1], p0[0], p0[1], p1[0], p1[1]
+        ex, ey = bx - ax, by - ay
+        ll = ex * ex + ey * ey
+        t = 0.0 if ll == 0.0 else min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / ll))
+        dx, dy = px - (ax + t * ex), py - (ay + t * ey)
+        d = np.sqrt(dx * dx + dy * dy)
+        if d < best:
+            best = d
+    return best
+
+
+@njit(**_INLINE)
+def _inside_any(p, Q, tri):
+    """Is 2D point p inside (or on) any triangle of the soup Q[tri]?"""
+    for f in range(tri.shape[0]):
+        a, b, c = Q[tri[f, 0]], Q[tri[f, 1]], Q[tri[f, 2]]
+        d1 = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+        d2 = (c[0] - b[0]) * (p[1] - b[1]) - (c[1] - b[1]) * (p[0] - b[0])
+        d3 = (a[0] - c[0]) * (p[1] - c[1]) - (a[1] - c[1]) * (p[0] - c[0])
+        neg = d1 < 0 or d2 < 0 or d3 < 0
+        pos = d1 > 0 or d2 > 0 or d3 > 0
+        if not (neg and pos):
+            return True
+    return False
+
+
+@njit(parallel=True, **_OPTS)
+def footprints_overlap(X, Nr, cand_a, cand_b, bedges, tri, margin, out):
+    """For each candidate pair (a, b) of footprints (foot points X (M,J,3) on the rest surface, root
+    normals Nr (M,3)): do they overlap or come within ``margin`` of each other, seen along the mean of
+    the two root normals? Overlap is decided on the template's triangles ``tri`` (any vertex of one
+    inside the other) and the boundary edges ``bedges`` (crossing or within the margin). Surface
+    regions that share a point share its projection, so this never misses a real overlap."""
+    J = X.shape[1]
+    for e in prange(cand_a.shape[0]):
+        a, b = cand_a[e], cand_b[e]
+        n = Nr[a] + Nr[b]
+        ln = np.sqrt(n @ n)
+        if ln < 1e-12:  # opposite normals: keep the conflict, it costs only a level
+            out[e] = True
+            continue
+        n = n / ln
+        u = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = u - (u @ n) * n
+        u = u / np.sqrt(u @ u)
+        w = np.cross(n, u)
+        P = np.empty((J, 2))
+        Q = np.empty((J, 2))
+        for j in range(J):
+            P[j, 0], P[j, 1] = X[a, j] @ u, X[a, j] @ w
+            Q[j, 0], Q[j, 1] = X[b, j] @ u, X[b, j] @ w
+        hit = _inside_any(P[0], Q, tri) or _inside_any(Q[0], P, tri)
+        if not hit:
+            for i in range(bedges.shape[0]):
+                for k in range(bedges.shape[0]):
+                    if (
+                        _segment_distance_2d(P[bedges[i, 0]], P[bedges[i, 1]], Q[bedges[k, 0]], Q[bedges[k, 1]])
+                        <= margin
+                    ):
+                        hit = True
+                        break
+                if hit:
+                    break
+        out[e] = hit

@@ -50,7 +50,9 @@ LIFT = 0.25  # h0, the lowest height, as a share of alpha * delta
 CLEARANCE = 2.0  # heights stay below clearance / CLEARANCE in front of another layer
 SAFETY = 1.5  # margin on the measured discretisation error
 PHONG = 0.75  # Phong tessellation's blend for the foot points (0: the flat faces)
-CONE = 0.5  # "in front" of a vertex: within acos(CONE) of its normal
+CONE = 0.5  # "in front" of a vertex: within acos(CONE) of its normal (full weight)
+OVERLAP_MARGIN = 0.5  # footprints nearer than this many of their edge lengths conflict
+CONE_EDGE = 0.2  # and fading out to acos(CONE_EDGE), so nothing jumps as a layer comes round
 
 
 def _kernels():
@@ -135,6 +137,22 @@ def _adjacency(F, nv):
     return vf_ptr, vf_idx, FF
 
 
+def _outline_edges(t, tri) -> np.ndarray:
+    """The edges (B,2) of a template (vertices ``t``, triangles ``tri``) that outline it seen along
+    z: those only one triangle has, and those between triangles facing opposite ways in z (the rim
+    of a thick, closed template)."""
+    te = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    a, b = t[tri[:, 1]] - t[tri[:, 0]], t[tri[:, 2]] - t[tri[:, 0]]
+    facing = np.tile(np.sign(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), 3)
+    edges, inverse, count = np.unique(te, axis=0, return_inverse=True, return_counts=True)
+    lo = np.full(len(edges), np.inf)
+    hi = np.full(len(edges), -np.inf)
+    np.minimum.at(lo, inverse.reshape(-1), facing)
+    np.maximum.at(hi, inverse.reshape(-1), facing)
+    rim = (count == 1) | (lo <= 0) & (hi >= 0) & ((lo < 0) | (hi > 0))
+    return np.ascontiguousarray(edges[rim], dtype=np.int64)
+
+
 def _edge_faces(E, tri) -> np.ndarray:
     """For each template edge (sorted pairs E), one triangle of ``tri`` that has it."""
     te = np.concatenate([np.sort(tri[:, [0, 1]], 1), np.sort(tri[:, [1, 2]], 1), np.sort(tri[:, [2, 0]], 1)])
@@ -144,6 +162,21 @@ def _edge_faces(E, tri) -> np.ndarray:
     order = np.argsort(key, kind="stable")
     pos = np.searchsorted(key[order], ek)
     return owner[order][np.minimum(pos, len(order) - 1)]
+
+
+def _vertex_grid(V, reach, max_cells=1 << 21):
+    """A uniform grid binning the vertices ``V`` for radius queries up to ``reach``: (origin, cell
+    size, dims, CSR cell -> vertices in x-major cell order). The cell is the median positive reach,
+    grown when the bounding box would need more than ``max_cells`` cells."""
+    origin = V.min(axis=0)
+    extent = np.maximum(V.max(axis=0) - origin, 1e-300)
+    cell = float(np.median(reach[reach > 0]))
+    cell = max(cell, float(np.cbrt(np.prod(extent) / max_cells)), float(extent.max()) / max_cells)
+    dims = np.minimum(np.floor(extent / cell).astype(np.int64) + 1, max_cells)
+    ijk = np.minimum(np.floor((V - origin) / cell).astype(np.int64), dims - 1)
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    ptr, idx = _csr(key, np.arange(len(V), dtype=np.int64), int(np.prod(dims)))
+    return origin, cell, dims, ptr, idx
 
 
 @dataclass
@@ -196,6 +229,7 @@ class LevelPlan:
         phong=PHONG,
         safety=SAFETY,
         fan=True,
+        overlap=True,
     ) -> LevelPlan:
         """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
         (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
@@ -278,14 +312,23 @@ class LevelPlan:
             at_base = np.concatenate([(E == template.base).any(axis=1), (tri == template.base).any(axis=1)])
             dev = dev[:, ~at_base] if (~at_base).any() else dev
         err = safety * dev.max(axis=1) if M else np.zeros(0)
-        # Conflicts: footprints that share a face or touch faces sharing a vertex.
+        # Conflicts: footprints that share a face or touch faces sharing a vertex (candidates).
         A = sp.csr_matrix((np.ones(M * J), (np.repeat(np.arange(M), J), face.reshape(-1))), shape=(M, len(F)))
         A.data[:] = 1.0
         A.sum_duplicates()
         A.data[:] = 1.0
-        C = (A @ FF @ A.T).tocoo()
-        keep = C.row != C.col
-        nb_ptr, nb_idx = _csr(C.row[keep].astype(np.int64), C.col[keep].astype(np.int64), M)
+        C = sp.triu(A @ FF @ A.T, 1).tocoo()
+        ca, cb = C.row.astype(np.int64), C.col.astype(np.int64)
+        if overlap and len(ca):
+            # Face-level contact is coarse on a coarse body (half of those pairs lie more than a
+            # footprint edge apart): keep the pairs whose footprints really overlap, or nearly.
+            X = np.ascontiguousarray((V[F[face]] * bary[..., None]).sum(axis=-2))
+            edge_len = np.linalg.norm(X[:, E[:, 0]] - X[:, E[:, 1]], axis=-1)
+            margin = OVERLAP_MARGIN * float(np.median(edge_len))
+            hit = np.zeros(len(ca), np.bool_)
+            K.footprints_overlap(X, np.ascontiguousarray(N[roots]), ca, cb, _outline_edges(t, tri), tri, margin, hit)
+            ca, cb = ca[hit], cb[hit]
+        nb_ptr, nb_idx = _csr(np.concatenate([ca, cb]), np.concatenate([cb, ca]), M)
         degree = np.diff(nb_ptr)
         # Level slots: in order of decreasing lambda (ties: lower root vertex first).
         lam_slot = np.floor(lam_min / d).astype(np.int64)
@@ -344,22 +387,16 @@ class LevelPlan:
     def rho(self, V, N) -> np.ndarray:
         """The clearance factor per surface vertex at vertices ``V`` (unit normals ``N``): 1, or less
         where another layer of the body lies in front within ``clearance`` times the heights there."""
-        from scipy.spatial import cKDTree
-
         V = np.ascontiguousarray(V, np.float64)
         if self.rest_rho is not None and np.array_equal(V, self.rest_vertices):
             return self.rest_rho
         reach = self.clearance * self.hv
-        r = float(reach.max(initial=0.0))
         out = np.full(len(V), np.inf)
-        if r > 0:
-            pairs = cKDTree(V).query_pairs(r, output_type="ndarray")
-            if len(pairs):
-                a, b = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
-                d = np.linalg.norm(V[a] - V[b], axis=1)
-                sel = d < reach[a]
-                ptr, idx = _csr(a[sel].astype(np.int64), b[sel].astype(np.int64), len(V))
-                _kernels().clearance_kernel(out, V, np.ascontiguousarray(N, np.float64), ptr, idx, CONE)
+        if float(reach.max(initial=0.0)) > 0:
+            origin, cell, dims, ptr, idx = _vertex_grid(V, reach)
+            _kernels().clearance_kernel(
+                out, V, np.ascontiguousarray(N, np.float64), reach, origin, cell, dims, ptr, idx, CONE, CONE_EDGE
+            )
         with np.errstate(divide="ignore", invalid="ignore"):
             rho = np.where(reach > 0, np.minimum(1.0, out / np.where(reach > 0, reach, 1.0)), 1.0)
         return rho

@@ -25,8 +25,10 @@ and is bit-identical for any thread count and any order of the feathers (up to t
 - **bald**: the share of body area (one sample per face, at its centroid, weighted by its area)
   whose outward normal ray meets no feather triangle within a bound (default: the longest feather).
 - **pops**: per feather (matched by id between frames), the motion of its tip (the template vertex
-  farthest from the base) in its root frame (rows U, T, N at the root, origin at the root, in
-  feather lengths) between consecutive frames.
+  farthest from the base) in its root's skin frame (:func:`skin_frames`: the vertex normal and a
+  fixed edge of the mesh, origin at the root, in feather lengths) between consecutive frames. The
+  skin frame, not the coat's U, T: the orientation field can turn at a root by itself (where the
+  body folds), and a feather that does not follow it has not moved relative to the skin.
 
 The functions take and return numpy arrays; :func:`measure_frame` puts them
 together for a :class:`farmcoat.pipeline.FrameCoats`; :mod:`farmcoat.quality` measures the frames of a job.
@@ -601,12 +603,31 @@ class FrameQuality:
         return " ".join(parts)
 
 
+def skin_frames(vertices, faces, normals, roots) -> np.ndarray:
+    """Frames (M,3,3), rows U, T, N, attached to the skin at ``roots``: N the unit vertex normal, T
+    the edge to the root's lowest-numbered neighbour projected into the tangent plane. The frame
+    depends on the surface alone (not on the coat's orientation field, which may turn on its own),
+    so a tip's motion in it is the feather's motion relative to the skin it grows from."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    roots = np.asarray(roots, dtype=np.int64)
+    a = F.reshape(-1)
+    b = np.roll(F, -1, axis=1).reshape(-1)
+    first = np.full(len(V), np.iinfo(np.int64).max)
+    np.minimum.at(first, np.concatenate([a, b]), np.concatenate([b, a]))
+    N = np.asarray(normals, dtype=np.float64)[roots]
+    T = V[np.minimum(first[roots], len(V) - 1)] - V[roots]
+    T -= np.einsum("ij,ij->i", T, N)[:, None] * N
+    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
+    return np.stack([np.cross(T, N), T, N], axis=1)
+
+
 def _coat_tips(g) -> tuple[np.ndarray, np.ndarray]:
-    """A grown coat's feather ids and tips in their root frames (feather lengths)."""
+    """A grown coat's feather ids and tips in their skin frames (feather lengths)."""
     t = g.spec.template
     _, extent, tip = template_extent(t.vertices, t.base)
     lengths = g.scales[g.roots] * float(g.spec.scale) * extent
-    frames = np.stack([g.field.U[g.roots], g.field.T[g.roots], g.field.N[g.roots]], axis=1)
+    frames = skin_frames(g.surface.vertices, g.surface.faces, g.field.N, g.roots)
     return np.asarray(g.ids), local_tips(g.feathers[:, tip], g.surface.vertices[g.roots], frames, lengths)
 
 

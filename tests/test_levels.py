@@ -47,12 +47,18 @@ def bumpy():
     return _coat(V, m.faces)
 
 
+@pytest.fixture(scope="module")
+def torus():
+    m = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=48, minor_sections=24)
+    return _coat(m.vertices, m.faces)
+
+
 def _levels(surface, spec, roots=None, cull=None, plan=None):
     spec = CoatInputs(**{**spec.__dict__, "deform": "levels"})
     return grow(surface, spec, roots=roots, cull=cull, plan=plan)
 
 
-def _plan(surface, spec):
+def _plan(surface, spec, **options):
     g = grow(surface, spec)
     return g, LevelPlan.build(
         surface.vertices,
@@ -62,10 +68,11 @@ def _plan(surface, spec):
         g.scales * float(spec.scale),
         g.roots,
         spec.template,
+        **options,
     )
 
 
-@pytest.mark.parametrize("case", ["sphere", "bumpy"])
+@pytest.mark.parametrize("case", ["sphere", "bumpy", "torus"])
 def test_no_pairs_and_nothing_inside(case, request):
     from farmcoat.measure import feather_pairs, inside
 
@@ -163,9 +170,46 @@ def test_unknown_mode_and_foreign_roots(sphere):
         levels_deform(g.field, spec.template, other, 1.0, plan, surface.vertices, surface.faces)
 
 
-def test_heights_positive_and_levels_separated(bumpy):
-    """The construction's invariant: at a shared foot face, conflicting feathers' level values
-    differ by at least one slot, and every height is positive."""
+def _footprint_points(plan, row, per_edge=8):
+    """Dense samples of a feather's footprint triangles (on the rest surface)."""
+    X = (plan.rest_vertices[plan.faces[plan.face[row]]] * plan.bary[row][..., None]).sum(axis=-2)
+    w = np.array([(i, j, per_edge - i - j) for i in range(per_edge + 1) for j in range(per_edge + 1 - i)])
+    return X, (w / per_edge) @ X[_TRI].reshape(len(_TRI), 3, 3)
+
+
+_TRI = Template.builtin("contour").faces
+
+
+def _overlap(plan, a, b, normals):
+    """Do footprints a and b overlap, seen along their mean root normal? (dense samples of each
+    tested against the other's triangles, numpy: independent of the plan's kernel)"""
+    n = normals[plan.roots[a]] + normals[plan.roots[b]]
+    n /= np.linalg.norm(n)
+    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+
+    def flat(x):
+        return np.stack([x @ u, x @ w], axis=-1)
+
+    for p, q in ((a, b), (b, a)):
+        _, samples = _footprint_points(plan, p)
+        Xq, _ = _footprint_points(plan, q)
+        pts = flat(samples.reshape(-1, 3))
+        T = flat(Xq)[_TRI]  # (T,3,2)
+        e0, e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 1], T[:, 0] - T[:, 2]
+        rel = [pts[:, None] - T[None, :, k] for k in range(3)]
+        d = [e[None, :, 0] * r[..., 1] - e[None, :, 1] * r[..., 0] for e, r in zip((e0, e1, e2), rel)]
+        inside = ((d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)) | ((d[0] <= 0) & (d[1] <= 0) & (d[2] <= 0))
+        if inside.any():
+            return True
+    return False
+
+
+def test_heights_positive_and_overlapping_footprints_on_separate_levels(bumpy):
+    """The construction's invariant: feathers whose footprints overlap hold level slots at least
+    one apart, and every height is positive. Feathers on a shared foot face with the same slot
+    are there only because their footprints do not overlap (checked independently here)."""
     surface, spec = bumpy
     g, plan = _plan(surface, spec)
     assert (plan.height > 0).all()
@@ -176,6 +220,96 @@ def test_heights_positive_and_levels_separated(bumpy):
     faces, owner = faces[order], owner[order]
     same = faces[1:] == faces[:-1]
     a, b = owner[1:][same], owner[:-1][same]
-    differ = a != b
-    assert differ.any()
-    assert (np.abs(plan.slot[a[differ]] - plan.slot[b[differ]]) >= 1).all()
+    pairs = np.unique(np.sort(np.stack([a, b], 1)[a != b], axis=1), axis=0)
+    assert len(pairs) > 100
+    tied = pairs[plan.slot[pairs[:, 0]] == plan.slot[pairs[:, 1]]]
+    assert len(tied)  # the refinement frees some face-sharing pairs: the case is not trivial
+    assert not any(_overlap(plan, i, j, surface.normals) for i, j in tied)
+    # and without the refinement every face-sharing pair is on separate levels
+    _, coarse = _plan(surface, spec, overlap=False)
+    assert (coarse.slot[pairs[:, 0]] != coarse.slot[pairs[:, 1]]).all()
+    assert coarse.degree.sum() > plan.degree.sum()
+
+
+def _clearance(V, N, reach):
+    from farmcoat import _levels_kernels as K
+    from farmcoat.levels import CONE, CONE_EDGE, _vertex_grid
+
+    out = np.full(len(V), np.inf)
+    origin, cell, dims, ptr, idx = _vertex_grid(V, reach)
+    K.clearance_kernel(out, V, N, reach, origin, cell, dims, ptr, idx, CONE, CONE_EDGE)
+    return out
+
+
+def test_clearance_grid_matches_brute_force():
+    from farmcoat.levels import CONE, CONE_EDGE
+
+    rng = np.random.default_rng(11)
+    V = rng.uniform(-1, 1, size=(400, 3)) * [1.0, 1.0, 0.2]
+    N = rng.normal(size=(400, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    reach = rng.uniform(0, 0.5, size=400)
+    reach[::7] = 0.0
+    d = V[None, :, :] - V[:, None, :]
+    dist = np.linalg.norm(d, axis=-1)
+    along = np.einsum("vud,vd->vu", d, N)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.minimum(1, (along / dist - CONE_EDGE) / (CONE - CONE_EDGE))
+        w = s * s * (3 - 2 * s)
+        eff = np.where((dist < reach[:, None]) & (along > CONE_EDGE * dist), dist / w, np.inf)
+    assert np.allclose(_clearance(V, N, reach), eff.min(axis=1), rtol=1e-12, atol=0)
+
+
+def test_clearance_is_continuous_as_a_layer_enters_the_cone():
+    # A vertex u passes sideways over v (normal +z) at height 0.2: it enters v's cone of "in
+    # front" and leaves it. The clearance factor min(1, out / reach) never jumps.
+    xs = np.linspace(-0.6, 0.6, 2401)
+    reach = np.array([0.5, 0.0])
+    N = np.array([[0, 0, 1.0], [0, 0, -1.0]])
+    rho = []
+    for x in xs:
+        V = np.array([[0, 0, 0.0], [x, 0, 0.2]])
+        rho.append(min(1.0, _clearance(V, N, reach)[0] / reach[0]))
+    rho = np.array(rho)
+    assert rho.min() < 0.5 and rho[0] == 1.0 and rho[-1] == 1.0  # it does squash, and lets go
+    assert np.abs(np.diff(rho)).max() < 0.01  # steps of 0.0005 move it by less than 0.01
+
+
+def test_foot_points_are_the_closest_points_of_each_patch():
+    """The accelerated kernel (bounding spheres, a slab in x, a seed face) gives exactly the brute
+    force: BFS patch, closest point over every patch face, ties to the first face in BFS order."""
+    from farmcoat import _levels_kernels as K
+    from farmcoat.levels import _adjacency
+
+    m = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, np.int64)
+    vf_ptr, vf_idx, FF = _adjacency(F, len(V))
+    ptr, idx = FF.indptr.astype(np.int64), FF.indices.astype(np.int64)
+    rng = np.random.default_rng(5)
+    roots = rng.choice(len(V), 12, replace=False).astype(np.int64)
+    radius = rng.uniform(0.3, 0.8, size=12)
+    # targets: near and on the surface, and the roots themselves (exact ties at a vertex)
+    targets = V[roots][:, None, :] + rng.normal(scale=0.15, size=(12, 30, 3))
+    targets[:, 0] = V[roots]
+    face = np.zeros((12, 30), np.int64)
+    bary = np.zeros((12, 30, 3))
+    K.foot_points(V, F, vf_ptr, vf_idx, ptr, idx, roots, radius, targets, face, bary)
+    for i, w in enumerate(roots):
+        queue = list(vf_idx[vf_ptr[w] : vf_ptr[w + 1]])
+        seen = set(queue)
+        head = 0
+        while head < len(queue):
+            f = queue[head]
+            head += 1
+            for g in idx[ptr[f] : ptr[f + 1]]:
+                if g not in seen and (np.linalg.norm(V[F[g]] - V[w], axis=1) ** 2 <= radius[i] ** 2).all():
+                    seen.add(g)
+                    queue.append(g)
+        for j in range(30):
+            p = targets[i, j]
+            d = []
+            for f in queue:
+                u, v, t = K._closest_bary(p, *V[F[f]])
+                x = u * V[F[f, 0]] + v * V[F[f, 1]] + t * V[F[f, 2]] - p
+                d.append(x @ x)
+            assert face[i, j] == queue[int(np.argmin(d))]

@@ -367,6 +367,27 @@ def test_rigidly_moving_feather_does_not_pop_and_a_jump_does():
     assert m.pops(before, m.local_tips(jumped, roots, frames, lengths), threshold=0.5).count == 0
 
 
+def test_skin_frames_move_with_the_skin_and_ignore_the_orientation_field():
+    from farmcoat.geometry import area_weighted_normals
+
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    V, F = mesh.vertices, mesh.faces
+    roots = np.array([0, 17, 101])
+    frames = m.skin_frames(V, F, area_weighted_normals(V, F), roots)
+    assert np.allclose(np.einsum("mij,mkj->mik", frames, frames), np.eye(3))  # orthonormal rows
+    assert np.allclose(np.linalg.det(frames), 1.0)  # right-handed: U = T x N
+    # T runs to the lowest-numbered neighbour, in the tangent plane
+    nb = [min({int(v) for f in F if r in f for v in f} - {int(r)}) for r in roots]
+    e = V[nb] - V[roots]
+    assert (np.einsum("ij,ij->i", frames[:, 1], e) > 0).all()
+    assert np.allclose(np.einsum("ij,ij->i", frames[:, 1], frames[:, 2]), 0)
+    # a rigid motion of the body turns the frames with it
+    R, t = _rotation([1, -2, 0.5], 1.1), np.array([3.0, 0, -1])
+    W = V @ R.T + t
+    moved = m.skin_frames(W, F, area_weighted_normals(W, F), roots)
+    assert np.allclose(moved, frames @ R.T)
+
+
 def test_pops_match_feathers_by_id():
     i, j = m.match_ids([3, 5, 9, 12], [5, 12, 13])
     assert i.tolist() == [1, 3] and j.tolist() == [0, 1]
