@@ -12,11 +12,25 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
     before (numpy sums on a cKDTree query, commit e3556cf):
         owl 900 ms (CPU 960 ms); 1k 0.30 s, 10k 2.13 s, 100k 24.9 s (250 us a feather);
         peak memory 70.8 MiB for the owl (output 4.7 MiB), 0.37 GiB for 100k
-    after (compiled kernels, farmcoat._kernels):
+    compiled kernels (farmcoat._kernels, commit f83e17c):
         owl 57-63 ms (CPU 113-116 ms), 115 ms while another job held a core;
         1k 0.03 s, 10k 0.28 s, 100k 2.9 s (about 28 us a feather of CPU, linear);
         peak memory 4.8 MiB for the owl, 0.11 GiB for 100k (the output itself);
         first call of a fresh install compiles for about 12 s, later processes load the cache in ~0.15 s
+    2026-12-15, 2-core machine, shared; f83e17c's kernels run again beside the new ones:
+        owl 55.8-57.2 ms (CPU 111-113 ms); 100k at random vertices 1.64 s
+    after, 2026-12-15, 2-core machine, shared (each feather's nearby vertices gathered once and
+    bucketed by distance from its root, so a point scans only the buckets that can hold its K
+    nearest; the per-point and per-feather kernels compiled without reference counting; the same
+    feathers bit for bit):
+        owl 35.3-35.9 ms (CPU 68.6-72 ms), 54 ms while another job held a core;
+        feathers at random vertices (they fall more often where the body is dense, so they cost more
+        than the owl's spread ones): 1k 0.010 s, 10k 0.099 s, 100k 1.07-1.26 s (CPU 2.1-2.6 s),
+        1M 21.8 s with another job on one core (CPU 21.7 s: about 11 s on two free cores);
+        peak memory 4.9 MiB for the owl, 0.11 GiB for 100k, 1.11 GiB for 1M (the output is 1.10 GiB);
+        the first deform of a process (numba's start now falls in the field's grid) 12-22 ms
+    Run by turns with f83e17c's kernels in one process (so both see the same load), the deformation
+    takes 0.63-0.65 of their CPU time. Not reached: the owl at 30 ms and 1M under 10 s on this machine.
 """
 
 from __future__ import annotations
@@ -84,22 +98,27 @@ def main():
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     print(f"peak memory of the deformation:  {peak / 2**20:8.1f} MiB  (output {P.nbytes / 2**20:.1f} MiB)")
-    print("scaling (feathers -> seconds, us per feather):")
+    print("scaling (feathers at random vertices -> seconds, us per feather, CPU seconds):")
     rng = np.random.default_rng(0)
     for count in (1_000, 10_000, 100_000, 1_000_000):
         if count > args.max_feathers:
             break
         many = rng.integers(0, len(V), count)
-        t, _ = best_of(
-            lambda many=many: fc.deform(field, template, many, s), repeat=args.repeat if count <= 10_000 else 2
-        )
-        print(f"  {count:7d}  {t:8.3f} s  {t / count * 1e6:7.1f} us")
-    if args.max_feathers >= 100_000:
+        repeat = args.repeat if count <= 10_000 else 2
+        t, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=repeat)
+        cpu, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=1, cpu=True)
+        print(f"  {count:7d}  {t:8.3f} s  {t / count * 1e6:7.1f} us  (CPU {cpu:.2f} s)")
+    for count in (100_000, 1_000_000):
+        if count > args.max_feathers:
+            break
         tracemalloc.start()
-        out = fc.deform(field, template, rng.integers(0, len(V), 100_000), s)
+        out = fc.deform(field, template, rng.integers(0, len(V), count), s)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        print(f"peak memory for 100k feathers:   {peak / 2**30:8.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)")
+        print(
+            f"peak memory for {count // 1000}k feathers: {peak / 2**30:8.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)"
+        )
+        del out
 
 
 if __name__ == "__main__":

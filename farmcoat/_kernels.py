@@ -15,8 +15,14 @@ box around that sphere is scanned instead. Distances are ``sqrt((dx*dx + dy*dy) 
 numpy sums a length-3 axis in, and ties go to the lower vertex index, so the K chosen are exactly
 those of FIELD.md whichever way they were found.
 
-The small helpers are inlined (``inline="always"``) into the per-point function ``_point``: numba
-reference-counts every array passed in a call, and inlining lets it drop those counts from the loops.
+A feather (``deform_kernel``) first gathers the vertices near its root once, bucketed by their
+distance from the root (:class:`Nearby`); each of its points then scans only the buckets that can
+hold its K nearest, and falls back to the grid when the gathered vertices might not hold them all.
+
+The small helpers are inlined (``inline="always"``). The per-point and per-feather functions, which
+allocate nothing, are compiled without numba's reference counting (``_nrt=False``, as numba's own
+string helpers are): in their loops numba counted references to the arrays handed to the helpers,
+an atomic increment and decrement each time, which took up to a third of the deformation's time.
 """
 
 from __future__ import annotations
@@ -33,9 +39,16 @@ from .threads import env_threads
 # error_model="numpy": no zero-division checks (every divisor here is positive by construction).
 _OPTS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
 _INLINE = {**_OPTS, "inline": "always"}
+#: For functions that allocate nothing (see the module's docstring). ``_nrt`` is numba's private
+#: option: where a numba lacks it, the kernels compile with counting (slower, the same results).
+_UNCOUNTED = {**_OPTS, "_nrt": False} if hasattr(numba.core.cpu.CPUTargetOptions, "_nrt") else _OPTS
 #: Points (field_kernel, nearest_kernel) and feathers (deform_kernel) per parallel work item.
 POINTS_PER_BLOCK = 256
 FEATHERS_PER_BLOCK = 4
+#: A feather's nearby vertices (:class:`Nearby`): distance buckets, and how many vertices fit (a
+#: feather with more near its root, one much larger than the vertex spacing, uses the grid).
+SHELLS = 32
+NEARBY = 1024
 #: Kernel modes: what ``field_kernel`` writes per point (its row width). numpy ints, which numba
 #: types as int64 rather than as literals (a literal would compile ``_point`` once more).
 EVALUATE, FRAMES, DIRECTIONS = np.int64(0), np.int64(1), np.int64(2)
@@ -89,10 +102,17 @@ def _whole(k: float) -> int:
 def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
     """The grid and constants for the kernels. The cell side is about the typical distance to the
     K-th nearest vertex, so that most searches end after the first shell (27 cells)."""
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    extent = hi - lo
+    extent = V.max(axis=0) - V.min(axis=0)
     # K >= N: one cell (extent / h < 1 on every axis), positions are vertex indices.
     h = 2.0 * float(extent.max()) + 1.0 if K >= len(V) else _CELL_SIDE * _typical_distance(V, K, extent)
+    params = np.array([n1, n2, k1, k2, b, eps], dtype=np.float64)
+    return _bucketed(V, np.concatenate([N, T, U], axis=1), K, h, params, _whole(k1), _whole(k2))
+
+
+def _bucketed(V, NTU, K, h, params, ik1, ik2) -> FieldGrid:
+    """V (and its rows NTU) sorted into cells of side about h (larger if that makes too many)."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    extent = hi - lo
     limit = _CELLS_PER_VERTEX * len(V) + 64
     while np.prod(np.floor(extent / h) + 1) > limit:
         h *= max(float(np.cbrt(np.prod(np.floor(extent / h) + 1) / limit)), 1.1)
@@ -104,7 +124,6 @@ def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
     rank[order] = np.arange(len(order))
     start = np.zeros(int(dims.prod()) + 1, dtype=np.int64)
     np.cumsum(np.bincount(ids, minlength=int(dims.prod())), out=start[1:])
-    NTU = np.ascontiguousarray(np.concatenate([N, T, U], axis=1)[order])
     return FieldGrid(
         lo.copy(),
         float(h),
@@ -113,25 +132,29 @@ def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
         order,
         rank,
         np.ascontiguousarray(V[order]),
-        NTU,
+        np.ascontiguousarray(NTU[order]),
         float(np.abs(V).max() + extent.max()),
         int(K),
-        np.array([n1, n2, k1, k2, b, eps], dtype=np.float64),
-        _whole(k1),
-        _whole(k2),
+        params,
+        ik1,
+        ik2,
     )
 
 
 def _typical_distance(V: np.ndarray, K: int, extent: np.ndarray) -> float:
     """The median distance from a vertex to its (K+1)-th nearest (a query point lies between
-    vertices; a vertex is its own nearest), over a fixed sample."""
-    from scipy.spatial import cKDTree
-
+    vertices; a vertex is its own nearest), over a fixed sample, found by ``nearest_kernel`` on a
+    grid with the spacing of a cube (so no k-d tree library is loaded for it). K < N."""
+    cube = max(float(extent.max()) / np.cbrt(len(V)), 1e-300)
+    probe = _bucketed(V, np.zeros((len(V), 9)), K + 1, cube, np.zeros(6), -1, -1)
     sample = V[np.linspace(0, len(V) - 1, min(len(V), 2048)).astype(np.int64)]
-    d, _ = cKDTree(V).query(sample, k=[min(K + 1, len(V))])
-    h = float(np.median(d))
+    index = np.empty((len(sample), K + 1), dtype=np.int64)
+    dist = np.empty((len(sample), K + 1))
+    with threads():
+        nearest_kernel(sample, index, dist, probe)
+    h = float(np.median(dist[:, K]))
     # Many coincident vertices can make the median zero; fall back to the spacing of a cube.
-    return h if h > 0 else max(float(extent.max()) / np.cbrt(len(V)), 1e-300)
+    return h if h > 0 else cube
 
 
 @contextmanager
@@ -234,7 +257,7 @@ def _box(p0, p1, p2, radius, grid, bd, bo, bq):
                 )
 
 
-@njit(**_OPTS)
+@njit(**_UNCOUNTED)
 def _knn(p0, p1, p2, grid, bd, bo, bq, radius):
     """The K nearest vertices of p into (bd, bo, bq), sorted by (distance, index). ``radius`` is
     known to hold them (np.inf if nothing is known): when it spans few cells one box is scanned."""
@@ -336,17 +359,16 @@ def _power(x, k, ik):
 
 
 @njit(**_INLINE)
-def _sums(p0, p1, p2, near, bd, bq, grid):
+def _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2):
     """F and G at p over slots 0..K-1, times one common factor ``dmin^kc`` (kc the larger exponent
     when dmin < 1, else the smaller: the largest weight of the point), so no weight exceeds 1."""
-    V, NTU, params, ik1, ik2 = grid.V, grid.NTU, grid.params, grid.ik1, grid.ik2
     n1, n2, k1, k2, b, eps = params[0], params[1], params[2], params[3], params[4], params[5]
     dmin = max(bd[near], eps)
     kc = max(k1, k2) if dmin < 1.0 else min(k1, k2)
     c1 = 1.0 if kc == k1 else dmin ** (kc - k1)
     c2 = 1.0 if kc == k2 else dmin ** (kc - k2)
     sa0 = sa1 = sa2 = st0 = st1 = st2 = su0 = su1 = su2 = 0.0
-    for i in range(grid.K):
+    for i in range(K):
         q = bq[i]
         ratio = dmin / max(bd[i], eps)
         w1 = c1 * _power(ratio, k1, ik1)
@@ -411,29 +433,36 @@ def _width(G0, G1, G2, f0, f1, f2, q, NTU):
     return r0 / length, r1 / length, r2 / length
 
 
-@njit(**_OPTS)
-def _point(p0, p1, p2, grid, bd, bo, bq, radius, mode, out):
-    """Everything about one point p, by ``mode``: EVALUATE writes F, G into out (6 numbers),
-    FRAMES the rows g, f, n (9), DIRECTIONS f (3); (bd, bo, bq) receive its K nearest, known to lie
-    within ``radius`` (see _knn)."""
+@njit(**_INLINE)
+def _frame(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2, mode, out, row):
+    """What ``mode`` asks of p, from its K nearest (grid positions bq, distances bd; ``near`` the
+    slot of the nearest): EVALUATE writes F, G into out (6 numbers), FRAMES the rows g, f, n (9),
+    DIRECTIONS f (3)."""
+    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2)
+    if mode == EVALUATE:
+        out[row, 0], out[row, 1], out[row, 2], out[row, 3], out[row, 4], out[row, 5] = F0, F1, F2, G0, G1, G2
+        return
+    q = bq[near]
+    f0, f1, f2 = _direction(F0, F1, F2, q, NTU)
+    if mode == DIRECTIONS:
+        out[row, 0], out[row, 1], out[row, 2] = f0, f1, f2
+        return
+    g0, g1, g2 = _width(G0, G1, G2, f0, f1, f2, q, NTU)
+    out[row, 0], out[row, 1], out[row, 2] = g0, g1, g2
+    out[row, 3], out[row, 4], out[row, 5] = f0, f1, f2
+    out[row, 6], out[row, 7], out[row, 8] = g1 * f2 - g2 * f1, g2 * f0 - g0 * f2, g0 * f1 - g1 * f0
+
+
+@njit(**_UNCOUNTED)
+def _point(p0, p1, p2, grid, bd, bo, bq, radius, mode, out, row):
+    """Everything about one point p, by ``mode`` (see _frame); (bd, bo, bq) receive its K nearest,
+    known to lie within ``radius`` (see _knn)."""
     if grid.K == grid.V.shape[0]:
         near = _all(p0, p1, p2, grid, bd, bo, bq)
     else:
         _knn(p0, p1, p2, grid, bd, bo, bq, radius)
         near = 0
-    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, grid)
-    if mode == EVALUATE:
-        out[0], out[1], out[2], out[3], out[4], out[5] = F0, F1, F2, G0, G1, G2
-        return
-    q = bq[near]
-    f0, f1, f2 = _direction(F0, F1, F2, q, grid.NTU)
-    if mode == DIRECTIONS:
-        out[0], out[1], out[2] = f0, f1, f2
-        return
-    g0, g1, g2 = _width(G0, G1, G2, f0, f1, f2, q, grid.NTU)
-    out[0], out[1], out[2] = g0, g1, g2
-    out[3], out[4], out[5] = f0, f1, f2
-    out[6], out[7], out[8] = g1 * f2 - g2 * f1, g2 * f0 - g0 * f2, g0 * f1 - g1 * f0
+    _frame(p0, p1, p2, near, bd, bq, grid.V, grid.NTU, grid.params, grid.K, grid.ik1, grid.ik2, mode, out, row)
 
 
 # -- parallel drivers ------------------------------------------------------------------------------
@@ -450,7 +479,7 @@ def field_kernel(P, mode, out, grid):
         bd, bo, bq = _scratch(grid.K)
         first = block * POINTS_PER_BLOCK
         for m in range(first, min(M, first + POINTS_PER_BLOCK)):
-            _point(P[m, 0], P[m, 1], P[m, 2], grid, bd, bo, bq, np.inf, mode, out[m])
+            _point(P[m, 0], P[m, 1], P[m, 2], grid, bd, bo, bq, np.inf, mode, out, m)
 
 
 @njit(**_OPTS)
@@ -472,25 +501,137 @@ def nearest_kernel(P, index, dist, grid):
 
 
 @njit(**_INLINE)
-def _radius(p0, p1, p2, V, near):
-    """The farthest from p of the vertices at positions ``near``: p's K nearest lie within it."""
-    radius = 0.0
-    for q in near:
+def _radius(p0, p1, p2, V, known, j):
+    """The farthest from p of the vertices at grid positions ``known[j]``: p's K nearest lie within it."""
+    # sqrt is monotonic, so the root of the largest square is the largest distance, exactly.
+    far = 0.0
+    for k in range(known.shape[1]):
+        q = known[j, k]
         dx = p0 - V[q, 0]
         dy = p1 - V[q, 1]
         dz = p2 - V[q, 2]
-        radius = max(radius, np.sqrt((dx * dx + dy * dy) + dz * dz))
-    return radius
+        far = max(far, (dx * dx + dy * dy) + dz * dz)
+    return np.sqrt(far)
+
+
+class Nearby(NamedTuple):
+    """The vertices within some distance R of a feather's root (one per work item, reused), bucketed
+    by their distance r from the root into ``SHELLS`` shells of width R / SHELLS: shell b is slots
+    ``ptr[b] : ptr[b + 1]``. ``V`` (coordinates), ``order`` (vertex indices) and ``pos`` (grid
+    positions) per slot; ``at`` and ``shell`` are the bucketing's scratch."""
+
+    V: np.ndarray
+    order: np.ndarray
+    pos: np.ndarray
+    at: np.ndarray
+    shell: np.ndarray
+    ptr: np.ndarray
 
 
 @njit(**_OPTS)
-def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known):
+def _nearby():
+    """Room for NEARBY vertices."""
+    return Nearby(
+        np.empty((NEARBY, 3)),
+        np.empty(NEARBY, dtype=np.int64),
+        np.empty(NEARBY, dtype=np.int64),
+        np.empty(NEARBY, dtype=np.int64),
+        np.empty(NEARBY, dtype=np.int64),
+        np.empty(SHELLS + 1, dtype=np.int64),
+    )
+
+
+@njit(**_INLINE)
+def _gather(c0, c1, c2, R, grid, near):
+    """The vertices within R of c into ``near``, bucketed by distance (distances computed as _scan
+    does); False when there are more than it holds."""
+    h, origin, start, V, order = grid.h, grid.origin, grid.start, grid.V, grid.order
+    ny, nz = grid.dims[1], grid.dims[2]
+    wide = R + _slack(grid, c0, c1, c2)
+    x0, x1 = max(_cell(c0 - wide, origin[0], h), 0), min(_cell(c0 + wide, origin[0], h), grid.dims[0] - 1)
+    y0, y1 = max(_cell(c1 - wide, origin[1], h), 0), min(_cell(c1 + wide, origin[1], h), ny - 1)
+    z0, z1 = max(_cell(c2 - wide, origin[2], h), 0), min(_cell(c2 + wide, origin[2], h), nz - 1)
+    limit, per, ptr = _limit(R), SHELLS / R, near.ptr
+    ptr[:] = 0
+    n = 0
+    for ix in range(x0, x1 + 1):
+        gx = _gap(c0, origin[0] + ix * h, origin[0] + (ix + 1) * h)
+        for iy in range(y0, y1 + 1):
+            gy = _gap(c1, origin[1] + iy * h, origin[1] + (iy + 1) * h)
+            if gx * gx + gy * gy > wide * wide:
+                continue
+            base = (ix * ny + iy) * nz
+            for q in range(start[base + z0], start[base + z1 + 1]):
+                dx = c0 - V[q, 0]
+                dy = c1 - V[q, 1]
+                dz = c2 - V[q, 2]
+                d2 = (dx * dx + dy * dy) + dz * dz
+                if d2 > limit or np.sqrt(d2) > R:
+                    continue
+                if n == NEARBY:
+                    return False
+                b = min(np.int64(np.sqrt(d2) * per), SHELLS - 1)
+                near.at[n], near.shell[n] = q, b
+                ptr[b + 1] += 1
+                n += 1
+    # A counting sort by shell; ptr[b] is shell b's next free slot while placing.
+    for b in range(SHELLS):
+        ptr[b + 1] += ptr[b]
+    for i in range(n):
+        b, q = near.shell[i], near.at[i]
+        k = ptr[b]
+        ptr[b] = k + 1
+        near.V[k, 0], near.V[k, 1], near.V[k, 2] = V[q, 0], V[q, 1], V[q, 2]
+        near.order[k], near.pos[k] = order[q], q
+    for b in range(SHELLS, 0, -1):
+        ptr[b] = ptr[b - 1]
+    ptr[0] = 0
+    return True
+
+
+@njit(**_INLINE)
+def _listed(p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, slack, bd, bo, bq, radius):
+    """The K nearest of p, known to lie within ``radius``, from the vertices within R of c (the
+    arrays of a :class:`Nearby` filled by _gather) when those surely hold them: True if so, with grid
+    positions in bq. p's K nearest lie within |p - c| + radius of c, so only the shells that reach
+    that far are scanned, and all of them are listed when that is at most R. With no radius known
+    (the base vertex), the first shells holding K vertices bound c's K nearest, and so p's."""
+    dx = p0 - c0
+    dy = p1 - c1
+    dz = p2 - c2
+    delta = np.sqrt((dx * dx + dy * dy) + dz * dz) + slack
+    per = SHELLS / R
+    if radius == np.inf:
+        # The shells up to b hold at least K vertices within (b + 1) / per of c.
+        for b in range(SHELLS):
+            if ptr[b + 1] >= K:
+                radius = delta + (b + 1) / per
+                break
+    if not delta + radius <= R:  # also when fewer than K were gathered (radius still infinite)
+        return False
+    last = min(np.int64((delta + radius) * per), SHELLS - 1)
+    count, _ = _scan(p0, p1, p2, 0, ptr[last + 1], NV, Norder, 0, K, bd, bo, bq, _limit(radius))
+    if count < K:
+        return False
+    for i in range(K):
+        bq[i] = Npos[bq[i]]
+    return True
+
+
+@njit(**_UNCOUNTED)
+def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known, near, R):
     """Algorithm 2 for one feather into ``out`` (J,3): root at grid position ``w``, scale ``sm``.
     ``B`` holds the frames of a layer's parents and ``known`` the K nearest (grid positions) of each
-    template vertex evaluated so far: a point's search starts from those of its ``source``, one
-    template edge away, whose farthest bounds its own K nearest (so one small box holds them)."""
+    template vertex evaluated so far: the farthest of those of a point's ``source``, one template
+    edge away, bounds its own K nearest. Those are sought among the vertices within ``R`` of the
+    root (``near``, gathered unless R is 0) when those surely hold them, else in the grid (one small
+    box around that bound)."""
     t_base, parents, parent_ptr, vertices, vertex_ptr, pair_ptr, pair_parent, pair_slot, offset, source = layers
     V, NTU = grid.V, grid.NTU
+    c0, c1, c2 = V[w, 0], V[w, 1], V[w, 2]
+    listed = R > 0 and _gather(c0, c1, c2, R, grid, near)
+    NV, Norder, Npos, ptr, K = near.V, near.order, near.pos, near.ptr, grid.K
+    params, ik1, ik2 = grid.params, grid.ik1, grid.ik2
     # The root frame has rows U, T, N: the base vertex is v + s * t_base @ R.
     for d in range(3):
         out[base, d] = V[w, d] + sm * ((t_base[0] * NTU[w, 6 + d] + t_base[1] * NTU[w, 3 + d]) + t_base[2] * NTU[w, d])
@@ -499,9 +640,15 @@ def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known):
         for i in range(first, parent_ptr[L + 1]):
             j = parents[i]
             p0, p1, p2 = out[j, 0], out[j, 1], out[j, 2]
-            radius = np.inf if source[j] < 0 or grid.K == V.shape[0] else _radius(p0, p1, p2, V, known[source[j]])
-            _point(p0, p1, p2, grid, bd, bo, bq, radius, FRAMES, B[i - first])
-            known[j] = bq
+            radius = np.inf if source[j] < 0 or grid.K == V.shape[0] else _radius(p0, p1, p2, V, known, source[j])
+            if listed and _listed(
+                p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, _slack(grid, p0, p1, p2), bd, bo, bq, radius
+            ):
+                _frame(p0, p1, p2, 0, bd, bq, V, NTU, params, K, ik1, ik2, FRAMES, B, i - first)
+            else:
+                _point(p0, p1, p2, grid, bd, bo, bq, radius, FRAMES, B, i - first)
+            for k in range(grid.K):
+                known[j, k] = bq[k]
         for v in range(vertex_ptr[L], vertex_ptr[L + 1]):
             a0 = a1 = a2 = 0.0
             for e in range(pair_ptr[v], pair_ptr[v + 1]):
@@ -513,6 +660,38 @@ def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known):
             count = pair_ptr[v + 1] - pair_ptr[v]
             j = vertices[v]
             out[j, 0], out[j, 1], out[j, 2] = a0 / count, a1 / count, a2 / count
+
+
+@njit(**_INLINE)
+def _parent_reach(layers):
+    """A bound, per unit scale, on the distance from the root of every point whose frame is
+    evaluated (the base vertex, and the vertices of every layer but the last)."""
+    t_base, vertex_ptr, pair_ptr, offset = layers[0], layers[4], layers[5], layers[8]
+    reach = _norm(t_base[0], t_base[1], t_base[2])
+    for L in range(vertex_ptr.shape[0] - 2):
+        longest = 0.0
+        for e in range(pair_ptr[vertex_ptr[L]], pair_ptr[vertex_ptr[L + 1]]):
+            longest = max(longest, _norm(offset[e, 0], offset[e, 1], offset[e, 2]))
+        reach += longest
+    return reach
+
+
+@njit(**_OPTS)
+def _feathers(out, roots, s, base, layers, grid, first, last, widest, reach):
+    """Feathers first..last-1 of deform_kernel (one work item), with scratch of their own (made here,
+    not in the parallel loop's body: numba's parallel lowering crashes on a NamedTuple of arrays
+    built there)."""
+    bd, bo, bq = _scratch(grid.K)
+    B = np.empty((widest, 9))
+    known = np.empty((out.shape[1], grid.K), dtype=np.int64)
+    near = _nearby()
+    for m in range(first, last):
+        # A point at D from the root has its K nearest within D + d_K of the root (_listed checks
+        # that, point by point); D is at most s * reach and the cell side h is about d_K. Of the
+        # R tried on the owl this one (2 s * reach + h gathers more) was the fastest. K == N: no
+        # search at all.
+        R = abs(s[m]) * reach + grid.h if grid.K < grid.V.shape[0] else 0.0
+        _feather(out[m], grid.rank[roots[m]], s[m], base, layers, grid, bd, bo, bq, B, known, near, R)
 
 
 @njit(parallel=True, **_OPTS)
@@ -528,10 +707,7 @@ def deform_kernel(out, roots, s, base, layers, grid):
     widest = 0
     for L in range(parent_ptr.shape[0] - 1):
         widest = max(widest, parent_ptr[L + 1] - parent_ptr[L])
-    M = roots.shape[0]
+    reach, M = _parent_reach(layers), roots.shape[0]
     for block in prange((M + FEATHERS_PER_BLOCK - 1) // FEATHERS_PER_BLOCK):
-        bd, bo, bq = _scratch(grid.K)
-        B = np.empty((widest, 9))
-        known = np.empty((out.shape[1], grid.K), dtype=np.int64)
-        for m in range(block * FEATHERS_PER_BLOCK, min(M, (block + 1) * FEATHERS_PER_BLOCK)):
-            _feather(out[m], grid.rank[roots[m]], s[m], base, layers, grid, bd, bo, bq, B, known)
+        first = block * FEATHERS_PER_BLOCK
+        _feathers(out, roots, s, base, layers, grid, first, min(M, first + FEATHERS_PER_BLOCK), widest, reach)

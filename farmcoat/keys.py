@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
 from .geometry import MAX_COORDINATE, coordinate_problem
@@ -144,7 +143,6 @@ def resolve_key_vertices(curves, rest_vertices) -> np.ndarray:
     the closest rest vertex (ties: the lowest index). Two keys on one vertex are an error."""
     V = np.asarray(rest_vertices, dtype=np.float64)
     out = np.empty(len(curves), dtype=np.int64)
-    tree = None
     by_point = [c for c in curves if c.vertex is None]
     if by_point:
         problem = coordinate_problem(V, "mesh vertices")
@@ -158,12 +156,9 @@ def resolve_key_vertices(curves, rest_vertices) -> np.ndarray:
                 )
             out[i] = curve.vertex
             continue
-        tree = cKDTree(V) if tree is None else tree
-        dist, _ = tree.query(curve.near)
-        # The tree returns any one of several equidistant vertices; decide ties exactly here.
-        cand = np.asarray(tree.query_ball_point(curve.near, dist * (1 + 1e-9) + 1e-300), dtype=np.int64)
-        d2 = np.sum((V[cand] - curve.near) ** 2, axis=1)
-        out[i] = cand[d2 == d2.min()].min()
+        # Every squared distance (no k-d tree: a few keys, and scipy.spatial would cost each frame's
+        # process more to load); argmin takes the first of equal ones, the lowest index.
+        out[i] = np.argmin(np.sum((V - curve.near) ** 2, axis=1))
     values, counts = np.unique(out, return_counts=True)
     if np.any(counts > 1):
         vertex = values[counts > 1][0]

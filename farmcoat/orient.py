@@ -17,7 +17,6 @@ import logging
 import numpy as np
 import potpourri3d as pp3d
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
 from .geometry import area_weighted_normals, referenced, weld
@@ -124,6 +123,8 @@ def orientation_field(
     Tw, sw = np.zeros((len(w.vertices), 3)), np.zeros(len(w.vertices))
     Tw[sub], sw[sub] = T, s
     if len(sub) < len(w.vertices):
+        from scipy.spatial import cKDTree  # rare (vertices in no face): not loaded for every frame
+
         lonely = np.flatnonzero(~used)
         _, near = cKDTree(Vs).query(w.vertices[lonely])
         Tw[lonely], sw[lonely] = T[near], s[near]
@@ -203,6 +204,8 @@ def _fill_unreached(
     if not bad.any():
         return T, s
     log.warning("orientation: %d vertices lie on parts with no key; they copy the nearest keyed part", bad.sum())
+    from scipy.spatial import cKDTree  # rare (parts with no key): not loaded for every frame
+
     good = np.flatnonzero(~bad)
     _, near = cKDTree(V[good]).query(V[bad])
     T, s = T.copy(), s.copy()

@@ -8,6 +8,7 @@ extreme exponents) shows the search is exact and the rescaling equivalent.
 
 import numpy as np
 import pytest
+import trimesh
 
 import farmcoat as fc
 from farmcoat import _kernels
@@ -246,36 +247,52 @@ def test_body_at_one_point():
 
 # -- the fused deformation -------------------------------------------------------------------------------
 def layer_by_layer(field, template, roots, s):
-    """Algorithm 2 as one vectorised numpy step per layer, on ``field.frames``."""
+    """Algorithm 2 one numpy step per layer on ``field.frames`` (each point searched on its own in
+    the grid), with the kernel's order of operations, so the two agree bit for bit."""
     t = template.vertices
-    R = np.stack([field.U[roots], field.T[roots], field.N[roots]], axis=1)
+    U, T, N = field.U[roots], field.T[roots], field.N[roots]
+    tb, sm = t[template.base], s[:, None]
     P = np.empty((len(roots), len(t), 3))
-    P[:, template.base] = field.V[roots] + s[:, None] * np.einsum("c,mcd->md", t[template.base], R)
+    P[:, template.base] = field.V[roots] + sm * ((tb[0] * U + tb[1] * T) + tb[2] * N)
     for layer in template.layers:
         B = field.frames(P[:, layer.parents].reshape(-1, 3)).reshape(len(roots), -1, 3, 3)
-        predicted = P[:, layer.pairs_parent] + s[:, None, None] * np.einsum(
-            "pc,mpcd->mpd", t[layer.pairs_child] - t[layer.pairs_parent], B[:, layer.pairs_slot]
-        )
-        P[:, layer.vertices] = np.add.reduceat(predicted, layer.starts, axis=1) / layer.counts[None, :, None]
+        for v, start, count in zip(layer.vertices, layer.starts, layer.counts):
+            total = np.zeros((len(roots), 3))
+            for e in range(start, start + count):
+                k, rows = layer.pairs_parent[e], B[:, layer.pairs_slot[e]]
+                o = t[v] - t[k]
+                total += P[:, k] + sm * ((o[0] * rows[:, 0] + o[1] * rows[:, 1]) + o[2] * rows[:, 2])
+            P[:, v] = total / count
     return P
 
 
+def dense_sphere():
+    """2562 vertices: more than a feather's nearby list holds when feathers span the body."""
+    m = trimesh.creation.icosphere(subdivisions=4)
+    V = np.asarray(m.vertices)
+    N = fc.vertex_normals(V, m.faces)
+    T = unit(np.cross(N, [0.3, 0.4, 0.87]))[0]
+    return V, N, T
+
+
 @pytest.mark.parametrize(
-    "name, params, size",
+    "body, name, params, size",
     [
-        ("contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.4),
-        ("quill", (1.0, 0.4, 8, 4, 0.01, 10), 0.4),
-        ("clump", (0.7, 1.0, 3, 3, 0.2, 200), 0.4),
-        ("flight", (0.5, 1.0, 8, 8, 0.01, 6), 4.0),
+        ("blob", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.4),
+        ("blob", "quill", (1.0, 0.4, 8, 4, 0.01, 10), 0.4),
+        ("blob", "clump", (0.7, 1.0, 3, 3, 0.2, 200), 0.4),  # K >= N: every vertex
+        ("blob", "flight", (0.5, 1.0, 8, 8, 0.01, 6), 4.0),  # feathers larger than the body
+        ("blob", "primary", (0.7, 1.0, 2.5, 0.5, 0.2, 12), 0.3),  # exponents that are not whole
+        ("grid", "contour", (0.5, 1.0, 8, 8, 0.01, 9), 1.5),  # exact ties between vertices
+        ("sphere", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.05),  # small: the nearby lists
+        ("sphere", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 3.0),  # too many nearby: the grid
     ],
 )
-def test_deform_equals_the_layer_by_layer_loop(blob, name, params, size):
-    # Feathers from small (one search box per point) to larger than the body (shells).
-    V, _, N, T, _ = blob
+def test_deform_is_bit_identical_to_the_layer_by_layer_loop(blob, body, name, params, size):
+    V, N, T = {"blob": lambda: (blob[0], blob[2], blob[3]), "grid": grid_body, "sphere": dense_sphere}[body]()
     field = fc.VectorField(V, N, T, *params[:5], neighbours=params[5])
     tpl = fc.Template.builtin(name)
     roots = np.arange(len(V))
     s = np.linspace(-0.75, 1.0, len(V)) * size
-    got = fc.deform(field, tpl, roots, s)
-    np.testing.assert_allclose(got, layer_by_layer(field, tpl, roots, s), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(fc.deform(field, tpl, roots, s), layer_by_layer(field, tpl, roots, s))
     assert fc.deform(field, tpl, [], s).shape == (0, len(tpl.vertices), 3)

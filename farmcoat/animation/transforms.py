@@ -4,7 +4,6 @@ column vectors (``p' = M @ p``) and a node's local matrix is ``T @ R @ S``."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def quat_to_matrix(q) -> np.ndarray:
@@ -66,6 +65,8 @@ def decompose(matrices) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     s[..., 0] *= np.where(np.linalg.det(lin) < 0, -1.0, 1.0)
     u, _, vt = np.linalg.svd(lin / s[..., None, :])
     r = u @ vt
+    from scipy.spatial.transform import Rotation  # here: a static mesh's frame never loads scipy.spatial
+
     flat = r.reshape(-1, 3, 3)
     q = Rotation.from_matrix(flat).as_quat().reshape(r.shape[:-2] + (4,))
     residual = float(np.abs(r * s[..., None, :] - lin).max(initial=0.0))
