@@ -1,8 +1,14 @@
-"""How long the command line takes to start: `farmcoat --help`, `--version`, and `validate` of the demo.
+"""How long the command line takes to start: `farmcoat --help`, `--version`, `validate` of the demo,
+and the fixed cost of `farmcoat frame`.
 
 Each command runs in a fresh process (best of N wall-clock runs); `python -X importtime` then names
-what `import farmcoat.cli` costs. `validate` reads the mesh and builds the coat's placement, so its
-time is mostly that work, not start-up; `--help` is start-up alone.
+what `import farmcoat.cli` and `import farmcoat.runner` cost. `validate` reads the mesh and builds
+the coat's placement, so its time is mostly that work, not start-up; `--help` is start-up alone.
+The frame is the demo's frame 1 shrunk to 8 x 6 pixels, 1 spp and 50 feathers, so that its time is
+what every `farmcoat frame` process pays before and around its own work: imports, numba's start and
+cache loads, the job and mesh, the orientation field, Mitsuba's variant and scene. It runs with the
+mesh cache (farmcoat.diskcache) in a folder of its own: the first run parses the mesh ("cold"), the
+later ones find it ("warm", what the frames of a shot after its first pay).
 
     .venv/bin/python benchmarks/bench_startup.py [--repeat 5]
 
@@ -15,13 +21,28 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
         farmcoat --help 0.07-0.085 s; --version 0.068-0.080 s; import farmcoat.cli 0.027-0.041 s;
         farmcoat validate jobs/demo.yaml 0.88-1.21 s, of which the start-up is the 0.08 s above and the
         rest is the work itself (pydantic, trimesh and scipy imports, the mesh, the shot's checks)
+
+    the fixed cost of `farmcoat frame` (the tiny frame), 2026-12-15, 2-core machine, shared:
+        before (commit f83e17c, run again from a copy): 1.56-1.69 s; import farmcoat.runner 0.68 s
+        (scipy.spatial 0.28 s through farmcoat.keys; trimesh 0.16 s through farmcoat.animation),
+        numba's start on the first deform 0.18-0.30 s (it loads scipy.spatial again for the grid)
+        after (no scipy.spatial: the keys' nearest vertex in numpy, the grid's cell side from its own
+        search; trimesh, pygltflib and scipy.spatial imported only where used; parsed meshes kept by
+        farmcoat.diskcache): 1.25-1.35 s warm, 1.57-1.79 s cold; import farmcoat.runner 0.36-0.44 s;
+        validate jobs/demo.yaml 0.53 s
+        Not halved. What remains, warm: Python with numpy, pydantic and the job schema 0.4 s, numba's
+        import and start 0.3-0.35 s (its typing context, built on the first compiled call even when
+        the code comes from the cache), potpourri3d with scipy.sparse 0.12 s, Mitsuba's import and
+        variant 0.18-0.22 s (farmcoat.render), the orientation field, scene, render and writes 0.1 s
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,24 +50,30 @@ ROOT = Path(__file__).resolve().parents[1]
 FARMCOAT = Path(sys.executable).with_name("farmcoat")
 
 
-def best_of(command: list[str], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run(command, cwd=ROOT, check=True, capture_output=True)
-        times.append(time.perf_counter() - t0)
-    return min(times)
+#: The demo's frame 1, small enough that its own work is negligible.
+TINY_FRAME = ["--frame", "1", "--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
+TINY_FRAME += ["--set", "coats.0.roots.count=50"]
 
 
-def import_cost() -> float:
+def best_of(command: list[str], repeat: int, env: dict[str, str] | None = None) -> float:
+    return min(timed(command, env) for _ in range(repeat))
+
+
+def timed(command: list[str], env: dict[str, str] | None = None) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(command, cwd=ROOT, check=True, capture_output=True, env=env)
+    return time.perf_counter() - t0
+
+
+def import_cost(module: str) -> float:
     out = subprocess.run(
-        [sys.executable, "-X", "importtime", "-c", "import farmcoat.cli"],
+        [sys.executable, "-X", "importtime", "-c", f"import {module}"],
         cwd=ROOT,
         capture_output=True,
         text=True,
         check=True,
     ).stderr
-    last = [line for line in out.splitlines() if line.rstrip().endswith("farmcoat.cli")][-1]
+    last = [line for line in out.splitlines() if line.rstrip().endswith(module)][-1]
     return int(last.split("|")[1]) / 1e6
 
 
@@ -60,7 +87,13 @@ def main() -> None:
         ("farmcoat validate jobs/demo.yaml", [str(FARMCOAT), "validate", "jobs/demo.yaml"]),
     ]:
         print(f"{name:36s} {best_of(command, args.repeat):6.3f} s")
-    print(f"{'import farmcoat.cli (importtime)':36s} {import_cost():6.3f} s")
+    for module in ("farmcoat.cli", "farmcoat.runner"):
+        print(f"{'import ' + module + ' (importtime)':36s} {import_cost(module):6.3f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "FARMCOAT_CACHE": str(Path(tmp) / "cache")}
+        frame = [str(FARMCOAT), "frame", "jobs/demo.yaml", "--out", str(Path(tmp) / "out"), *TINY_FRAME]
+        print(f"{'farmcoat frame, tiny (cold cache)':36s} {timed(frame, env):6.3f} s")
+        print(f"{'farmcoat frame, tiny (warm cache)':36s} {best_of(frame, args.repeat, env):6.3f} s")
 
 
 if __name__ == "__main__":

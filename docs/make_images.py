@@ -12,6 +12,13 @@ close-up of its left wing (coverts over the remiges' vanes, rachis and barbs). R
         --set render.camera.fov=26
     .venv/bin/python docs/make_images.py
 
+docs/colour-map.png is Spot's colour map (scenes/spot/spot_patches.png), her body textured with it
+(jobs/spot.yaml with a single feather) and her coat coloured by it (``python docs/make_images.py
+colour-map`` makes it alone):
+
+    .venv/bin/farmcoat run jobs/spot.yaml
+    .venv/bin/farmcoat run jobs/spot.yaml --out out/spot-body --set 'coats.0.roots={indices: [0]}'
+
 docs/bird-flap.gif is the flap, every second frame, small and at 4 spp (about 10 s a frame on 2 cores):
 
     .venv/bin/farmcoat run jobs/bird.yaml --frames 1-48x2 -j 2 --out out/bird-flap \
@@ -21,7 +28,11 @@ docs/bird-flap.gif is the flap, every second frame, small and at 4 spp (about 10
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+
+import numpy as np
+from PIL import Image
 
 from farmcoat.render.preview import contact_sheet, read_rgba, tonemap, write_png
 
@@ -51,7 +62,23 @@ def label(job: str, frame: int) -> str:
     return "bird, wing close-up" if job == "bird/bird-wing" else f"{job}, frame {frame}"
 
 
+def colour_map_sheet() -> None:
+    coat = frame_image("spot", 1)
+    height, width = coat.shape[:2]
+    with Image.open(ROOT / "scenes" / "spot" / "spot_patches.png") as texture:
+        square = np.asarray(texture.convert("RGB").resize((height, height), Image.Resampling.LANCZOS))
+    flat = np.full_like(coat, 40)  # the texture centred in a frame-sized cell
+    flat[:, (width - height) // 2 : (width - height) // 2 + height] = square
+    images = [flat, frame_image("spot/spot-body", 1), coat]
+    labels = ["spot_patches.png (uv)", "body: colour_map", "coat: colour under each root"]
+    write_png(ROOT / "docs" / "colour-map.png", contact_sheet(images, labels, columns=3))
+
+
 def main() -> None:
+    if sys.argv[1:] == ["colour-map"]:
+        colour_map_sheet()
+        return
+    colour_map_sheet()
     write_png(ROOT / "docs" / "demo.png", frame_image("demo", 1))
     images = [frame_image(job, frame) for job, frame in SHEET]
     labels = [label(job, frame) for job, frame in SHEET]

@@ -291,7 +291,7 @@ def usd_option(fn):
         "usd",
         default=None,
         metavar="PARTS",
-        help="Also write each frame as a USD stage of PARTS: any of coats,body,curves "
+        help="Also write each frame as a USD stage of PARTS: any of coats,body,curves,barbs "
         "(the job's export.usd; `farmcoat assemble` merges them).",
     )(fn)
 

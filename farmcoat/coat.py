@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import FarmcoatError
 from .feather import Template, deform, rigid
@@ -55,6 +54,16 @@ class Surface:
         if (mapped < 0).any():
             raise FarmcoatError(f"{self.name}: {what} {int(idx[mapped < 0][0])} belongs to no face")
         return mapped
+
+    def vertex_uv(self, texcoords) -> np.ndarray:
+        """``(W, 2)``: one uv per surface vertex from ``texcoords``, ``(F, 3, 2)`` per corner of the
+        body's faces. A vertex on a UV seam has several; it takes that of its first corner in face
+        order, so the choice is fixed by the mesh alone."""
+        uv = np.asarray(texcoords, dtype=np.float64)
+        if uv.shape != (len(self.faces), 3, 2):
+            raise FarmcoatError(f"{self.name}: texcoords: shape {uv.shape} is not ({len(self.faces)}, 3, 2)")
+        _, first = np.unique(self.faces.reshape(-1), return_index=True)  # every surface vertex has a face
+        return uv.reshape(-1, 2)[first]
 
     def body_normals(self) -> np.ndarray:
         """The unit normals per body vertex (zero for isolated vertices)."""
@@ -122,9 +131,10 @@ class Roots:
             raise FarmcoatError(
                 f"roots: unknown mode {self.mode!r} (choose all, every, indices, mask, spacing or count)"
             )
-        return roots[self._in_region(surface, roots)]
+        return roots[self.in_region(surface, roots)]
 
-    def _in_region(self, surface: Surface, roots: np.ndarray) -> np.ndarray:
+    def in_region(self, surface: Surface, roots: np.ndarray) -> np.ndarray:
+        """(len(roots),) bool: which of the surface vertices ``roots`` lie in the region (all without one)."""
         keep = np.ones(len(roots), dtype=bool)
         if self.region is not None:
             allowed = np.zeros(len(surface.vertices), dtype=bool)
@@ -154,6 +164,8 @@ def _positive_float(value, what: str) -> float:
 
 def thin_by_spacing(points: np.ndarray, spacing: float) -> np.ndarray:
     """Greedy thinning in index order: keep a point unless an earlier kept point is within ``spacing``."""
+    from scipy.spatial import cKDTree  # here, not at the top: a frame without spacing never loads it
+
     pairs = cKDTree(points).query_pairs(spacing, output_type="ndarray")
     # For each point, its lower-index neighbours; it is kept if none of them was kept.
     lo, hi = np.sort(pairs, axis=1).T if len(pairs) else (np.empty(0, int), np.empty(0, int))

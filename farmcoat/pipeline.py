@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._version import __version__
-from .animation import load_body
+from .animation import load_body, load_texcoords
 from .camera import Camera, spheres_casting_into_frustum
 from .coat import Coat, CoatInputs, Roots, Surface, grow
 from .errors import FarmcoatError
@@ -67,17 +67,16 @@ class Shot:
             self.roots.append(self._roots(i))
         # Placement depends on the rest pose alone: once per shot, not per frame.
         self.root_indices = [roots.select(self.surface) for roots in self.roots]
+        self.texcoords = self._texcoords()
         self._plans: dict[int, object] = {}
+        self._rest: dict[int, tuple] = {}
+        self._lods: dict[int, np.ndarray] = {}
 
-    def plan(self, coat_index: int):
-        """The :class:`farmcoat.levels.LevelPlan` of a ``deform: levels`` coat (None for the other
-        modes): built once per shot, on the rest pose, with the keys of the job's first frame, so
-        every frame and every process gets the same plan whatever frames it computes."""
-        if self.job.coats[coat_index].deform != "levels":
-            return None
-        if coat_index not in self._plans:
+    def _rest_field(self, coat_index: int) -> tuple:
+        """``(inputs, T, s)``: the coat's inputs and orientation field on the rest pose with the keys
+        of the job's first frame (once per shot: what the level plan and the level of detail use)."""
+        if coat_index not in self._rest:
             from .coat import orient_surface
-            from .levels import LevelPlan
 
             first = self.job.frame_set().first
             rest = self.body.rest_vertices
@@ -86,6 +85,52 @@ class Shot:
             )
             spec = self.coat_inputs(coat_index, first, keys, vectors)
             T, s, _ = orient_surface(self.surface, spec)
+            self._rest[coat_index] = (spec, T, s)
+        return self._rest[coat_index]
+
+    def lod_levels(self, coat_index: int) -> np.ndarray | None:
+        """(surface vertices,) int8: the level (:data:`farmcoat.lod.LEVELS`) of the feather rooted at
+        each surface vertex (-1 where none is) for a coat with ``render.lod``; None without.
+
+        One choice per shot, so no feather changes level between frames: the largest projected
+        size of each feather's bounding sphere over the job's frames (the camera's probe frames,
+        :meth:`farmcoat.job.Job.camera_probe_frames`, for a long job), its radius from the rest
+        field's scale times the coat's scale at each frame. A pure function of the job: any frame,
+        in any process, culled or not, gets the same levels."""
+        render = self.job.render
+        coat = self.job.coats[coat_index]
+        lod = None if render is None else render.lod.get(coat.name)
+        if lod is None:
+            return None
+        if coat_index not in self._lods:
+            from .lod import choose_levels, projected_size
+
+            _, _, s = self._rest_field(coat_index)
+            roots = self.root_indices[coat_index]
+            radius = s[roots] * self.templates[coat_index].radius
+            body_roots = self.surface.original[roots]
+            size = np.zeros(len(roots))
+            for frame in self.job.camera_probe_frames(limit=self.CAMERA_PROBES):
+                centres = self.body.vertices_at(frame)[body_roots]
+                seen = projected_size(
+                    self.camera(frame), render.width, render.height, centres, radius * coat.scale_at(frame)
+                )
+                np.maximum(size, seen, out=size)
+            levels = np.full(len(self.surface.vertices), -1, dtype=np.int8)
+            levels[roots] = choose_levels(size, lod.alpha_px, lod.barb_px)
+            self._lods[coat_index] = levels
+        return self._lods[coat_index]
+
+    def plan(self, coat_index: int):
+        """The :class:`farmcoat.levels.LevelPlan` of a ``deform: levels`` coat (None for the other
+        modes): built once per shot, on the rest pose, with the keys of the job's first frame, so
+        every frame and every process gets the same plan whatever frames it computes."""
+        if self.job.coats[coat_index].deform != "levels":
+            return None
+        if coat_index not in self._plans:
+            from .levels import LevelPlan
+
+            spec, T, s = self._rest_field(coat_index)
             self._plans[coat_index] = LevelPlan.build(
                 self.surface.vertices,
                 self.surface.faces,
@@ -177,6 +222,38 @@ class Shot:
         except FarmcoatError as exc:
             raise self.job.error(str(exc).split(": ", 1)[-1], "coats", coat_index, what) from None
 
+    def _texcoords(self):
+        """The body's ``(F, 3, 2)`` texture coordinates when a material of the job has a colour map
+        (None otherwise); the vertices of the materials' colour regions checked too."""
+        render = self.job.render
+        if render is None:
+            return None
+        materials = render.materials()
+        for place, material in materials.items():
+            for j, painted in enumerate(material.colour_regions):
+                if painted.region.indices:
+                    try:
+                        self.surface.surface_indices(painted.region.indices, "region vertex")
+                    except FarmcoatError as exc:
+                        where = ("render", *place, "colour_regions", j, "region", "indices")
+                        raise self.job.error(str(exc).split(": ", 1)[-1], *where) from None
+        mapped = [place for place, material in materials.items() if material.colour_map is not None]
+        if not mapped:
+            return None
+        mesh = self.job.body.mesh
+        try:
+            texcoords = load_texcoords(mesh)
+        except FarmcoatError as exc:
+            raise self.job.error(str(exc), "body", "mesh") from None
+        if texcoords is None:
+            raise self.job.error(
+                f"the body {mesh} has no texture coordinates (OBJ vt, glTF TEXCOORD_0) to place the colour map on",
+                "render",
+                *mapped[0],
+                "colour_map",
+            )
+        return texcoords
+
     def _roots(self, i: int) -> Roots:
         r = self.job.coats[i].roots
         mode = r.mode
@@ -212,6 +289,11 @@ class FrameCoats:
     vertices: np.ndarray
     faces: np.ndarray
     grown: list = field(default_factory=list)
+    #: ``(F, 3, 2)`` uv per corner of ``faces`` (the shot's, when a material has a colour map), or None
+    texcoords: np.ndarray | None = None
+    #: per coat, the level of each generated feather (:data:`farmcoat.lod.LEVELS`), or None for a
+    #: coat without ``render.lod`` (empty: none has)
+    levels: list = field(default_factory=list)
 
     def coat(self) -> Coat:
         return Coat.concatenate([g.coat() for g in self.grown])
@@ -269,13 +351,15 @@ def frame_coat(shot: Shot | Job, frame: int, roots: list | None = None) -> Frame
     surface = shot.surface.moved(V)
     normals = surface.body_normals()
     cull = _cull_for(shot, frame) if roots is None else None
-    out = FrameCoats(frame, V, F)
+    out = FrameCoats(frame, V, F, texcoords=shot.texcoords)
     for i in range(len(job.coats)):
         keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
         spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
             chosen = shot.root_indices[i] if roots is None else np.asarray(roots[i], dtype=np.int64)
             out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=shot.plan(i)))
+            levels = shot.lod_levels(i)
+            out.levels.append(None if levels is None else levels[out.grown[-1].roots])
         except FarmcoatError as exc:
             raise job.error(f"frame {frame}: {exc}", "coats", i) from None
     return out

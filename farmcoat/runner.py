@@ -32,15 +32,18 @@ def _stamp(files: tuple[Path, ...]) -> tuple[Any, ...]:
 
 
 def check_renderer(shot: Shot) -> None:
-    """Refuse, before any frame starts, a job whose renderer cannot run here (no povray, say)."""
+    """Refuse, before any frame starts, a job whose renderer cannot run here (no povray, say) or
+    whose colour maps are not readable images."""
     if shot.job.render is None:
         return
+    from .render.frame import check_colour_maps
     from .render.renderers import renderer_of
 
     try:
         renderer_of(shot.job.render).check_available()
     except FarmcoatError as exc:
         raise shot.job.error(str(exc), "render", "renderer") from None
+    check_colour_maps(shot.job)
 
 
 def prepare_shot(
@@ -167,6 +170,11 @@ def compute_frame(
         if job.export is not None and job.export.usd:
             from .usd import write_frame_usd
 
+            barbs = None
+            if "barbs" in job.export.usd:  # made as the render makes them (render.lod, materials)
+                from .render.curves import coat_curves, job_curve_settings
+
+                barbs = coat_curves(coats, job_curve_settings(job))
             write_frame_usd(
                 paths["usd"],
                 coats,
@@ -175,6 +183,7 @@ def compute_frame(
                 exports=job.export.usd,
                 root=rundir.root,
                 meters_per_unit=job.export.meters_per_unit,
+                barbs=barbs,
             )
             record["outputs"]["usd"] = rundir.relative(paths["usd"])
         if write_coat or job.render is None:

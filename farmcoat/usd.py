@@ -6,8 +6,12 @@ A frame file (``NAME.####.usd``, binary ``usdc`` content) holds, under the defau
     /Shot/Body                  UsdGeomMesh: the body at the frame, vertex normals
     /Shot/Coats/<coat>          UsdGeomMesh per coat: vertex normals, primvars feather_id and coat_id
                                 (int, uniform: one per face), uv (from the template's ``uv``, when it has one)
-    /Shot/Guides/<coat>         UsdGeomBasisCurves: the coat's field lines from its roots (the coat has
-                                no barb or strand curves of its own), widths tapering along each line
+    /Shot/Guides/<coat>         UsdGeomBasisCurves: the coat's field lines from its roots, widths
+                                tapering along each line
+    /Shot/Barbs/<coat>/<kind>   UsdGeomBasisCurves (``barbs`` export, on request): the barbs and
+                                rachises (or strands) of the coat's barb-level feathers
+                                (:mod:`farmcoat.barbs`; every feather without ``render.lod``), cubic
+                                B-splines or linear, widths per vertex, primvar feather_id (uniform)
 
 with every value authored at the frame's time code, and the stage's ``metersPerUnit``, ``upAxis``
 (Y), ``timeCodesPerSecond`` and ``framesPerSecond`` (the job's fps) and start and end time codes set.
@@ -34,8 +38,10 @@ from .fileio import atomic_path
 from .geometry import area_weighted_normals, vertex_normals
 from .rundir import RunDir, is_temporary
 
-#: What a frame file can hold (the names of a job's ``export: usd:`` list and of ``--usd``).
-EXPORTS = ("coats", "body", "curves")
+#: What a frame file can hold (the names of a job's ``export: usd:`` list and of ``--usd``), and
+#: what it holds when none are named (barbs only on request: they are many).
+EXPORTS = ("coats", "body", "curves", "barbs")
+DEFAULT_EXPORTS = ("coats", "body", "curves")
 #: Curve types and the bases of cubic curves (UsdGeomBasisCurves' tokens).
 CURVE_TYPES = ("linear", "cubic")
 CURVE_BASES = ("bezier", "bspline", "catmullRom")
@@ -56,10 +62,10 @@ def _pxr() -> Any:
 
 # -- checks ------------------------------------------------------------------------------------------
 def check_exports(names: str | Iterable[str] | None, where: str = "usd") -> tuple[str, ...]:
-    """The export names of ``names`` (a list, or text like ``"coats,body"``; None: all of them),
+    """The export names of ``names`` (a list, or text like ``"coats,body"``; None: :data:`DEFAULT_EXPORTS`),
     refusing an unknown one in one line."""
     if names is None:
-        return EXPORTS
+        return DEFAULT_EXPORTS
     if isinstance(names, str):
         names = [n.strip() for n in names.split(",") if n.strip()]
     out: list[str] = []
@@ -364,13 +370,16 @@ def frame_stage(
     meters_per_unit: float = 1.0,
     up_axis: str = "Y",
     curves: dict[str, tuple[Sequence[Any], Any]] | None = None,
+    barbs: dict[str, dict[str, Any]] | None = None,
 ) -> Any:
     """One frame as an in-memory USD stage (see the module's docstring for its prims).
 
     ``coats``: a :class:`farmcoat.coat.Coat` or a :class:`farmcoat.pipeline.FrameCoats` (whose body
     and frame number are used unless ``body`` or ``frame`` are given). ``exports``: which of
     :data:`EXPORTS` to write (default all). ``curves``: ``{name: (polylines, widths)}`` written as
-    ``/Shot/Guides/<name>`` (default for FrameCoats: each coat's field lines).
+    ``/Shot/Guides/<name>`` (default for FrameCoats: each coat's field lines). ``barbs``:
+    ``{coat: {kind: (Curves, feather ids)}}`` as :func:`farmcoat.render.curves.coat_curves` gives
+    them (default for FrameCoats: with its default settings).
     """
     pxr = _pxr()
     exports = check_exports(exports)
@@ -379,6 +388,10 @@ def frame_stage(
         frame = coats.frame if frame is None else frame
         if curves is None and "curves" in exports:
             curves = {g.spec.name: field_lines(g) for g in coats.grown if len(g.roots)}
+        if barbs is None and "barbs" in exports:
+            from .render.curves import coat_curves
+
+            barbs = coat_curves(coats)
     stage = _new_stage(fps, meters_per_unit, up_axis, frame, frame)
     if "coats" in exports:
         coat, templates = _coat_parts(coats)
@@ -398,7 +411,33 @@ def frame_stage(
         taken: set[str] = set()
         for name, (lines, widths) in curves.items():
             write_curves(stage, f"{ROOT}/Guides/{_name(name, taken)}", lines, widths, frame=frame)
+    if "barbs" in exports and barbs:
+        _write_barbs(stage, barbs, frame)
     return stage
+
+
+def _write_barbs(stage: Any, barbs: dict[str, dict[str, Any]], frame: float | None) -> None:
+    """``/Shot/Barbs/<coat>/<kind>``: each kind of a coat's curves as one BasisCurves."""
+    pxr = _pxr()
+    pxr.UsdGeom.Scope.Define(stage, f"{ROOT}/Barbs")
+    taken: set[str] = set()
+    for name, kinds in barbs.items():
+        scope = f"{ROOT}/Barbs/{_name(name, taken)}"
+        pxr.UsdGeom.Scope.Define(stage, scope)
+        for kind, (curves, ids) in kinds.items():
+            cubic = curves.basis == "bspline"
+            prim = write_curves(
+                stage,
+                f"{scope}/{_name(kind, set())}",
+                curves.points,
+                2.0 * curves.radii.reshape(-1),  # USD widths are diameters
+                curve_type="cubic" if cubic else "linear",
+                basis="bspline",
+                frame=frame,
+            )
+            ints = pxr.Sdf.ValueTypeNames.IntArray
+            values = pxr.Vt.IntArray.FromNumpy(np.asarray(ids, dtype=np.int32))
+            _primvar(prim, "feather_id", ints, pxr.UsdGeom.Tokens.uniform, values, frame)
 
 
 def write_frame_usd(
@@ -412,6 +451,7 @@ def write_frame_usd(
     meters_per_unit: float = 1.0,
     up_axis: str = "Y",
     curves: dict[str, tuple[Sequence[Any], Any]] | None = None,
+    barbs: dict[str, dict[str, Any]] | None = None,
 ) -> Path:
     """Write :func:`frame_stage` to ``path`` atomically (``.usd``/``.usdc``: binary crate, ``.usda``:
     text); ``root``: the output directory ``path`` must resolve inside. Returns the path."""
@@ -419,7 +459,7 @@ def write_frame_usd(
     _usd_format(path, "usd")
     if frame is None and hasattr(coats, "grown"):
         frame = coats.frame
-    stage = frame_stage(coats, body, frame, fps, exports, meters_per_unit, up_axis, curves)
+    stage = frame_stage(coats, body, frame, fps, exports, meters_per_unit, up_axis, curves, barbs)
     return _export(stage, path, "usd", {"frame": frame})
 
 

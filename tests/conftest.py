@@ -198,6 +198,16 @@ def blob():
     return V, np.asarray(m.faces), N, T, s * 0.3
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_disk_cache(tmp_path_factory):
+    """farmcoat.diskcache keeps parsed meshes in the user's cache folder; the tests (and the
+    processes they start) keep theirs in a folder of their own."""
+    patch = pytest.MonkeyPatch()
+    patch.setenv("FARMCOAT_CACHE", str(tmp_path_factory.mktemp("farmcoat-cache")))
+    yield
+    patch.undo()
+
+
 # -- markers -------------------------------------------------------------------------------------------
 #: modules whose every test renders whole jobs or starts worker processes
 SLOW_MODULES = {

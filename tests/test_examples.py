@@ -16,8 +16,8 @@ from farmcoat.pipeline import Shot, describe, frame_coat
 
 ROOT = Path(__file__).resolve().parents[1]
 JOBS = sorted((ROOT / "jobs").glob("*.yaml"))
-#: Scenes built here by a script that writes the committed mesh.
-BUILT = [("porcupine", "porcupine.obj"), ("pinecone", "pinecone.obj")]
+#: Scenes built here by a script that writes the committed mesh (or texture).
+BUILT = [("porcupine", "porcupine.obj"), ("pinecone", "pinecone.obj"), ("spot", "spot_patches.png")]
 
 _SHOTS: dict = {}
 

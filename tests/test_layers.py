@@ -14,7 +14,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "farmcoat"
 
 LAYERS = [
-    ("base", ["errors", "_version", "_extras", "threads", "fileio"]),
+    ("base", ["errors", "_version", "_extras", "threads", "fileio", "diskcache"]),
     (
         "math",
         [
@@ -32,6 +32,8 @@ LAYERS = [
             "_measure_kernels",
             "levels",
             "_levels_kernels",
+            "barbs",
+            "lod",
         ],
     ),
     ("io", ["animation", "frameranges", "rundir"]),

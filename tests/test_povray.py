@@ -223,8 +223,8 @@ def test_envmap_must_be_exr(tmp_path):
 
 def test_aovs_warn_that_only_rgba_is_written(tmp_path):
     scene = blob_scene()
-    scene.aovs = ("depth",)
-    with pytest.warns(UserWarning, match="aovs"):
+    scene.aovs = ("normal",)  # POV-Ray's other AOVs: tests/test_povray_aovs.py
+    with pytest.warns(UserWarning, match="aovs normal are not rendered"):
         render_to_exr(PovRay(), scene, tmp_path / "x.exr")
     assert set(read_exr(tmp_path / "x.exr")) == {"R", "G", "B", "A"}
 

@@ -301,7 +301,7 @@ def test_exports_choose_what_is_written(frame3, tmp_path):
     assert not stage.GetPrimAtPath("/Shot/Guides")
     stage = open_stage(usd.write_frame_usd(tmp_path / "b.0003.usd", frame3, exports=["body", "curves"]))
     assert not stage.GetPrimAtPath("/Shot/Coats") and stage.GetPrimAtPath("/Shot/Body")
-    assert usd.check_exports(None) == usd.EXPORTS
+    assert usd.check_exports(None) == usd.DEFAULT_EXPORTS == tuple(e for e in usd.EXPORTS if e != "barbs")
     assert usd.check_exports("coats, body,coats") == ("coats", "body")
 
 

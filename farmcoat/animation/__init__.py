@@ -8,6 +8,6 @@ Usage::
 """
 
 from farmcoat.animation.body import Body
-from farmcoat.animation.load import load_body
+from farmcoat.animation.load import load_body, load_texcoords
 
-__all__ = ["Body", "load_body"]
+__all__ = ["Body", "load_body", "load_texcoords"]

@@ -248,6 +248,7 @@ class _Part:
     joints: np.ndarray | None = None  # node index of each skin joint
     inverse_bind: np.ndarray | None = None  # (J, 4, 4)
     skin_weights: scipy.sparse.csr_matrix | None = None  # (V, J), rows sum to 1
+    uv: np.ndarray | None = None  # (V, 2) TEXCOORD_0, v up as in OBJ; None unless every primitive has it
 
 
 class GltfScene:
@@ -458,7 +459,7 @@ class GltfScene:
         mesh = self.gltf.meshes[_index(node.mesh, self.gltf.meshes, f"{where}.mesh")]
         if not mesh.primitives or not isinstance(mesh.primitives, list):
             raise FarmcoatError(f"{self.path}: meshes[{node.mesh}].primitives: empty")
-        positions, faces, deltas, joints, weights, offset = [], [], [], [], [], 0
+        positions, faces, deltas, joints, weights, uvs, offset = [], [], [], [], [], [], 0
         n_targets = None
         for p, prim in enumerate(mesh.primitives):
             pw = f"{self.path}: meshes[{node.mesh}].primitives[{p}]"
@@ -506,6 +507,8 @@ class GltfScene:
                 weights.append(self._skin_sets(prim.attributes, "WEIGHTS", pw))
                 if joints[-1].shape != weights[-1].shape or len(joints[-1]) != len(pos):
                     raise FarmcoatError(f"{pw}.attributes: JOINTS_n and WEIGHTS_n sets do not match")
+            if _attribute(prim.attributes, "TEXCOORD_0") is not None:
+                uvs.append(self._texcoords(_attribute(prim.attributes, "TEXCOORD_0"), len(pos), pw))
             positions.append(pos)
             faces.append(tri.reshape(-1, 3) + offset)
             offset += len(pos)
@@ -515,9 +518,29 @@ class GltfScene:
         if len(defaults) != len(deltas):
             raise FarmcoatError(f"{where}.weights: {len(defaults)} default weights for {len(deltas)} morph targets")
         part = _Part(n, positions, deltas, np.array(defaults, dtype=np.float64))
+        if len(uvs) == len(mesh.primitives):
+            part.uv = np.concatenate(uvs)
         if node.skin is not None:
             self._attach_skin(part, node.skin, np.concatenate(joints), np.concatenate(weights))
         return part, faces
+
+    def _texcoords(self, index, count: int, where: str) -> np.ndarray:
+        """A primitive's ``TEXCOORD_0`` as ``(count, 2)`` with v up (glTF's v runs down the image,
+        OBJ's up)."""
+        uv = self.accessor(index)
+        if uv.shape != (count, 2) or not np.issubdtype(uv.dtype, np.floating):
+            raise FarmcoatError(
+                f"{where}.attributes.TEXCOORD_0: accessor {index} is not {count} float or normalized VEC2 values"
+            )
+        return np.column_stack([uv[:, 0], 1.0 - uv[:, 1]])
+
+    @property
+    def uv(self) -> np.ndarray | None:
+        """``(V, 2)`` texture coordinates (``TEXCOORD_0``, v up) of the concatenated vertices, or
+        None unless every primitive of every mesh node has them."""
+        if any(part.uv is None for part in self.parts):
+            return None
+        return np.concatenate([part.uv for part in self.parts])
 
     @functools.cached_property
     def _json(self) -> dict:
@@ -720,6 +743,18 @@ def load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: float
 
         body._sampler = checked
     return body
+
+
+def gltf_texcoords(path) -> np.ndarray | None:
+    """``(F, 3, 2)`` texture coordinates (``TEXCOORD_0``, v up) of each corner of the body's
+    triangles, in :func:`load_gltf`'s face order; None unless every primitive has them."""
+    try:
+        scene = GltfScene(path)
+        return None if scene.uv is None else scene.uv[scene.faces]
+    except FarmcoatError:
+        raise
+    except _MALFORMED as exc:
+        raise FarmcoatError(f"{path}: glTF: malformed document ({type(exc).__name__}: {_first_line(exc)})") from None
 
 
 def _load_gltf(path, *, animation: str | None = None, rest_frame=None, fps: float = 24.0) -> Body:

@@ -1,16 +1,25 @@
-"""Static meshes read with trimesh, keeping the file's vertices."""
+"""Static meshes read with trimesh, keeping the file's vertices.
+
+What trimesh parses is kept in :mod:`farmcoat.diskcache`, so the processes that render a shot's
+frames after the first load the arrays instead (trimesh, and the scipy it imports, take a third
+of a second to import).
+"""
 
 from __future__ import annotations
 
 import warnings
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from farmcoat.animation.body import Body
+from farmcoat.diskcache import cached_arrays, file_key
 from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import coordinate_problem
+
+#: Names what _parse_mesh makes of a file: change it when that changes, so old cache entries are not used.
+_READER = "read_mesh 1: process=False, maintain_order=True, STL merged"
 
 
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
@@ -25,6 +34,31 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise FarmcoatError(f"{path}: mesh: file not found")
+    try:
+        key = file_key(path, _READER, f"trimesh {metadata.version('trimesh')}")
+    except OSError as exc:
+        raise FarmcoatError(f"{path}: mesh: cannot read ({exc.strerror or type(exc).__name__})") from None
+    arrays = cached_arrays(key, lambda: _parse_mesh(path))
+    vertices, faces = arrays["vertices"], arrays["faces"]
+    if len(faces) == 0:
+        raise FarmcoatError(f"{path}: mesh: has no faces")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise FarmcoatError(
+            f"{path}: mesh: face indices must lie in 0..{len(vertices) - 1} (it has {len(vertices)} vertices), found "
+            f"{faces.min()}..{faces.max()}"
+        )
+    if not np.isfinite(vertices).all():
+        raise FarmcoatError(f"{path}: mesh: vertex positions contain NaN or infinity")
+    problem = coordinate_problem(vertices)
+    if problem:
+        raise FarmcoatError(f"{path}: mesh: {problem}")
+    return vertices, faces
+
+
+def _parse_mesh(path: Path) -> dict[str, np.ndarray]:
+    """What trimesh reads of the file: ``vertices`` and ``faces`` (checked by read_mesh)."""
+    import trimesh
+
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")  # trimesh and numpy warn about what is refused below
@@ -41,19 +75,39 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     except Exception as exc:  # noqa: BLE001 (trimesh raises many types for malformed files)
         message = " ".join(str(exc).split())[:200]
         raise FarmcoatError(f"{path}: mesh: cannot read ({type(exc).__name__}: {message})") from None
-    if len(faces) == 0:
-        raise FarmcoatError(f"{path}: mesh: has no faces")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise FarmcoatError(
-            f"{path}: mesh: face indices must lie in 0..{len(vertices) - 1} (it has {len(vertices)} vertices), found "
-            f"{faces.min()}..{faces.max()}"
-        )
-    if not np.isfinite(vertices).all():
-        raise FarmcoatError(f"{path}: mesh: vertex positions contain NaN or infinity")
-    problem = coordinate_problem(vertices)
-    if problem:
-        raise FarmcoatError(f"{path}: mesh: {problem}")
-    return vertices, faces
+    return {"vertices": vertices, "faces": faces}
+
+
+def read_texcoords(path) -> np.ndarray | None:
+    """``(F, 3, 2)`` texture coordinates of each corner of the triangles :func:`read_mesh` gives
+    (OBJ ``vt``, PLY ``s t``), u right and v up as OBJ has them; None for a mesh without them.
+
+    trimesh splits a mesh's vertices along its UV seams to give each one uv; the corners of the
+    split mesh are matched to :func:`read_mesh`'s by position, so a seam vertex keeps the uv of
+    each face around it."""
+    import trimesh
+
+    path = Path(path)
+    vertices, faces = read_mesh(path)
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            mesh = trimesh.load(str(path), process=False, force="mesh")
+            uv = getattr(mesh.visual, "uv", None)
+            split = np.asarray(mesh.vertices, dtype=np.float64)
+            split_faces = np.asarray(mesh.faces, dtype=np.int64)
+    except Exception as exc:  # noqa: BLE001 (read_mesh read it; trimesh's uv reader can still fail)
+        message = " ".join(str(exc).split())[:200]
+        problem = f"cannot read texture coordinates ({type(exc).__name__}: {message})"
+        raise FarmcoatError(f"{path}: mesh: {problem}") from None
+    if uv is None or len(uv) != len(split):
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    if split_faces.shape != faces.shape or not np.array_equal(split[split_faces], vertices[faces]):
+        raise FarmcoatError(f"{path}: mesh: the texture coordinates do not line up with the triangles")
+    if not np.isfinite(uv).all():
+        raise FarmcoatError(f"{path}: mesh: texture coordinates contain NaN or infinity")
+    return uv[split_faces]
 
 
 def load_static(path) -> Body:

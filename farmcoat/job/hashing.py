@@ -16,8 +16,20 @@ from .schema import Job
 #: default, so a job written before them keeps its hash (and its finished frames stay up to date).
 LATER_FIELDS = {
     "Job": {"quality", "export"},
-    "RenderSpec": {"channel_names"},
-    "MaterialSpec": {"tip_colour", "tip_length", "bars", "bar_colour", "bar_width", "outline", "barbs", "barb_gap"},
+    "RenderSpec": {"channel_names", "exr_parts", "lod"},
+    "MaterialSpec": {
+        "tip_colour",
+        "tip_length",
+        "bars",
+        "bar_colour",
+        "bar_width",
+        "outline",
+        "barbs",
+        "barb_gap",
+        "colour_map",
+        "colour_map_strength",
+        "colour_regions",
+    },
 }
 
 

@@ -170,6 +170,15 @@ class KeysFileSpec(Spec):
     keys: Annotated[list[KeySpec], Field(min_length=1)]
 
 
+def _unique(items):
+    seen = set()
+    for i, item in enumerate(items):
+        if item in seen:
+            raise invalid(f"{item!r} is listed twice", i)
+        seen.add(item)
+    return items
+
+
 class CoatSpec(Spec):
     name: Name
     template: TemplateRef
@@ -238,14 +247,27 @@ LightSpec = Annotated[
 ]
 
 
+class ColourRegionSpec(Spec):
+    """The base colour of the feathers rooted in a region of the body (a region as a coat's
+    ``roots.region`` gives it)."""
+
+    region: RegionSpec
+    colour: Colour
+
+
 class MaterialSpec(Spec):
-    """``variation`` jitters the colour per feather (seeded by the job seed). Patterns across a
-    feather need a template with uv (the vaned built-ins): ``tip_colour`` over the last
-    ``tip_length`` of the feather (1: a gradient from base to tip), ``bars`` dark bands of
-    ``bar_colour`` (default: ``colour`` at 40 %) ``bar_width`` of each period; ``outline`` the
-    width (of the half vane) of a soft, serrated alpha edge and ``barbs`` stripes along each vane,
-    their gaps ``barb_gap`` transparent, both through Mitsuba's ``mask`` BSDF. The defaults
-    change nothing."""
+    """``colour_map`` (a PNG, JPEG or EXR file) colours each feather by the texture at its root's
+    uv on the body (the mesh's OBJ ``vt`` or glTF ``TEXCOORD_0``), mixed over ``colour`` by
+    ``colour_map_strength``; on the body material it textures the body itself. 8-bit images are
+    sRGB and decoded to linear, EXR is linear (:mod:`farmcoat.render.texture`). ``colour_regions``
+    (coat materials) then give the feathers rooted in each region that region's colour, a later
+    region over an earlier one. ``variation`` jitters the colour per feather (seeded by the job
+    seed). Patterns across a feather need a template with uv (the vaned built-ins):
+    ``tip_colour`` over the last ``tip_length`` of the feather (1: a gradient from base to tip),
+    ``bars`` dark bands of ``bar_colour`` (default: the base colour at 40 %) ``bar_width`` of each
+    period; ``outline`` the width (of the half vane) of a soft, serrated alpha edge and ``barbs``
+    stripes along each vane, their gaps ``barb_gap`` transparent, both through Mitsuba's ``mask``
+    BSDF. The defaults change nothing."""
 
     type: Literal["principled", "diffuse", "roughplastic"] = "diffuse"
     colour: Colour = (0.5, 0.5, 0.5)
@@ -259,15 +281,37 @@ class MaterialSpec(Spec):
     outline: Unit = 0.0
     barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = 0
     barb_gap: Unit = 0.5
+    colour_map: Optional[InputFile] = None
+    colour_map_strength: Unit = 1.0
+    colour_regions: list[ColourRegionSpec] = []
+
+    @model_validator(mode="after")
+    def _mapped(self):
+        if self.colour_map is None and self.colour_map_strength != 1.0:
+            raise invalid("needs a colour_map (it mixes the map over colour)", "colour_map_strength")
+        return self
 
 
-def _unique(items):
-    seen = set()
-    for i, item in enumerate(items):
-        if item in seen:
-            raise invalid(f"{item!r} is listed twice", i)
-        seen.add(item)
-    return items
+class LodSpec(Spec):
+    """Level of detail of one coat (:mod:`farmcoat.lod`): each feather is drawn by its largest
+    projected size over the shot (its bounding sphere's diameter in pixels) as a plain card below
+    ``alpha_px``, a card with the material's alpha (outline, barb stripes) from ``alpha_px`` and
+    barb curves from ``barb_px`` (null: never). ``barbs`` per vane (0: the material's ``barbs``,
+    or 32 without), filling ``barb_width`` of the space between them (default: ``1 - barb_gap``
+    of a material with barbs, else 0.6); ``curve`` ``bspline`` (smooth) or ``linear`` (cheaper)."""
+
+    alpha_px: NonNegative = 16.0
+    barb_px: Optional[Positive] = 256.0
+    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = 0
+    barb_width: Optional[number(gt=0, le=1)] = None
+    curve: Literal["bspline", "linear"] = "bspline"
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.barb_px is not None and self.alpha_px > self.barb_px:
+            got = f"{format_number(self.alpha_px)} > {format_number(self.barb_px)}"
+            raise invalid(f"alpha_px must not exceed barb_px ({got})", "alpha_px")
+        return self
 
 
 class RenderSpec(Spec):
@@ -285,13 +329,44 @@ class RenderSpec(Spec):
     #: EXR channel names: ``openexr`` (``Z``, ``N.X``..; the default, as the goldens have them) or
     #: ``nuke`` (``depth.Z``, ``N.X``.., ``P.X``.., ``motion.X/Y``), see :mod:`farmcoat.render.exr`
     channel_names: Literal["openexr", "nuke"] = "openexr"
+    #: EXR layout: ``single`` (one part, the default) or ``multipart`` (one part per layer: ``rgba``,
+    #: ``depth``, ``N``, ``P``, ``motion``, ``feather_id``, each Cryptomatte layer), see :mod:`farmcoat.render.exr`
+    exr_parts: Literal["single", "multipart"] = "single"
     visible_only: bool = False
     visible_margin: NonNegative = 0.1
     camera: CameraSpec
     lights: Annotated[list[LightSpec], Field(min_length=1)] = [ConstantLightSpec(type="constant")]
     body_material: MaterialSpec = MaterialSpec()
     coat_materials: dict[str, MaterialSpec] = {}
+    #: Level of detail per coat (by name): cards, cards with alpha or barb curves by projected size
+    lod: dict[str, LodSpec] = {}
     png: bool = False
+
+    @model_validator(mode="after")
+    def _curves_drawn(self):
+        if self.renderer != "mitsuba":
+            for name, lod in self.lod.items():
+                if lod.barb_px is not None:
+                    message = f"barb curves need the mitsuba renderer (set barb_px: null for {self.renderer})"
+                    raise invalid(message, "lod", name, "barb_px")
+        return self
+
+    @model_validator(mode="after")
+    def _body_unregioned(self):
+        if self.body_material.colour_regions:
+            raise invalid(
+                "colour_regions colour a coat's feathers by their roots; the body takes a colour_map",
+                "body_material",
+                "colour_regions",
+            )
+        return self
+
+    def materials(self) -> dict:
+        """The materials the job gives, by their place under ``render``: ``("body_material",)`` and
+        ``("coat_materials", NAME)`` for each coat that has one."""
+        places = {("body_material",): self.body_material}
+        places.update({("coat_materials", name): m for name, m in self.coat_materials.items()})
+        return places
 
     @model_validator(mode="after")
     def _image_fits(self):
@@ -344,12 +419,13 @@ Percent = number(ge=0, le=100)
 
 class ExportSpec(Spec):
     """What each frame writes beside its EXR: ``usd``, any of ``coats``, ``body``, ``curves`` (field
-    lines), as one USD stage per frame (``farmcoat assemble`` merges them); ``meters_per_unit`` is
-    the stage's unit (farmcoat's meshes carry none)."""
+    lines), ``barbs`` (the barb curves of the barb-level feathers, :mod:`farmcoat.barbs`), as one
+    USD stage per frame (``farmcoat assemble`` merges them); ``meters_per_unit`` is the stage's
+    unit (farmcoat's meshes carry none)."""
 
-    usd: Optional[Annotated[list[Literal["coats", "body", "curves"]], Field(min_length=1), AfterValidator(_unique)]] = (
-        None
-    )
+    usd: Optional[
+        Annotated[list[Literal["coats", "body", "curves", "barbs"]], Field(min_length=1), AfterValidator(_unique)]
+    ] = None
     meters_per_unit: Positive = 1.0
 
 
@@ -357,7 +433,7 @@ class QualitySpec(Spec):
     """Coat quality, measured on every frame with exact tests (:mod:`farmcoat.measure`) and recorded
     in the manifest; ``farmcoat check`` fails a frame whose figures exceed a threshold given here
     (one left out is not checked). ``pop_threshold`` (feather lengths) is where a tip's motion in
-    its root frame between frames counts as a pop."""
+    its root's skin frame between frames counts as a pop."""
 
     max_pairs: Optional[Index] = None
     max_inside_percent: Optional[Percent] = None
@@ -395,11 +471,12 @@ class Job(Spec):
                 first = names.index(name)
                 raise invalid(f"coat name {name!r} is used twice (also coats[{first}])", "coats", i, "name")
         if self.render is not None:
-            for name in self.render.coat_materials:
-                if name not in names:
-                    close = difflib.get_close_matches(name, names, n=1)
-                    hint = f"did you mean '{close[0]}'?" if close else "coats: " + ", ".join(names)
-                    raise invalid(f"no coat is named {name!r} ({hint})", "render", "coat_materials", name)
+            for section in ("coat_materials", "lod"):
+                for name in getattr(self.render, section):
+                    if name not in names:
+                        close = difflib.get_close_matches(name, names, n=1)
+                        hint = f"did you mean '{close[0]}'?" if close else "coats: " + ", ".join(names)
+                        raise invalid(f"no coat is named {name!r} ({hint})", "render", section, name)
             self._check_camera()
         return self
 

@@ -1,8 +1,9 @@
 """Per-feather colour variation shared by every renderer, so Mitsuba and POV-Ray colour a coat alike.
 
-A feather's colour depends only on the material (``colour``, ``variation``, ``seed``) and its own id,
-through a counter-based hash: culling other feathers (``visible_only``) or reordering faces never
-changes it, and the same input gives the same colours bit for bit on every platform.
+A feather's colour depends only on the material (``colour``, ``variation``, ``seed``), its base
+colour (the colour map or region at its root, when given) and its own id, through a counter-based
+hash: culling other feathers (``visible_only``) or reordering faces never changes it, and the same
+input gives the same colours bit for bit on every platform.
 """
 
 from __future__ import annotations
@@ -28,35 +29,44 @@ def _uniforms(seed: int, ids, count: int) -> np.ndarray:
     return (h >> np.uint64(11)).astype(np.float64) * 2.0**-53  # top 53 bits -> exact doubles
 
 
-def feather_colours(material, feather_id) -> np.ndarray:
-    """(F,3) linear RGB in [0, 1]: ``material.colour`` jittered per feather id (one id per face).
+def _bases(material, count: int, base) -> np.ndarray:
+    """(count,3): ``base`` given per id, or ``material.colour`` for every id."""
+    if base is None:
+        return np.repeat(np.asarray(material.colour, dtype=np.float64).reshape(1, 3), count, axis=0)
+    return np.array(base, dtype=np.float64).reshape(count, 3)
 
-    A face with id -1 (no feather) keeps ``colour``.
+
+def feather_colours(material, feather_id, base=None) -> np.ndarray:
+    """(F,3) linear RGB in [0, 1]: the base colour jittered per feather id (one id per face).
+
+    ``base`` (F,3) is each face's base colour (its feather root's colour map or region colour);
+    None: ``material.colour`` for all. A face with id -1 (no feather) keeps its base.
 
     With ``v = material.variation`` and four uniforms ``u0..u3`` per feather, the colour is
-    ``clip(colour * (1 + v (2 u0 - 1)) * (1 + 0.3 v (2 u_c - 1)), 0, 1)`` for channel ``c`` = 1..3:
+    ``clip(base * (1 + v (2 u0 - 1)) * (1 + 0.3 v (2 u_c - 1)), 0, 1)`` for channel ``c`` = 1..3:
     an overall brightness change of up to ``v`` and a per-channel tint of up to ``0.3 v``. ``v = 0``
-    returns ``colour`` exactly.
+    returns the base exactly.
     """
     ids = np.asarray(feather_id, dtype=np.int64).reshape(-1)
-    base = np.asarray(material.colour, dtype=np.float64).reshape(1, 3)
+    base = _bases(material, ids.shape[0], base)
     v = float(material.variation)
     if v == 0.0:
-        return np.repeat(base, ids.shape[0], axis=0)
+        return base
     u = _uniforms(material.seed, ids, 4)
     jitter = (1.0 + v * (2.0 * u[:, :1] - 1.0)) * (1.0 + 0.3 * v * (2.0 * u[:, 1:] - 1.0))
     return np.where(ids[:, None] < 0, base, np.clip(base * jitter, 0.0, 1.0))
 
 
 def face_colours(item) -> np.ndarray | None:
-    """(F,3) per-face colours of a MeshItem: ``face_colours`` if given, else the material colour
-    jittered per feather when ``variation > 0`` (a mesh without ``feather_id`` is one feather, id 0),
-    else None (one colour for the whole mesh)."""
+    """(F,3) per-face colours of a MeshItem: ``face_colours`` if given, else the base colours
+    (``base_colours``, or the material colour) jittered per feather when there are base colours
+    or ``variation > 0`` (a mesh without ``feather_id`` is one feather, id 0), else None (one
+    colour for the whole mesh)."""
     if item.face_colours is not None:
         return np.asarray(item.face_colours, dtype=np.float64)
-    if item.material.variation > 0:
+    if item.base_colours is not None or item.material.variation > 0:
         ids = np.zeros(len(item.faces), np.int64) if item.feather_id is None else item.feather_id
-        return feather_colours(item.material, ids)
+        return feather_colours(item.material, ids, item.base_colours)
     return None
 
 
@@ -97,34 +107,33 @@ def bar_weight(material, u, v) -> np.ndarray:
     return _smoothstep(edge - 0.08, edge + 0.08, c) * (v > 0.05)
 
 
-def blend_colours(material, ids) -> tuple[np.ndarray, np.ndarray]:
+def blend_colours(material, ids, base=None) -> tuple[np.ndarray, np.ndarray]:
     """(tip, bar) colours per id, jittered per feather exactly as :func:`feather_colours` jitters
     the base colour (same uniforms), so a feather's tip and bars shift with its body colour. The
-    bar colour defaults to ``colour`` at 40 %; a missing tip colour gives the base colour."""
-    from dataclasses import replace
-
-    tip = material.colour if material.tip_colour is None else material.tip_colour
-    bar = (
-        tuple(0.4 * np.asarray(material.colour, dtype=np.float64))
-        if material.bar_colour is None
-        else material.bar_colour
-    )
-    return (
-        feather_colours(replace(material, colour=tuple(tip)), ids),
-        feather_colours(replace(material, colour=tuple(bar)), ids),
-    )
+    bar colour defaults to the base colour at 40 %; a missing tip colour gives the base colour.
+    ``base``: as for :func:`feather_colours`."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    base = _bases(material, ids.shape[0], base)
+    fixed = lambda c: np.broadcast_to(np.asarray(c, dtype=np.float64), base.shape)  # noqa: E731
+    tip = base if material.tip_colour is None else fixed(material.tip_colour)
+    bar = 0.4 * base if material.bar_colour is None else fixed(material.bar_colour)
+    return feather_colours(material, ids, tip), feather_colours(material, ids, bar)
 
 
-def pattern_colours(material, ids, uv) -> np.ndarray:
-    """(len(ids),3) linear RGB at points ``uv`` of feathers ``ids``: the feather's colour, blended
+def pattern_colours(material, ids, uv, base=None, feather=None) -> np.ndarray:
+    """(len(uv),3) linear RGB at points ``uv`` of feathers ``ids``: the feather's colour, blended
     towards its bar colour by :func:`bar_weight`, then towards its tip colour by
     :func:`tip_weight` (what Mitsuba's textures compute per shading point, for renderers that
-    colour per vertex)."""
+    colour per vertex). ``base``: as for :func:`feather_colours`, per point. ``feather`` (len(uv),),
+    when given: ``ids`` and ``base`` are one per feather and ``feather`` picks each point's (the
+    per-feather colours are then worked out once a feather, not once a point)."""
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    base = feather_colours(material, ids)
-    tip, bar = blend_colours(material, ids)
-    out = base + (bar - base) * bar_weight(material, uv[:, 0], uv[:, 1])[:, None]
+    colour = feather_colours(material, ids, base)
+    tip, bar = blend_colours(material, ids, base)
+    if feather is not None:
+        colour, tip, bar = colour[feather], tip[feather], bar[feather]
+    out = colour + (bar - colour) * bar_weight(material, uv[:, 0], uv[:, 1])[:, None]
     return np.clip(out + (tip - out) * tip_weight(material, uv[:, 1])[:, None], 0.0, 1.0)
 
 
@@ -135,7 +144,11 @@ def vertex_colours(item) -> np.ndarray | None:
         return None
     fid = np.zeros(len(item.faces), np.int64) if item.feather_id is None else item.feather_id
     ids = vertex_feather_ids(item.faces, fid, len(item.vertices))
-    return pattern_colours(item.material, np.maximum(ids, 0), item.uv)
+    base = None
+    if item.base_colours is not None:  # a feather's faces share one base colour: any face's will do
+        base = np.asarray(item.material.colour, dtype=np.float64) * np.ones((len(item.vertices), 3))
+        base[np.asarray(item.faces).reshape(-1)] = np.repeat(np.asarray(item.base_colours, dtype=np.float64), 3, 0)
+    return pattern_colours(item.material, np.maximum(ids, 0), item.uv, base)
 
 
 def vane_opacity(material, width: int = 128, height: int = 256) -> np.ndarray:

@@ -20,9 +20,16 @@ layer          shape                channels (pixel type)
 ``names="nuke"`` (:data:`NAMINGS`) writes depth as ``depth.Z`` instead, so Nuke shows a
 ``depth`` layer next to ``N``, ``P`` and ``motion``; the other channels are the same.
 
-Files are single-part scanline images with ZIP compression, written atomically. ``metadata``
-becomes string header attributes (e.g. job name, frame, renderer) readable with
-:func:`read_exr_header`.
+Files are scanline images with ZIP compression, written atomically: one part by default, or
+(``parts="multipart"``, :data:`PARTS`) one part per layer, in the table's order, named ``rgba``,
+``depth``, ``N``, ``P``, ``motion``, ``feather_id``, then one part per Cryptomatte layer named as
+the layer (``CryptoFeather`` holding ``CryptoFeather00.R`` ...) and one per other extra channel
+layer. Channels keep their single-part names in every part (as OpenEXR's ``SplitChannels`` does),
+so :func:`read_exr` returns the same ``{channel: array}`` for both kinds of file and a multi-part
+frame compares with a single-part golden. ``metadata`` becomes string header attributes (e.g. job
+name, frame, renderer) readable with :func:`read_exr_header`; in a multi-part file every part
+carries it, except a Cryptomatte layer's ``cryptomatte/<key>/`` attributes, which go in the first
+part (where Nuke reads a file's metadata) and in that layer's own part.
 """
 
 from __future__ import annotations
@@ -43,16 +50,20 @@ import OpenEXR
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path
 
-# layer -> (channel names, number of components or 0 for a 2-D array, always stored as float32)
+# layer -> (channel names, number of components or 0 for a 2-D array, always stored as float32,
+# its part in a multi-part file); the parts of a multi-part file follow this order
 LAYERS = {
-    "rgba": (("R", "G", "B", "A"), 4, False),
-    "rgb": (("R", "G", "B"), 3, False),
-    "depth": (("Z",), 0, True),
-    "normal": (("N.X", "N.Y", "N.Z"), 3, False),
-    "feather_id": (("feather_id",), 0, True),
-    "position": (("P.X", "P.Y", "P.Z"), 3, True),
-    "motion": (("motion.X", "motion.Y"), 2, True),
+    "rgba": (("R", "G", "B", "A"), 4, False, "rgba"),
+    "rgb": (("R", "G", "B"), 3, False, "rgba"),
+    "depth": (("Z",), 0, True, "depth"),
+    "normal": (("N.X", "N.Y", "N.Z"), 3, False, "N"),
+    "position": (("P.X", "P.Y", "P.Z"), 3, True, "P"),
+    "motion": (("motion.X", "motion.Y"), 2, True, "motion"),
+    "feather_id": (("feather_id",), 0, True, "feather_id"),
 }
+
+#: how a file is laid out: ``single`` (one part, every channel) or ``multipart`` (one part per layer)
+PARTS = ("single", "multipart")
 
 #: channel naming -> layer -> channel names replacing :data:`LAYERS`' (``openexr``: as LAYERS)
 NAMINGS: dict[str, dict[str, tuple[str, ...]]] = {
@@ -84,7 +95,7 @@ def _layer_channels(name: str, array, half: bool, path, naming: str = "openexr")
     """Split one layer into its named 2-D channel arrays, validating its shape."""
     if name not in LAYERS:
         raise FarmcoatError(f"{path}: layers: unknown layer {name!r} (valid: {', '.join(LAYERS)})")
-    names, comps, always_float = LAYERS[name]
+    names, comps, always_float, _ = LAYERS[name]
     names = NAMINGS[naming].get(name, names)
     array = np.asarray(array)
     expected = 2 if comps == 0 else 3
@@ -104,37 +115,78 @@ def write_exr(
     metadata: dict | None = None,
     extra: dict | None = None,
     names: str = "openexr",
+    parts: str = "single",
 ) -> None:
     """Write ``layers`` (see the module table) to ``path`` as one ZIP-compressed EXR, atomically.
 
     ``half`` stores colour and normal channels as 16-bit floats; depth and feather ids are always
     32-bit. ``metadata`` (str -> str) becomes string header attributes. ``extra`` adds channels by
     their full names, (H, W) float32 each (e.g. :func:`farmcoat.render.cryptomatte.encode`'s).
-    ``names``: the channel naming, ``openexr`` or ``nuke`` (:data:`NAMINGS`).
+    ``names``: the channel naming, ``openexr`` or ``nuke`` (:data:`NAMINGS`). ``parts``: ``single``
+    or ``multipart`` (:data:`PARTS`; the module docstring says what goes in which part).
     """
     if names not in NAMINGS:
         raise FarmcoatError(f"{path}: names: unknown channel naming {names!r} (valid: {', '.join(NAMINGS)})")
+    if parts not in PARTS:
+        raise FarmcoatError(f"{path}: parts: unknown EXR layout {parts!r} (valid: {', '.join(PARTS)})")
     if not layers:
         raise FarmcoatError(f"{path}: layers: nothing to write")
+    attributes: dict[str, str] = {}
+    for key, value in (metadata or {}).items():
+        if key in _RESERVED:
+            raise FarmcoatError(f"{path}: metadata.{key}: reserved EXR attribute name")
+        attributes[str(key)] = str(value)
     channels: dict[str, np.ndarray] = {}
+    part_of: dict[str, str] = {}  # channel -> its part in a multi-part file
     for name, array in layers.items():
-        channels.update(_layer_channels(name, array, half, path, names))
+        for channel, values in _layer_channels(name, array, half, path, names).items():
+            if channel in channels:
+                raise FarmcoatError(f"{path}: channels: {channel} is given twice")
+            channels[channel], part_of[channel] = values, LAYERS[name][3]
+    crypto = _cryptomatte_layers(attributes)
     for name, array in (extra or {}).items():
         if name in channels:
             raise FarmcoatError(f"{path}: channels: {name} is given twice")
         channels[str(name)] = np.ascontiguousarray(array, dtype=np.float32)
+        part_of[str(name)] = _extra_part(str(name), crypto)
     if len({a.shape for a in channels.values()}) != 1:
         shapes = {n: a.shape for n, a in channels.items()}
         raise FarmcoatError(f"{path}: layers: channel sizes differ {shapes}")
     if 0 in next(iter(channels.values())).shape:
         raise FarmcoatError(f"{path}: layers: image is empty")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for key, value in (metadata or {}).items():
-        if key in _RESERVED:
-            raise FarmcoatError(f"{path}: metadata.{key}: reserved EXR attribute name")
-        header[str(key)] = str(value)
     with atomic_path(path) as tmp:
-        OpenEXR.File(header, channels).write(str(tmp))
+        if parts == "single":
+            OpenEXR.File({**header, **attributes}, channels).write(str(tmp))
+            return
+        # Layer parts in the table's order, then the extra parts in the order they came.
+        rank = {part: i for i, (*_, part) in enumerate(LAYERS.values())}
+        order = sorted(dict.fromkeys(part_of.values()), key=lambda part: rank.get(part, len(rank)))
+        common = {k: v for k, v in attributes.items() if not k.startswith(tuple(crypto.values()))}
+        files = []
+        for i, part in enumerate(order):
+            own = {k: v for k, v in attributes.items() if part in crypto and k.startswith(crypto[part])}
+            part_header = {**header, **(attributes if i == 0 else {**common, **own})}
+            files.append(OpenEXR.Part(part_header, {c: a for c, a in channels.items() if part_of[c] == part}, part))
+        OpenEXR.File(files).write(str(tmp))
+
+
+def _cryptomatte_layers(attributes: dict[str, str]) -> dict[str, str]:
+    """``{Cryptomatte layer name: the prefix of its attributes}`` (``cryptomatte/<key>/``) named in a header."""
+    return {
+        value: key[: -len("name")]
+        for key, value in attributes.items()
+        if key.startswith("cryptomatte/") and key.endswith("/name") and key.count("/") == 2
+    }
+
+
+def _extra_part(channel: str, crypto: dict[str, str]) -> str:
+    """The part of an extra channel: its Cryptomatte layer (``CryptoFeather02.R`` -> ``CryptoFeather``)
+    where the header names one, else its layer (the name before the last dot), else itself."""
+    layer = channel.rsplit(".", 1)[0]
+    if layer[:-2] in crypto and layer[-2:].isdigit():
+        return layer[:-2]
+    return layer
 
 
 #: The largest image :func:`read_exr` accepts (pixels of the data window): 16384 x 8192.
@@ -143,6 +195,8 @@ MAX_PIXELS = 1 << 27
 MAX_DECODED_BYTES = 1 << 31
 #: The largest header (attributes) read before giving up.
 MAX_HEADER_BYTES = 1 << 24
+#: The most parts of a multi-part file :func:`read_exr` accepts.
+MAX_PARTS = 256
 
 _MAGIC = 20000630
 _TILED, _LONG_NAMES, _DEEP, _MULTIPART = 0x200, 0x400, 0x800, 0x1000
@@ -201,10 +255,11 @@ def _cstring(buf: bytes, at: int, limit: int, path, what: str) -> tuple[str, int
 
 
 def _scan_header(path, p: Path) -> dict:
-    """Check an EXR's structure before OpenEXR decodes anything: the header, the data window
-    against :data:`MAX_PIXELS` / :data:`MAX_DECODED_BYTES` and, for single-part scanline files,
-    the chunk offset table and every chunk's leader against the file size (so a truncated or
-    lying file is refused here, in one line, without a large allocation)."""
+    """Check an EXR's structure before OpenEXR decodes anything: the header of every part, the
+    data windows against :data:`MAX_PIXELS` / :data:`MAX_DECODED_BYTES` (the parts of a multi-part
+    file must share one window) and, for scanline parts, the chunk offset tables and every chunk's
+    leader against the file size (so a truncated or lying file is refused here, in one line,
+    without a large allocation)."""
     size = p.stat().st_size
     with open(p, "rb") as handle:
         r = _Reader(handle, path, size)
@@ -216,118 +271,189 @@ def _scan_header(path, p: Path) -> dict:
         flags = version & ~0xFF
         if version & 0xFF != 2:
             raise _bad(path, "file", f"not a readable EXR (format version {version & 0xFF} is not 2)")
+        multipart = bool(flags & _MULTIPART)
+        if flags & _DEEP and not multipart:
+            raise _bad(path, "file", "a deep EXR; farmcoat reads scanline or tiled images")
         limit = 255 if flags & _LONG_NAMES else 31
         buf = r.read(8, min(size - 8, MAX_HEADER_BYTES), "header")
-        attrs, at = {}, 0
-        while True:
+        headers, at = [], 0
+        while True:  # one header, or (multi-part) headers up to an empty one
+            attrs, at = _attributes(buf, at, limit, path, f"parts[{len(headers)}].header" if multipart else "header")
+            headers.append(attrs)
+            if not multipart:
+                break
             if at >= len(buf):
-                raise _bad(path, "header", "truncated or larger than 16 MiB (no end of the attribute list)")
+                raise _bad(path, "header", "truncated or larger than 16 MiB (no end of the part list)")
             if buf[at] == 0:
                 at += 1
                 break
-            name, at = _cstring(buf, at, limit, path, "an attribute name")
-            kind, at = _cstring(buf, at, limit, path, f"the type of attribute {name!r}")
-            if at + 4 > len(buf):
-                raise _bad(path, f"header.{name}", "truncated")
-            (length,) = struct.unpack_from("<i", buf, at)
-            at += 4
-            if length < 0 or at + length > len(buf):
-                raise _bad(path, f"header.{name}", f"size {length} runs past the end of the file")
-            attrs[name] = (kind, buf[at : at + length])
-            at += length
-        if flags & (_MULTIPART | _DEEP):
-            kind = "multi-part" if flags & _MULTIPART else "deep"
-            raise _bad(path, "file", f"a {kind} EXR; farmcoat reads single-part scanline or tiled images")
-        for need in ("channels", "compression", "dataWindow"):
-            if need not in attrs:
-                raise _bad(path, f"header.{need}", "missing")
-        kind, value = attrs["dataWindow"]
-        if kind != "box2i" or len(value) != 16:
-            raise _bad(path, "header.dataWindow", f"is a {kind} of {len(value)} bytes, not a box2i")
-        x0, y0, x1, y1 = struct.unpack("<4i", value)
-        width, height = x1 - x0 + 1, y1 - y0 + 1
-        if width <= 0 or height <= 0:
-            raise _bad(path, "header.dataWindow", f"({x0}, {y0})-({x1}, {y1}) is empty or inverted")
-        channels = _channel_list(path, attrs["channels"])
-        if width * height > MAX_PIXELS:
-            raise _bad(
-                path,
-                "header.dataWindow",
-                f"claims {width}x{height} = {width * height} pixels, over the limit of {MAX_PIXELS} pixels",
-            )
-        decoded = width * height * 4 * len(channels)
+            if len(headers) >= MAX_PARTS:
+                raise _bad(path, "header", f"more than {MAX_PARTS} parts")
+        parts = [
+            _part(path, attrs, f"parts[{i}]." if multipart else "", multipart, flags) for i, attrs in enumerate(headers)
+        ]
+        width, height, window = parts[0]["width"], parts[0]["height"], parts[0]["window"]
+        for i, part in enumerate(parts[1:], 1):
+            if part["window"] != window:
+                raise _bad(path, f"parts[{i}].header.dataWindow", f"{part['window']} differs from part 0's {window}")
+        count = sum(len(part["channels"]) for part in parts)
+        decoded = width * height * 4 * count
         if decoded > MAX_DECODED_BYTES:
             raise _bad(
                 path,
                 "header.channels",
-                f"{len(channels)} channels of {width}x{height} need "
+                f"{count} channels of {width}x{height} need "
                 f"{decoded / 2**30:.1f} GiB decoded, over the limit of {MAX_DECODED_BYTES / 2**30:.1f} GiB",
             )
-        kind, value = attrs["compression"]
-        if kind != "compression" or len(value) != 1 or value[0] not in _COMPRESSION:
-            raise _bad(path, "header.compression", "unknown compression")
-        compression = value[0]
-        if flags & _TILED:
-            return {"width": width, "height": height}  # tiles: OpenEXR checks them, under the caps above
-        lines = _COMPRESSION[compression][1]
-        chunks = -(-height // lines)
         table = 8 + at
-        raw = r.read(table, 8 * chunks, f"the offset table of {chunks} chunks for {width}x{height}")
-        offsets = np.frombuffer(raw, "<u8").astype(np.int64, copy=False) if chunks else np.zeros(0, np.int64)
-        first_chunk = table + 8 * chunks
-        bad = np.flatnonzero((offsets < first_chunk) | (offsets > size - 8))
-        if len(bad):
-            raise _bad(
-                path,
-                "file",
-                f"truncated or corrupt: chunk {int(bad[0])} of {chunks} (offset "
-                f"{int(offsets[bad[0]])}) lies outside the file's {size} bytes, for a {width}x{height} image",
+        first_chunk = table + 8 * sum(part["chunks"] for part in parts)
+        for i, part in enumerate(parts):
+            what = (
+                f"the offset table of part {i} ({part['chunks']} chunks)"
+                if multipart
+                else (f"the offset table of {part['chunks']} chunks for {width}x{height}")
             )
-        packed = 0
-        for i, offset in enumerate(offsets.tolist()):
-            y, length = struct.unpack("<ii", r.read(offset, 8, f"chunk {i}"))
-            if not y0 <= y <= y1 or length < 0 or offset + 8 + length > size:
-                raise _bad(
-                    path,
-                    "file",
-                    f"truncated or corrupt: chunk {i} of {chunks} (scanline {y}, {length} "
-                    f"bytes at offset {offset}) does not fit the data window or the file's {size} bytes",
-                )
-            packed += length
-        ratio = _MAX_RATIO.get(compression)
-        raw_bytes = width * height * sum(_PIXEL_BYTES[c] for c in channels.values())
-        if ratio and raw_bytes > ratio * max(packed, 1):
-            raise _bad(
-                path,
-                "file",
-                f"{width}x{height} with {len(channels)} channels cannot come from "
-                f"{packed} bytes of {_COMPRESSION[compression][0]} data (lying header or truncated)",
-            )
+            raw = r.read(table, 8 * part["chunks"], what)
+            table += 8 * part["chunks"]
+            if not part["tiled"]:  # tiles: OpenEXR checks them, under the caps above
+                offsets = np.frombuffer(raw, "<u8").astype(np.int64, copy=False)
+                _check_chunks(r, path, part, i if multipart else None, offsets, first_chunk)
     return {"width": width, "height": height}
 
 
-def _channel_list(path, attr) -> dict[str, int]:
+def _attributes(buf: bytes, at: int, limit: int, path, where: str) -> tuple[dict, int]:
+    """The attributes of one header starting at byte ``at`` of ``buf`` (name -> (type, bytes)) and
+    the byte after its closing null byte."""
+    attrs = {}
+    while True:
+        if at >= len(buf):
+            raise _bad(path, where, "truncated or larger than 16 MiB (no end of the attribute list)")
+        if buf[at] == 0:
+            return attrs, at + 1
+        name, at = _cstring(buf, at, limit, path, "an attribute name")
+        kind, at = _cstring(buf, at, limit, path, f"the type of attribute {name!r}")
+        if at + 4 > len(buf):
+            raise _bad(path, f"{where}.{name}", "truncated")
+        (length,) = struct.unpack_from("<i", buf, at)
+        at += 4
+        if length < 0 or at + length > len(buf):
+            raise _bad(path, f"{where}.{name}", f"size {length} runs past the end of the file")
+        attrs[name] = (kind, buf[at : at + length])
+        at += length
+
+
+def _part(path, attrs: dict, where: str, multipart: bool, flags: int) -> dict:
+    """One part's header checked: its data window (against :data:`MAX_PIXELS`), channels,
+    compression, storage and number of chunks (``where``: ``parts[i].`` in a multi-part file)."""
+    for need in ("channels", "compression", "dataWindow", *(("type", "chunkCount") if multipart else ())):
+        if need not in attrs:
+            raise _bad(path, f"{where}header.{need}", "missing")
+    kind, value = attrs["dataWindow"]
+    if kind != "box2i" or len(value) != 16:
+        raise _bad(path, f"{where}header.dataWindow", f"is a {kind} of {len(value)} bytes, not a box2i")
+    x0, y0, x1, y1 = struct.unpack("<4i", value)
+    width, height = x1 - x0 + 1, y1 - y0 + 1
+    if width <= 0 or height <= 0:
+        raise _bad(path, f"{where}header.dataWindow", f"({x0}, {y0})-({x1}, {y1}) is empty or inverted")
+    channels = _channel_list(path, attrs["channels"], f"{where}header.channels")
+    if width * height > MAX_PIXELS:
+        raise _bad(
+            path,
+            f"{where}header.dataWindow",
+            f"claims {width}x{height} = {width * height} pixels, over the limit of {MAX_PIXELS} pixels",
+        )
+    kind, value = attrs["compression"]
+    if kind != "compression" or len(value) != 1 or value[0] not in _COMPRESSION:
+        raise _bad(path, f"{where}header.compression", "unknown compression")
+    compression = value[0]
+    tiled = bool(flags & _TILED)
+    chunks = -(-height // _COMPRESSION[compression][1])
+    if multipart:
+        kind, value = attrs["type"]
+        storage = value.rstrip(b"\0").decode("latin-1")
+        if kind != "string" or storage not in ("scanlineimage", "tiledimage"):
+            raise _bad(path, f"{where}header.type", f"{storage!r}: farmcoat reads scanline or tiled images")
+        tiled = storage == "tiledimage"
+        kind, value = attrs["chunkCount"]
+        (count,) = struct.unpack("<i", value) if kind == "int" and len(value) == 4 else (-1,)
+        if count < 0 or (not tiled and count != chunks):
+            raise _bad(path, f"{where}header.chunkCount", f"{count} is not the {chunks} chunks of {height} scanlines")
+        chunks = count
+    elif tiled:
+        chunks = 0  # the offset table of a single-part tiled file is not read
+    return {
+        "window": (x0, y0, x1, y1),
+        "width": width,
+        "height": height,
+        "channels": channels,
+        "compression": compression,
+        "tiled": tiled,
+        "chunks": chunks,
+    }
+
+
+def _check_chunks(r: _Reader, path, part: dict, index: int | None, offsets: np.ndarray, first_chunk: int) -> None:
+    """Every chunk of a scanline part lies in the file, holds scanlines of the data window and
+    could decode to no more than its compression allows (``index``: the part's number in a
+    multi-part file, whose chunks start with it; None for a single-part file)."""
+    size, (_, y0, _, y1) = r.size, part["window"]
+    width, height, chunks = part["width"], part["height"], part["chunks"]
+    leader = 8 if index is None else 12
+    in_part = "" if index is None else f" of part {index}"
+    bad = np.flatnonzero((offsets < first_chunk) | (offsets > size - leader))
+    if len(bad):
+        raise _bad(
+            path,
+            "file",
+            f"truncated or corrupt: chunk {int(bad[0])} of {chunks}{in_part} (offset "
+            f"{int(offsets[bad[0]])}) lies outside the file's {size} bytes, for a {width}x{height} image",
+        )
+    packed = 0
+    for i, offset in enumerate(offsets.tolist()):
+        fields = struct.unpack("<iii" if leader == 12 else "<ii", r.read(offset, leader, f"chunk {i}"))
+        number, (y, length) = (fields[0] if leader == 12 else index), fields[-2:]
+        whose = "" if number == index else f"its part (it names part {number}), "
+        if number != index or not y0 <= y <= y1 or length < 0 or offset + leader + length > size:
+            raise _bad(
+                path,
+                "file",
+                f"truncated or corrupt: chunk {i} of {chunks}{in_part} (scanline {y}, {length} "
+                f"bytes at offset {offset}) does not fit {whose}the data window or the file's {size} bytes",
+            )
+        packed += length
+    ratio = _MAX_RATIO.get(part["compression"])
+    raw_bytes = width * height * sum(_PIXEL_BYTES[c] for c in part["channels"].values())
+    if ratio and raw_bytes > ratio * max(packed, 1):
+        raise _bad(
+            path,
+            "file",
+            f"{width}x{height} with {len(part['channels'])} channels cannot come from "
+            f"{packed} bytes of {_COMPRESSION[part['compression']][0]} data (lying header or truncated)",
+        )
+
+
+def _channel_list(path, attr, where: str = "header.channels") -> dict[str, int]:
     kind, value = attr
     if kind != "chlist":
-        raise _bad(path, "header.channels", f"is a {kind}, not a chlist")
+        raise _bad(path, where, f"is a {kind}, not a chlist")
     out, at = {}, 0
     while True:
         if at >= len(value):
-            raise _bad(path, "header.channels", "truncated channel list")
+            raise _bad(path, where, "truncated channel list")
         if value[at] == 0:
             break
         name, at = _cstring(value, at, 255, path, "a channel name")
         if at + 16 > len(value):
-            raise _bad(path, f"header.channels.{name}", "truncated")
+            raise _bad(path, f"{where}.{name}", "truncated")
         pixel_type, _, _, _, _, xs, ys = struct.unpack_from("<iBBBBii", value, at)
         at += 16
         if pixel_type not in _PIXEL_BYTES:
-            raise _bad(path, f"header.channels.{name}", f"pixel type {pixel_type} is not uint, half or float")
+            raise _bad(path, f"{where}.{name}", f"pixel type {pixel_type} is not uint, half or float")
         if xs != 1 or ys != 1:
-            raise _bad(path, f"header.channels.{name}", f"subsampling {xs}x{ys} is not supported")
+            raise _bad(path, f"{where}.{name}", f"subsampling {xs}x{ys} is not supported")
         out[name] = pixel_type
     if not out:
-        raise _bad(path, "header.channels", "no channels")
+        raise _bad(path, where, "no channels")
     return out
 
 
@@ -406,7 +532,12 @@ def _open(path, header_only: bool = False):
             f = OpenEXR.File(str(p), separate_channels=True, header_only=header_only)
             if header_only:
                 return f, None
-            channels = {name: np.asarray(ch.pixels, dtype=np.float32) for name, ch in f.channels().items()}
+            channels = {}
+            for i, part in enumerate(f.parts):  # a multi-part file's channels, as one image
+                for name, ch in part.channels.items():
+                    if name in channels:
+                        raise _bad(path, f"parts[{i}].channels.{name}", "is also in an earlier part")
+                    channels[name] = np.asarray(ch.pixels, dtype=np.float32)
         except FarmcoatError:
             raise
         except Exception as exc:  # noqa: BLE001 (OpenEXR raises RuntimeError/ValueError with multi-line C++ messages)
@@ -429,7 +560,9 @@ def _open(path, header_only: bool = False):
 
 
 def read_exr(path) -> dict[str, np.ndarray]:
-    """Read every channel of an EXR as ``{channel name: (H, W) float32}``.
+    """Read every channel of an EXR as ``{channel name: (H, W) float32}``; the channels of every
+    part of a multi-part file (whose parts must share one data window and have no channel name in
+    common), so it reads like the single-part file with the same channels.
 
     A missing, truncated, corrupt or implausible file (a data window larger than the file could
     hold, or than :data:`MAX_PIXELS`) raises a one-line :class:`FarmcoatError` naming the file.
@@ -439,12 +572,21 @@ def read_exr(path) -> dict[str, np.ndarray]:
 
 def read_exr_header(path) -> dict:
     """Return ``{"width", "height", "channels": {name: "half"|"float"|"uint"}, "compression",
-    "attributes": {name: str}}`` where ``attributes`` holds the string header attributes
-    (the ``metadata`` given to :func:`write_exr`)."""
+    "attributes": {name: str}, "parts": [name, ...]}`` where ``attributes`` holds the string
+    header attributes (the ``metadata`` given to :func:`write_exr`; of a multi-part file, those of
+    every part, the first part's value where two differ) and ``parts`` names the parts of a
+    multi-part file in order (empty for a single-part file)."""
     f, channels = _open(path)  # pixel types are only known once the pixels are read
     try:
-        header = f.header()
-        types = {n: _TYPE_NAMES.get(c.pixels.dtype, str(c.pixels.dtype)) for n, c in f.channels().items()}
+        parts = list(f.parts)
+        header = parts[0].header
+        types = {n: _TYPE_NAMES.get(c.pixels.dtype, str(c.pixels.dtype)) for p in parts for n, c in p.channels.items()}
+        attributes: dict[str, str] = {}
+        for part in parts:
+            for k, v in part.header.items():
+                if isinstance(v, str) and k not in _RESERVED:
+                    attributes.setdefault(k, v)
+        names = [part.name() for part in parts] if len(parts) > 1 else []
     except Exception as exc:  # noqa: BLE001 - a header OpenEXR parsed but cannot describe
         raise _bad(path, "header", f"not readable ({_reason(exc, [])})") from None
     (x0, y0), (x1, y1) = header["dataWindow"]
@@ -453,5 +595,6 @@ def read_exr_header(path) -> dict:
         "height": int(y1 - y0 + 1),
         "channels": types,
         "compression": header["compression"].name,
-        "attributes": {k: v for k, v in header.items() if isinstance(v, str) and k not in _RESERVED},
+        "attributes": attributes,
+        "parts": names,
     }

@@ -30,6 +30,9 @@ Choices that matter downstream:
 * **Per-face colours** (``MeshItem.face_colours``, or ``Material.variation > 0`` through
   :func:`farmcoat.render.colours.feather_colours`) are a ``face_color`` face attribute read by a
   ``mesh_attribute`` texture, so 4000 feathers in one mesh cost one BSDF.
+* **Colour maps.** A feather's base colour from the coat's colour map is per face
+  (``MeshItem.base_colours``, jittered like the colour); the body's (``Material.colour_map``) is a
+  ``bitmap`` texture over the body's uv.
 * **Patterns across a feather** (``Material.tip_colour``, ``bars``, on a mesh with ``uv``) are
   ``blendbsdf`` s between the feather's colour and its tip and bar colours (face attributes,
   jittered per feather like the colour), weighted by small bitmaps over the vane's uv
@@ -37,6 +40,11 @@ Choices that matter downstream:
   (``Material.outline``, ``barbs``) are a ``mask`` BSDF whose opacity is one bitmap
   (:func:`farmcoat.render.colours.vane_opacity`). Each is built once per material and shared by
   every feather of the coat. The data AOVs ignore the opacity (they see the cards).
+* **Curves** (``Scene.curves``: barbs, rachises, strands) are ``bsplinecurve`` / ``linearcurve``
+  shapes whose buffers are filled from numpy (:func:`build_curves`), coloured per curve or per
+  segment by a one-texel-each bitmap over the curves' ``v``. Curves carry no attributes, so the
+  data pass takes a curve hit's feather id from its segment (``prim_index``) through a table per
+  curve shape; their ``motion`` is 0.
 """
 
 from __future__ import annotations
@@ -46,6 +54,7 @@ import functools
 
 import numpy as np
 
+from farmcoat.barbs import write_curve_file
 from farmcoat.camera import camera_basis
 from farmcoat.errors import FarmcoatError
 from farmcoat.geometry import vertex_normals
@@ -89,6 +98,15 @@ def _bitmap_texture(image: np.ndarray) -> dict:
     mi = _mi()
     bitmap = mi.Bitmap(np.ascontiguousarray(image[:, :, None], dtype=np.float32))
     return {"type": "bitmap", "bitmap": bitmap, "raw": True, "filter_type": "bilinear", "wrap_mode": "clamp"}
+
+
+def _colour_map(image: np.ndarray) -> dict:
+    """The bitmap texture of a colour map (linear RGB, row 0 at the top of the picture, v = 1),
+    flipped since Mitsuba puts uv (0, 0) at the first row: bilinear and repeating, as
+    :mod:`farmcoat.render.texture` samples it for the feathers."""
+    mi = _mi()
+    bitmap = mi.Bitmap(np.ascontiguousarray(image[::-1], dtype=np.float32))
+    return {"type": "bitmap", "bitmap": bitmap, "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
 
 
 def _weights(material) -> tuple:
@@ -143,13 +161,19 @@ def _surface(material, colour: dict) -> dict:
 
 
 def _bsdf(material, per_face: bool, textured: bool = False) -> dict:
-    """Mitsuba BSDF dict; ``per_face`` reads the colour from the ``face_color`` attribute.
+    """Mitsuba BSDF dict; ``per_face`` reads the colour from the ``face_color`` attribute, a
+    material with a ``colour_map`` from that bitmap over the mesh's uv.
 
     ``textured`` (a mesh with uv): bars and tips are ``blendbsdf`` s between the feather's colour
     and its bar and tip colours (face attributes ``face_bar``, ``face_tip``), weighted by bitmaps
     over the vane; an outline or barbs wrap it all in a ``mask`` with the vane's opacity bitmap.
     """
-    colour = {"type": "mesh_attribute", "name": "face_color"} if per_face else _rgb(material.colour)
+    if material.colour_map is not None:
+        colour = _colour_map(material.colour_map)
+    elif per_face:
+        colour = {"type": "mesh_attribute", "name": "face_color"}
+    else:
+        colour = _rgb(material.colour)
     inner = _surface(material, colour)
     if textured:
         bars, tip, opacity = _weights(material)
@@ -304,7 +328,7 @@ def to_mitsuba_dict(scene) -> dict:
         attributes = {}
         if textured and material.patterned:
             ids = np.zeros(len(item.faces), np.int64) if item.feather_id is None else item.feather_id
-            tip, bar = blend_colours(material, ids)
+            tip, bar = blend_colours(material, ids, item.base_colours)
             attributes = {"face_tip": tip, "face_bar": bar}
             if colours is None:
                 colours = face_colours(
@@ -322,11 +346,72 @@ def to_mitsuba_dict(scene) -> dict:
             bsdf=_bsdf(material, colours is not None, textured),
             fids=item.feather_id,
             colours=colours,
-            uv=item.uv if textured else None,
+            uv=item.uv if textured or material.colour_map is not None else None,
             attributes=attributes,
             motion=(np.zeros((len(item.vertices), 2)) if item.motion is None else item.motion) if motion else None,
         )
+    for i, item in enumerate(scene.curves):
+        if len(item.points):  # Mitsuba refuses a curve shape without curves
+            d[f"curves_{i}"] = build_curves(item)
     return d
+
+
+#: Mitsuba's curve plugin of each basis.
+_CURVE_PLUGINS = {"bspline": "bsplinecurve", "linear": "linearcurve"}
+
+
+def build_curves(item):
+    """A Mitsuba ``bsplinecurve`` / ``linearcurve`` shape of a :class:`~farmcoat.render.scene.CurveItem`.
+
+    The plugins read their curves from a file when they are made. In the JIT variants they are
+    made from a one-curve placeholder and their buffers (control points ``x y z radius``, each
+    curve's segments) are then filled from numpy, which for a million curves saves writing and
+    parsing a text file of tens of millions of lines; the scalar variant's arrays cannot be
+    resized that way, so it reads the curves from a file (:func:`farmcoat.barbs.write_curve_file`).
+    Colours per curve or per segment are a bitmap over the curves' ``v`` (Mitsuba's curves run
+    ``v`` from 0 to 1 over their segments in order), one texel each, looked up nearest."""
+    import tempfile
+    from pathlib import Path
+
+    mi = _mi()
+    C, K = item.points.shape[:2]
+    S = item.segments
+    if item.colours is None:
+        colour = _rgb(item.material.colour)
+    else:
+        texels = np.asarray(item.colours, dtype=np.float32).reshape(-1, 1, 3)
+        colour = {
+            "type": "bitmap",
+            "bitmap": mi.Bitmap(np.ascontiguousarray(texels)),
+            "raw": True,
+            "filter_type": "nearest",
+            "wrap_mode": "clamp",
+        }
+    import drjit as dr
+
+    jit = dr.is_jit_v(mi.Float)
+    with tempfile.TemporaryDirectory(prefix="farmcoat-curves-") as tmp:
+        path = Path(tmp) / "curves.txt"
+        if jit:
+            path.write_text("".join(f"0 {y} 0 1\n" for y in range(4)), encoding="ascii")
+        else:
+            write_curve_file(path, item)
+        shape = mi.load_dict(
+            {
+                "type": _CURVE_PLUGINS[item.basis],
+                "filename": str(path),
+                "bsdf": {"type": "twosided", "bsdf": _surface(item.material, colour)},
+            }
+        )
+    if not jit:
+        return shape
+    params = mi.traverse(shape)
+    control = np.concatenate([item.points, item.radii[..., None]], axis=-1).astype(np.float32)
+    _buffer(params, "control_points", control)
+    params["control_point_count"] = C * K
+    _buffer(params, "segment_indices", (np.arange(C)[:, None] * K + np.arange(S)).astype(np.uint32))
+    params.update()
+    return shape
 
 
 @functools.cache
@@ -340,13 +425,17 @@ def _data_integrator_class(variant: str):
     jit = dr.is_jit_v(mi.Float)
 
     class DataIntegrator(mi.SamplingIntegrator):
-        def __init__(self, origin, forward, far, lights: int, motion: bool = False, position: bool = False):
+        def __init__(self, origin, forward, far, lights: int, motion: bool = False, position: bool = False, curves=()):
             super().__init__(mi.Properties())
             self.origin = mi.ScalarPoint3f([float(c) for c in origin])
             self.forward = mi.ScalarVector3f([float(c) for c in forward])
             self.far = float(far)
             self.lights = lights
             self.motion, self.position = motion, position
+            # (shape, feather id + 1 per curve, segments per curve) of each curve shape: curves
+            # carry no attributes, so a hit's id comes from its segment's curve
+            table = (lambda ids: mi.Float(ids)) if jit else (lambda ids: ids)  # noqa: E731
+            self.curves = [(shape, table(np.asarray(ids, dtype=np.float32)), int(s)) for shape, ids, s in curves]
 
         def aov_names(self):
             names = ["Z", "N.X", "N.Y", "N.Z", "fid"]
@@ -356,17 +445,27 @@ def _data_integrator_class(variant: str):
                 names += ["P.X", "P.Y", "P.Z"]
             return names
 
-        @staticmethod
-        def _motion(si, hit):
-            if jit:
+        def _motion(self, si, hit):
+            if jit:  # curves have no attributes: 0 there
                 return dr.select(hit, si.shape.eval_attribute_3(_MOTION, si, hit), 0.0)
-            return si.shape.eval_attribute_3(_MOTION, si, True) if hit else mi.Color3f(0.0)
+            if not hit or any(si.shape == shape for shape, _, _ in self.curves):
+                return mi.Color3f(0.0)
+            return si.shape.eval_attribute_3(_MOTION, si, True)
 
-        @staticmethod
-        def _fid(si, hit):
+        def _fid(self, si, hit):
+            """The feather id + 1 of the shape hit (0: none; a curve's from its curve shape's table)."""
             if jit:
-                return dr.select(hit, si.shape.eval_attribute_1(_FID, si, hit), 0.0)
-            return si.shape.eval_attribute_1(_FID, si, True) if hit else 0.0  # a miss has no shape
+                fid = dr.select(hit, si.shape.eval_attribute_1(_FID, si, hit), 0.0)  # 0 on curves
+                for shape, ids, segments in self.curves:
+                    on = hit & (si.shape == mi.ShapePtr(shape))
+                    fid = dr.select(on, dr.gather(mi.Float, ids, si.prim_index // segments, on), fid)
+                return fid
+            if not hit:
+                return 0.0  # a miss has no shape
+            for shape, ids, segments in self.curves:
+                if si.shape == shape:
+                    return float(ids[si.prim_index // segments])
+            return si.shape.eval_attribute_1(_FID, si, True)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             origin = ray.o
@@ -390,12 +489,14 @@ def _data_integrator_class(variant: str):
     return DataIntegrator
 
 
-def _data_pass(mi, mscene, scene) -> dict[str, np.ndarray]:
+def _data_pass(mi, mscene, scene, curves=()) -> dict[str, np.ndarray]:
+    """The data AOVs; ``curves``: ``(shape, feather id + 1 per curve, segments per curve)`` of
+    each curve shape in ``mscene``."""
     _, _, forward = camera_basis(scene.camera)
     lights = sum(light.kind == "area" for light in scene.lights)
     motion, position = "motion" in scene.aovs, "position" in scene.aovs
     integrator = _data_integrator_class(mi.variant())(
-        scene.camera.origin, forward, scene.camera.far, lights, motion=motion, position=position
+        scene.camera.origin, forward, scene.camera.far, lights, motion=motion, position=position, curves=curves
     )
     sensor = mi.load_dict(_sensor(scene, 1))
     out = np.array(mi.render(mscene, sensor=sensor, integrator=integrator, spp=1, seed=int(scene.seed)))
@@ -440,11 +541,17 @@ def render(scene, variant: str = "auto", threads: int | None = None) -> dict[str
     _variant.set_thread_count(threads)
     mi = _mi()
     try:
-        mscene = mi.load_dict(to_mitsuba_dict(scene))
+        d = to_mitsuba_dict(scene)
+        mscene = mi.load_dict(d)
     except RuntimeError as exc:  # e.g. an envmap image Mitsuba cannot read
         raise FarmcoatError(f"scene: mitsuba: {_mitsuba_message(exc)}") from None
     rgba = np.array(mi.render(mscene, spp=int(scene.spp), seed=int(scene.seed)), dtype=np.float32)
     layers = {"rgba": rgba}
     if scene.aovs:
-        layers.update(_data_pass(mi, mscene, scene))
+        curves = [
+            (d[f"curves_{i}"], (np.full(len(c.points), -1) if c.feather_id is None else c.feather_id) + 1, c.segments)
+            for i, c in enumerate(scene.curves)
+            if f"curves_{i}" in d
+        ]
+        layers.update(_data_pass(mi, mscene, scene, curves))
     return layers

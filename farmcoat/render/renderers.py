@@ -57,7 +57,7 @@ class Mitsuba:
 
 
 class PovRay:
-    """POV-Ray 3.7, run headless as a subprocess (RGBA only: it gives no AOVs)."""
+    """POV-Ray 3.7, run headless as a subprocess (RGBA and the AOVs of :data:`farmcoat.render.povray.AOVS`)."""
 
     name = "povray"
 
@@ -105,10 +105,12 @@ def render_to_exr(
     threads: int | None = None,
     metadata: dict[str, str] | None = None,
     names: str = "openexr",
+    parts: str = "single",
 ) -> dict[str, np.ndarray]:
     """Render ``scene`` and write its layers to the EXR ``path`` (atomically), with the renderer,
     variant, spp and seed in the header beside ``metadata``; returns the layers. ``names``: the
-    EXR channel naming (``openexr`` or ``nuke``, see :data:`farmcoat.render.exr.NAMINGS`)."""
+    EXR channel naming (``openexr`` or ``nuke``, see :data:`farmcoat.render.exr.NAMINGS`);
+    ``parts``: one part or one per layer (``single`` or ``multipart``, :data:`farmcoat.render.exr.PARTS`)."""
     layers = renderer.render(scene, threads=threads)
     header = {**renderer.record(), "spp": str(scene.spp), "seed": str(scene.seed), **(metadata or {})}
     extra: dict[str, np.ndarray] = {}
@@ -116,7 +118,7 @@ def render_to_exr(
     if samples is not None:
         extra, crypto_header = _cryptomattes(scene, samples)
         header.update(crypto_header)
-    write_exr(path, layers, half=half, metadata=header, extra=extra, names=names)
+    write_exr(path, layers, half=half, metadata=header, extra=extra, names=names, parts=parts)
     return layers
 
 

@@ -52,6 +52,10 @@ class Material:
     like ``colour``. ``outline`` > 0 softens and serrates the vane's edge over that fraction of
     the half width and ``barbs`` > 0 cuts that many barb stripes along each vane, their gaps
     ``barb_gap`` transparent: an opacity texture (:func:`farmcoat.render.colours.vane_opacity`).
+
+    ``colour_map`` (H,W,3), when given, is a linear RGB texture over the mesh's ``uv`` that
+    replaces ``colour`` (the body's colour map; feathers get theirs as ``MeshItem.base_colours``):
+    row 0 at the top (v = 1), sampled as :mod:`farmcoat.render.texture` says.
     """
 
     kind: str = "diffuse"
@@ -67,6 +71,7 @@ class Material:
     outline: float = 0.0
     barbs: int = 0
     barb_gap: float = 0.5
+    colour_map: np.ndarray | None = None
 
     @property
     def patterned(self) -> bool:
@@ -83,8 +88,11 @@ class Material:
 class MeshItem:
     """A triangle mesh to render. ``feather_id`` (one int per face, or None) names the feather a face
     belongs to; ``face_colours`` (F,3), when given, overrides the material colour per face;
-    ``uv`` (V,2), when given, places each vertex on its feather's vane for the material's
-    patterns (a coat's template uv, repeated per feather); ``motion`` (V,2), when given, is each
+    ``base_colours`` (F,3), when given, replaces the material's ``colour`` per face as the colour
+    its feather's variation and patterns start from (the colour map or region at the feather's
+    root); ``uv`` (V,2), when given, places each vertex on its feather's vane for the material's
+    patterns (a coat's template uv, repeated per feather), or on the material's ``colour_map``
+    (the body's uv); ``motion`` (V,2), when given, is each
     vertex's screen-space motion to the next frame in pixels (x right, y down, as
     :func:`farmcoat.camera.project` gives), for the ``motion`` AOV (None: no motion)."""
 
@@ -94,8 +102,32 @@ class MeshItem:
     material: Material = field(default_factory=Material)
     feather_id: np.ndarray | None = None
     face_colours: np.ndarray | None = None
+    base_colours: np.ndarray | None = None
     uv: np.ndarray | None = None
     motion: np.ndarray | None = None
+
+
+@dataclass
+class CurveItem:
+    """Round curves to render (barbs, rachises, strands: :class:`farmcoat.barbs.Curves`):
+    ``points`` (C,K,3) control points with ``radii`` (C,K), of ``basis`` ``bspline`` (uniform cubic)
+    or ``linear``, each curve with ``segments`` segments; ``feather_id`` (C,) the feather of each
+    curve (-1: none); ``colours`` linear RGB per curve (C,3) or per segment (C*segments,3), curve
+    by curve (None: the material's colour). The material's patterns and alpha do not apply (the
+    colours carry the patterns)."""
+
+    name: str
+    points: np.ndarray
+    radii: np.ndarray
+    basis: str = "bspline"
+    material: Material = field(default_factory=Material)
+    feather_id: np.ndarray | None = None
+    colours: np.ndarray | None = None
+
+    @property
+    def segments(self) -> int:
+        """Segments per curve: a uniform cubic B-spline of K points has K - 3, a polyline K - 1."""
+        return int(self.points.shape[1]) - (3 if self.basis == "bspline" else 1)
 
 
 @dataclass
@@ -117,3 +149,5 @@ class Scene:
     feather_coats: tuple = ()
     #: Cryptomatte sub-samples per pixel side (k x k samples a pixel, a box filter's weights)
     crypto_samples: int = 4
+    #: round curves (:class:`CurveItem`) beside the meshes
+    curves: list = field(default_factory=list)

@@ -18,6 +18,8 @@ INTEGRATORS = ("path", "direct")
 LIGHTS = ("constant", "envmap", "directional", "area")
 MATERIALS = ("principled", "diffuse", "roughplastic")
 MAX_FEATHER_ID = 2**24 - 2  # ids (+1) are carried as float32, exact up to 2**24
+#: Curve bases and the fewest control points a curve of each needs.
+CURVE_BASES = {"bspline": 4, "linear": 2}
 
 
 def _colour(value, where: str, upper: float | None = None) -> None:
@@ -94,15 +96,54 @@ def validate_mesh(item, where: str) -> None:
         c = np.asarray(item.face_colours, dtype=np.float64)
         if c.shape != (f.shape[0], 3) or not np.isfinite(c).all() or (c < 0).any():
             raise FarmcoatError(f"{where}.face_colours: must be ({f.shape[0]}, 3) finite values >= 0")
+    if item.base_colours is not None:
+        c = np.asarray(item.base_colours, dtype=np.float64)
+        if c.shape != (f.shape[0], 3) or not np.isfinite(c).all() or (c < 0).any():
+            raise FarmcoatError(f"{where}.base_colours: must be ({f.shape[0]}, 3) finite values >= 0")
     if item.uv is not None:
         uv = np.asarray(item.uv, dtype=np.float64)
         if uv.shape != (v.shape[0], 2) or not np.isfinite(uv).all():
             raise FarmcoatError(f"{where}.uv: must be ({v.shape[0]}, 2) finite values")
+    image = item.material.colour_map
+    if image is not None:
+        image = np.asarray(image, dtype=np.float64)
+        if image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape or not np.isfinite(image).all():
+            raise FarmcoatError(f"{where}.material.colour_map: must be an (H, W, 3) image of finite values")
+        if item.uv is None:
+            raise FarmcoatError(f"{where}.uv: a material with a colour_map needs the mesh's uv")
     motion = getattr(item, "motion", None)
     if motion is not None:
         m = np.asarray(motion, dtype=np.float64)
         if m.shape != (v.shape[0], 2) or not np.isfinite(m).all():
             raise FarmcoatError(f"{where}.motion: must be ({v.shape[0]}, 2) finite values")
+    validate_material(item.material, f"{where}.material")
+
+
+def validate_curves(item, where: str) -> None:
+    """Control points and radii of matching, finite shapes (enough points per curve for the basis),
+    feather ids and colours of the right lengths."""
+    p = np.asarray(item.points)
+    r = np.asarray(item.radii)
+    if item.basis not in CURVE_BASES:
+        raise FarmcoatError(f"{where}.basis: unknown {item.basis!r} (valid: {', '.join(CURVE_BASES)})")
+    least = CURVE_BASES[item.basis]
+    if p.ndim != 3 or p.shape[2] != 3 or p.shape[1] < least:
+        raise FarmcoatError(f"{where}.points: shape {p.shape} is not (C, K, 3) with K >= {least} for {item.basis}")
+    if r.shape != p.shape[:2]:
+        raise FarmcoatError(f"{where}.radii: shape {r.shape} is not {p.shape[:2]}, one per control point")
+    if not (np.isfinite(p).all() and np.isfinite(r).all()) or (r < 0).any():
+        raise FarmcoatError(f"{where}: control points must be finite and radii finite and >= 0")
+    if item.feather_id is not None:
+        ids = np.asarray(item.feather_id)
+        if ids.shape != (p.shape[0],) or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+            raise FarmcoatError(f"{where}.feather_id: shape {ids.shape} of {ids.dtype} is not integer ({p.shape[0]},)")
+        if ids.size and (ids.min() < -1 or ids.max() > MAX_FEATHER_ID):
+            raise FarmcoatError(f"{where}.feather_id: ids must be in [-1, {MAX_FEATHER_ID}] (-1: no feather)")
+    if item.colours is not None:
+        c = np.asarray(item.colours, dtype=np.float64)
+        rows = (p.shape[0], p.shape[0] * item.segments)
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] not in rows or not np.isfinite(c).all() or (c < 0).any():
+            raise FarmcoatError(f"{where}.colours: must be ({rows[0]} or {rows[1]}, 3) finite values >= 0")
     validate_material(item.material, f"{where}.material")
 
 
@@ -123,3 +164,5 @@ def validate_scene(scene, source: str = "scene") -> None:
         validate_light(light, f"{source}: lights[{i}]")
     for i, item in enumerate(scene.meshes):
         validate_mesh(item, f"{source}: meshes[{i}] ({item.name})")
+    for i, item in enumerate(scene.curves):
+        validate_curves(item, f"{source}: curves[{i}] ({item.name})")

@@ -1,0 +1,363 @@
+"""Level of detail by camera (farmcoat.lod, Shot.lod_levels) and barb curves in renders."""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from farmcoat.barbs import feather_curves, write_curve_file
+from farmcoat.camera import Camera
+from farmcoat.errors import FarmcoatError
+from farmcoat.feather import Template
+from farmcoat.job import job_hash, load_job
+from farmcoat.lod import ALPHA, BARBS, CARD, choose_levels, projected_size
+from farmcoat.pipeline import Shot, frame_coat
+
+ROOT = Path(__file__).resolve().parents[1]
+WING = ROOT / "scenes" / "wing" / "wing.glb"
+
+# The wing folding, seen by a camera that flies in from far away: the feathers' sizes on screen
+# change a lot over the shot.
+JOB = f"""
+name: lodtest
+frames: 1-48x6
+output: out
+body: {{mesh: {WING}, animation: fold}}
+coats:
+  - name: contour
+    template: builtin:vane_contour
+    roots: {{count: 150}}
+    field: {{n1: 0.5, n2: 0.05, k1: 8, k2: 8, b: 0.01}}
+    keys:
+      - near: [0.2, 0.1, 0.0]
+        curve: [{{frame: 1, direction: [0.3, 0, -1], length: 0.25}}]
+      - near: [2.8, 0.05, -0.2]
+        curve: [{{frame: 1, direction: [1, 0, -0.6], length: 0.3}}]
+  - name: quills
+    template: builtin:quill
+    roots: {{count: 40}}
+    field: {{n1: 0.5, n2: 0.05, k1: 8, k2: 8, b: 0.01}}
+    keys:
+      - near: [1.5, 0.0, -0.7]
+        curve: [{{frame: 1, direction: [0.3, 0, -1], length: 0.4}}]
+render:
+  width: 48
+  height: 36
+  spp: 4
+  aovs: [feather_id]
+  camera:
+    origin: [{{frame: 1, value: [1.5, 9.0, 1.0]}}, {{frame: 48, value: [1.5, 2.2, 0.2]}}]
+    target: [1.5, 0.0, -0.3]
+    fov: 40
+  lights: [{{type: constant, radiance: [1, 1, 1]}}]
+  coat_materials:
+    contour:
+      {{type: diffuse, colour: [0.6, 0.3, 0.1], variation: 0.2, tip_colour: [0.9, 0.9, 0.8], outline: 0.2,
+       barbs: 12}}
+  lod:
+    contour: {{alpha_px: 13, barb_px: 18, barbs: 8}}
+    quills: {{alpha_px: 0, barb_px: 20, curve: linear}}
+"""
+
+
+@pytest.fixture(scope="module")
+def job_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("lod") / "job.yaml"
+    path.write_text(JOB)
+    return path
+
+
+def test_projected_size_is_the_spheres_diameter_in_pixels():
+    camera = Camera(origin=np.array([0.0, 0.0, 10.0]), target=np.zeros(3), fov=90.0)
+    centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 5.0], [50.0, 0.0, 0.0], [0.0, 0.0, 20.0], [0.0, 0.0, 9.9]])
+    size = projected_size(camera, 200, 100, centres, [1.0, 1.0, 1.0, 1.0, 1.0])
+    focal = 100.0  # half the width over tan(45 degrees)
+    assert size[0] == pytest.approx(2 * focal / 10) and size[1] == pytest.approx(2 * focal / 5)
+    assert size[2] == 0 and size[3] == 0  # outside the view, behind the camera
+    assert size[4] == pytest.approx(2 * focal)  # round the camera: as large as it gets
+    with pytest.raises(FarmcoatError, match="radii"):
+        projected_size(camera, 200, 100, centres, [1.0, -1.0, 1.0, 1.0, 1.0])
+
+
+def test_levels_by_thresholds():
+    levels = choose_levels([0, 3, 5, 9, 10, 100], alpha_px=5, barb_px=10)
+    assert levels.tolist() == [CARD, CARD, ALPHA, ALPHA, BARBS, BARBS]
+    assert choose_levels([0, 1e9], 0, None).tolist() == [ALPHA, ALPHA]
+    with pytest.raises(FarmcoatError, match="alpha_px <= barb_px"):
+        choose_levels([1.0], 10, 5)
+
+
+@pytest.mark.slow
+def test_a_feathers_level_is_the_same_at_every_frame_and_in_any_process(job_path):
+    shot = Shot(load_job(job_path))
+    frames = shot.job.frame_list()
+    for i, coat in enumerate(shot.job.coats):
+        levels = shot.lod_levels(i)
+        roots = shot.root_indices[i]
+        assert (levels[roots] >= 0).all() and (np.delete(levels, roots) == -1).all()
+        seen = {}
+        for frame in reversed(frames):  # any order
+            got = frame_coat(shot, frame).levels[i]
+            seen[frame] = got
+            assert np.array_equal(got, levels[roots])
+        # a shot made for one frame alone (another process) chooses the same
+        alone = Shot(load_job(job_path), frames=[frames[2]])
+        assert np.array_equal(frame_coat(alone, frames[2]).levels[i], seen[frames[2]])
+        assert len(np.unique(levels[roots])) >= 2, coat.name  # the test job has feathers at several levels
+    # the largest size over the shot: the camera ends close, so barbs where any frame is close
+    assert (shot.lod_levels(0)[shot.root_indices[0]] == BARBS).any()
+
+
+def test_levels_do_not_depend_on_culling(job_path):
+    narrow = {"render.camera.fov": 12}  # a narrow view, so that the cull drops feathers
+    full = Shot(load_job(job_path, overrides=narrow))
+    culled = Shot(load_job(job_path, overrides={**narrow, "render.visible_only": True}))
+    frame = 48
+    a, b = frame_coat(full, frame), frame_coat(culled, frame)
+    for i in range(2):
+        ids = b.grown[i].ids
+        assert len(ids) < len(a.grown[i].ids)  # the cull dropped feathers
+        assert np.array_equal(b.levels[i], a.levels[i][ids])
+
+
+def test_the_job_option_and_its_errors(job_path, tmp_path):
+    text = job_path.read_text()
+    plain = tmp_path / "plain.yaml"
+    plain.write_text(text.split("  lod:\n")[0])
+    empty = tmp_path / "empty.yaml"
+    empty.write_text(text.split("  lod:\n")[0] + "  lod: {}\n")
+    assert job_hash(load_job(plain)) == job_hash(load_job(empty))  # no lod: the hash of a job without the field
+    assert frame_coat(Shot(load_job(plain)), 1).levels == [None, None]
+    cases = {
+        "    contour: {alpha_px: 13, barb_px: 18, barbs: 8}": (
+            "    contur: {alpha_px: 2}",
+            r"render\.lod\.contur: no coat is named 'contur' \(did you mean 'contour'\?\)",
+        ),
+        "    quills: {alpha_px: 0, barb_px: 20, curve: linear}": (
+            "    quills: {alpha_px: 9, barb_px: 3}",
+            r"render\.lod\.quills\.alpha_px: alpha_px must not exceed barb_px \(9 > 3\)",
+        ),
+    }
+    for old, (new, message) in cases.items():
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text.replace(old, new))
+        with pytest.raises(FarmcoatError, match=message):
+            load_job(bad)
+    bad.write_text(text.replace("  width: 48", "  renderer: povray\n  width: 48"))
+    with pytest.raises(FarmcoatError, match=r"render\.lod\.contour\.barb_px: barb curves need the mitsuba renderer"):
+        load_job(bad)
+    bad.write_text(text.replace("curve: linear", "curve: cubic"))
+    with pytest.raises(FarmcoatError, match=r"render\.lod\.quills\.curve"):
+        load_job(bad)
+
+
+@pytest.mark.slow
+def test_barb_level_feathers_render_as_curves_with_their_ids(job_path):
+    from farmcoat.render import mitsuba
+    from farmcoat.render.frame import build_scene
+
+    job = load_job(job_path)
+    shot = Shot(job)
+    frame = 43
+    coats = frame_coat(shot, frame)
+    scene = build_scene(job, coats, shot.camera(frame))
+    names = {c.name for c in scene.curves}
+    assert names == {"contour/barbs", "contour/rachis", "quills/strands"}
+    barbs = next(c for c in scene.curves if c.name == "contour/barbs")
+    # their feather ids: the barb-level feathers of the coat, each with 2 x 8 barbs
+    level = coats.levels[0]
+    want = coats.grown[0].ids[level == BARBS]
+    assert np.array_equal(np.unique(barbs.feather_id), np.sort(want))
+    assert len(barbs.points) <= 16 * len(want) and barbs.colours.shape == (len(barbs.points) * barbs.segments, 3)
+    # the cards of the other levels: the plain ones without the alpha, the alpha ones with it
+    cards = [m for m in scene.meshes if m.name == "contour"]
+    assert sorted(m.material.cut for m in cards) == sorted(
+        {CARD: False, ALPHA: True}[lv] for lv in set(level) - {BARBS}
+    )
+    faces = sum(len(m.faces) for m in cards)
+    assert faces == (level != BARBS).sum() * len(shot.templates[0].faces)
+    layers = mitsuba.render(scene)
+    fid = layers["feather_id"]
+    # curves are drawn: pixels of barb-level feathers (barbs, and strands for the quills) carry their ids
+    quill_ids = coats.grown[1].ids[coats.levels[1] == BARBS] + coats.grown[0].placed
+    on_barbs = np.isin(fid, want)
+    on_quills = np.isin(fid, quill_ids)
+    assert on_barbs.sum() >= 10 and on_quills.sum() >= 3
+    assert layers["rgba"][..., 3][on_barbs].mean() > 0.5  # thin barbs: most samples there hit them too
+    # without the curves those pixels show something else
+    bare = mitsuba.render(dataclasses.replace(scene, curves=[]))["feather_id"]
+    assert not np.isin(bare, want).any() and not np.isin(bare, quill_ids).any()
+
+
+@pytest.mark.slow
+def test_mitsuba_reads_the_curve_file_as_the_scene_builds_the_curves(tmp_path):
+    import mitsuba as mi
+
+    from farmcoat.render.mitsuba import _mi, build_curves
+    from farmcoat.render.scene import CurveItem, Material
+
+    template = Template.builtin("covert")
+    P = template.vertices[None] * 2.0 + np.array([-1.0, -1.0, 0.0])
+    curves = feather_curves(template, P, 2.0, barbs=6)["barbs"]
+    _mi()
+    sensor = {
+        "type": "perspective",
+        "fov": 40,
+        "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0]),
+        "film": {"type": "hdrfilm", "width": 48, "height": 36, "rfilter": {"type": "box"}},
+    }
+    images = []
+    path = write_curve_file(tmp_path / "barbs.txt", curves)
+    for shape in (
+        mi.load_dict({"type": "bsplinecurve", "filename": str(path)}),
+        build_curves(CurveItem("barbs", curves.points, curves.radii, "bspline", Material())),
+    ):
+        scene = mi.load_dict(
+            {
+                "type": "scene",
+                "integrator": {"type": "direct", "hide_emitters": True},
+                "sensor": sensor,
+                "c": shape,
+                "l": {"type": "constant"},
+            }
+        )
+        images.append(np.array(mi.render(scene, spp=4, seed=1)))
+    covered = images[0][..., 0] > 0
+    assert covered.sum() > 20
+    assert np.allclose(images[0], images[1], atol=1e-5)
+
+
+def test_bad_curves_in_a_scene_are_one_line():
+    from farmcoat.render.povray import to_pov
+    from farmcoat.render.scene import CurveItem, Scene
+    from farmcoat.render.validate import validate_scene
+
+    P = np.zeros((2, 5, 3))
+    P[..., 1] = np.linspace(0, 1, 5)
+    good = CurveItem("c", P, np.full((2, 5), 0.1), feather_id=np.array([0, 1]), colours=np.ones((2, 3)))
+    camera = Camera(origin=np.array([0.0, 0.5, 4.0]), target=np.array([0.0, 0.5, 0.0]))
+    validate_scene(Scene(meshes=[], camera=camera, curves=[good]))
+    cases = [
+        (dict(basis="cubic"), r"curves\[0\] \(c\)\.basis: unknown 'cubic'"),
+        (dict(points=P[:, :3]), r"\.points: shape \(2, 3, 3\) is not \(C, K, 3\) with K >= 4 for bspline"),
+        (dict(radii=np.ones((2, 4))), r"\.radii: shape \(2, 4\) is not \(2, 5\)"),
+        (dict(radii=np.full((2, 5), -1.0)), "radii finite and >= 0"),
+        (dict(feather_id=np.array([0])), r"\.feather_id: shape \(1,\)"),
+        (dict(colours=np.ones((3, 3))), r"\.colours: must be \(2 or 4, 3\)"),
+    ]
+    for change, message in cases:
+        bad = dataclasses.replace(good, **change)
+        with pytest.raises(FarmcoatError, match=message):
+            validate_scene(Scene(meshes=[], camera=camera, curves=[bad]))
+    with pytest.raises(FarmcoatError, match=r"POV-Ray draws no curves \(c\)"):
+        to_pov(Scene(meshes=[], camera=camera, curves=[good]))
+
+
+def test_barb_curves_go_to_usd_as_basis_curves(job_path, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from farmcoat.render.curves import coat_curves, job_curve_settings
+    from farmcoat.usd import write_frame_usd
+
+    job = load_job(job_path)
+    coats = frame_coat(Shot(job), 43)
+    barbs = coat_curves(coats, job_curve_settings(job))
+    path = write_frame_usd(tmp_path / "f.usd", coats, exports=["barbs"], barbs=barbs)
+    stage = Usd.Stage.Open(str(path))
+    assert not stage.GetPrimAtPath("/Shot/Coats")  # only what was asked for
+    tiers = len(np.unique(Template.builtin("quill").layer_of))  # a strand: one point a layer
+    for coat, kind, curve_type, count in (("contour", "barbs", "cubic", 8), ("quills", "strands", "linear", tiers)):
+        curves, ids = barbs[coat][kind]  # a barb: 6 points on the vane and a mirror point at each end
+        prim = UsdGeom.BasisCurves(stage.GetPrimAtPath(f"/Shot/Barbs/{coat}/{kind}"))
+        t = Usd.TimeCode(43)
+        counts = np.asarray(prim.GetCurveVertexCountsAttr().Get(t))
+        assert len(counts) == len(curves) and (counts == count).all()
+        assert prim.GetTypeAttr().Get() == curve_type and prim.GetBasisAttr().Get() == "bspline"
+        widths = np.asarray(prim.GetWidthsAttr().Get(t))
+        assert prim.GetWidthsInterpolation() == "vertex"  # one width per control point
+        # (for linear curves varying is the same size, and USD names that first)
+        assert prim.ComputeInterpolationForSize(len(widths), t) == ("vertex" if curve_type == "cubic" else "varying")
+        assert np.allclose(widths, 2 * curves.radii.reshape(-1), rtol=1e-6)
+        assert np.allclose(np.asarray(prim.GetPointsAttr().Get(t)), curves.points.reshape(-1, 3), atol=1e-6)
+        fid = UsdGeom.PrimvarsAPI(prim.GetPrim()).GetPrimvar("feather_id")
+        assert fid.GetInterpolation() == "uniform" and np.array_equal(np.asarray(fid.Get(t)), ids)
+    # the barb-level feathers only, with the frame's ids (the quills' offset by the contour's)
+    assert set(np.unique(barbs["contour"]["barbs"][1])) == set(coats.grown[0].ids[coats.levels[0] == BARBS])
+    assert barbs["quills"]["strands"][1].min() >= coats.grown[0].placed
+
+
+@pytest.mark.slow
+def test_scalar_and_llvm_variants_draw_the_same_curves_with_the_same_ids():
+    from farmcoat.render import mitsuba
+    from farmcoat.render.scene import CurveItem, Light, Material, Scene
+
+    P = np.zeros((4, 6, 3))
+    P[..., 1] = np.linspace(-1, 1, 6)
+    P[..., 0] = np.linspace(-0.6, 0.6, 4)[:, None]
+    colours = np.eye(4, 3) + 0.1
+    item = CurveItem("c", P, np.full((4, 6), 0.1), material=Material(), feather_id=np.arange(4) + 5, colours=colours)
+    scene = Scene(
+        meshes=[],
+        camera=Camera(origin=np.array([0.0, 0.0, 4.0]), target=np.zeros(3)),
+        lights=[Light("constant")],
+        width=24,
+        height=18,
+        spp=1,
+        aovs=("feather_id", "motion"),
+        curves=[item],
+    )
+    ids = {}
+    for variant in ("scalar_rgb", "llvm_ad_rgb"):  # scalar reads the curves from a file, llvm from buffers
+        layers = mitsuba.render(scene, variant=variant)
+        ids[variant] = layers["feather_id"]
+        assert not layers["motion"].any()  # curves carry no motion
+    for v, found in ids.items():
+        assert set(np.unique(found)) == {-1, 5, 6, 7, 8}, v
+    # the same curves, seen by different samples: nearly the same pixels
+    assert (ids["scalar_rgb"] == ids["llvm_ad_rgb"]).mean() > 0.9
+
+
+def test_a_coat_mesh_splits_by_level_with_its_arrays_and_colours():
+    from types import SimpleNamespace
+
+    from farmcoat.coat import Coat
+    from farmcoat.job import LodSpec
+    from farmcoat.render.colours import face_colours
+    from farmcoat.render.curves import split_by_level
+    from farmcoat.render.scene import Material, MeshItem
+
+    template = Template.builtin("vane_contour")
+    P = np.stack([template.vertices + [3.0 * m, 0, 0] for m in range(3)])
+    coat = Coat.from_feathers(P, template, ids=[10, 11, 12], placed=13)
+    T, J = len(template.faces), len(template.vertices)
+    base = np.repeat(np.array([[0.2, 0.3, 0.4], [0.5, 0.1, 0.1], [0.1, 0.6, 0.2]]), T, axis=0)
+    material = Material(colour=(0.5, 0.5, 0.5), variation=0.3, seed=7, outline=0.2, barbs=10, barb_gap=0.4)
+    item = MeshItem(
+        "c",
+        coat.vertices,
+        coat.faces,
+        material,
+        feather_id=coat.feather_id,
+        base_colours=base,
+        uv=np.tile(template.uv, (3, 1)),
+        motion=np.arange(3 * J * 2, dtype=float).reshape(-1, 2),
+    )
+    grown = SimpleNamespace(
+        spec=SimpleNamespace(template=template, scale=2.0),
+        scales=np.array([1.0, 1.5, 0.5]),
+        roots=np.arange(3),
+        feathers=P,
+    )
+    meshes, curves = split_by_level(item, grown, np.array([2, 0, 1]), LodSpec())
+    card, alpha = meshes  # the card level first, then the alpha level
+    assert not card.material.cut and alpha.material.cut and alpha.material == material
+    assert np.array_equal(card.vertices, P[1]) and np.array_equal(alpha.vertices, P[2])
+    assert np.array_equal(card.faces, template.faces) and (card.feather_id == 11).all()
+    assert np.array_equal(alpha.motion, item.motion[2 * J : 3 * J]) and np.array_equal(alpha.uv, template.uv)
+    assert np.array_equal(alpha.base_colours, base[2 * T : 3 * T])
+    # feather 10's barbs: 10 a vane (the material's), their colour the one its card would have had
+    barbs = next(c for c in curves if c.name == "c/barbs")
+    assert (barbs.feather_id == 10).all() and len(barbs.points) == 20
+    assert np.allclose(barbs.colours, face_colours(item)[0])
+    assert barbs.radii.max() == pytest.approx(feather_curves(template, P[:1], 2.0, 10, 0.6)["barbs"].radii.max())
