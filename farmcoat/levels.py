@@ -186,8 +186,10 @@ class LevelPlan:
     Per plan row (one per root, rows in the order of ``roots``): ``face`` (M,J) and ``bary`` (M,J,3)
     the foot points, ``height`` (M,J) the heights before the clearance factor, ``slot`` (M,) the
     level slot (``c = slot * delta``), ``hmax`` (M,) the largest height, and the patch vertices
-    (faces, ``pv_ptr``, ``pv_idx``) for the culling radius. ``lam`` (N,) is lambda per surface vertex,
-    ``hv`` (N,) the largest height over each vertex and ``rest_rho`` the clearance factor at rest.
+    (faces, ``pv_ptr``, ``pv_idx``) for the culling radius, ``err`` (M,) the discretisation error
+    bound and ``degree`` (M,) the number of conflicting feathers. ``lam`` (N,) is lambda per surface
+    vertex, ``hv`` (N,) the largest height over each vertex and ``rest_rho`` the clearance factor at
+    rest. :meth:`cached` keeps plans on disk (:mod:`farmcoat.diskcache`), keyed by every input.
     """
 
     roots: np.ndarray
@@ -207,6 +209,7 @@ class LevelPlan:
     alpha: float
     delta: float
     degree: np.ndarray
+    err: np.ndarray
     clearance: float = CLEARANCE
     beta: float = PHONG
 
@@ -363,13 +366,44 @@ class LevelPlan:
             float(alpha),
             d,
             degree,
+            err,
             float(clearance),
             float(phong),
         )
-        plan.err = err
-        plan._dev, plan._extra = dev, extra
         plan.rest_rho = plan.rho(V, N)
         return plan
+
+    @classmethod
+    def cached(cls, vertices, faces, normals, tangents, scales, roots, template, **options) -> LevelPlan:
+        """:meth:`build`, kept on disk by :mod:`farmcoat.diskcache` under a hash of every input, the
+        options and this construction's code (so a changed body, key, template or farmcoat builds
+        anew): each process of a farm that renders the shot loads the plan instead of building it."""
+        import dataclasses
+        import hashlib
+        from pathlib import Path
+
+        from . import _levels_kernels
+        from .diskcache import cached_arrays
+
+        inputs = [vertices, faces, normals, tangents, scales, roots, template.vertices, template.faces]
+        digest = hashlib.sha256(repr(sorted(options.items())).encode())
+        for module in (__file__, _levels_kernels.__file__):
+            digest.update(Path(module).read_bytes())
+        for a in inputs:
+            a = np.ascontiguousarray(a)
+            digest.update(f"{a.dtype.str}{a.shape}".encode())
+            digest.update(a.tobytes())
+        names = [f.name for f in dataclasses.fields(cls)]
+
+        def compute() -> dict[str, np.ndarray]:
+            plan = cls.build(vertices, faces, normals, tangents, scales, roots, template, **options)
+            return {name: np.asarray(getattr(plan, name)) for name in names}
+
+        arrays = cached_arrays("levels-" + digest.hexdigest(), compute)
+        fields = {name: arrays[name] for name in names}
+        for name in ("alpha", "delta", "clearance", "beta"):
+            fields[name] = float(fields[name])
+        return cls(**fields)
 
     # -- per frame --------------------------------------------------------------------------------
     def rows(self, roots) -> np.ndarray:

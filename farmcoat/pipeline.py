@@ -124,14 +124,15 @@ class Shot:
     def plan(self, coat_index: int):
         """The :class:`farmcoat.levels.LevelPlan` of a ``deform: levels`` coat (None for the other
         modes): built once per shot, on the rest pose, with the keys of the job's first frame, so
-        every frame and every process gets the same plan whatever frames it computes."""
+        every frame and every process gets the same plan whatever frames it computes (and kept in
+        the disk cache, so that later processes load it)."""
         if self.job.coats[coat_index].deform != "levels":
             return None
         if coat_index not in self._plans:
             from .levels import LevelPlan
 
             spec, T, s = self._rest_field(coat_index)
-            self._plans[coat_index] = LevelPlan.build(
+            self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
                 self.surface.faces,
                 self.surface.normals,

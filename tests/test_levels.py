@@ -313,3 +313,32 @@ def test_foot_points_are_the_closest_points_of_each_patch():
                 x = u * V[F[f, 0]] + v * V[F[f, 1]] + t * V[F[f, 2]] - p
                 d.append(x @ x)
             assert face[i, j] == queue[int(np.argmin(d))]
+
+
+def test_cached_plan_equals_the_built_one_and_follows_its_inputs(bumpy, tmp_path, monkeypatch):
+    import dataclasses
+
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    surface, spec = bumpy
+    g = grow(surface, spec)
+    args = (surface.vertices, surface.faces, surface.normals, g.tangents, g.scales * 0.3, g.roots, spec.template)
+    built = LevelPlan.build(*args)
+    first = LevelPlan.cached(*args)
+    assert len(list(tmp_path.glob("levels-*.npz"))) == 1
+    monkeypatch.setattr(LevelPlan, "build", classmethod(lambda *a, **k: pytest.fail("built again")))
+    again = LevelPlan.cached(*args)
+    for f in dataclasses.fields(LevelPlan):
+        for plan in (first, again):
+            a, b = getattr(built, f.name), getattr(plan, f.name)
+            assert type(a) is type(b) and np.array_equal(a, b), f.name
+            if isinstance(a, np.ndarray):
+                assert a.dtype == b.dtype
+    P = levels_deform(g.field, spec.template, g.roots, 1.0, built, surface.vertices, surface.faces)
+    Q = levels_deform(g.field, spec.template, g.roots, 1.0, again, surface.vertices, surface.faces)
+    assert np.array_equal(P, Q)
+    # another input (a root fewer), or another option: a new entry, not the stored plan
+    monkeypatch.undo()
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    LevelPlan.cached(*args[:5], g.roots[1:], spec.template)
+    LevelPlan.cached(*args, delta=0.03)
+    assert len(list(tmp_path.glob("levels-*.npz"))) == 3
