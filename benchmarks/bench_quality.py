@@ -103,9 +103,10 @@ def job_rows(path: Path) -> list[str]:
     return rows
 
 
-def fold_rows(frames: list[int], mode: str) -> list[str]:
-    """The wing fold in one deform mode, frame by frame: per coat, pairs range and pops."""
-    qs = quality.measure_job(ROOT / "jobs" / "wingfold.yaml", frames=frames, deform=mode)
+def fold_rows(frames: list[int], mode: str, overrides: dict | None = None) -> list[str]:
+    """The wing fold in one deform mode, frame by frame: per coat, pairs range and pops
+    (``overrides``: ``--set`` values for the job, e.g. the field's cutoff)."""
+    qs = quality.measure_job(ROOT / "jobs" / "wingfold.yaml", frames=frames, overrides=overrides, deform=mode)
     tag = {"field": "F", "rigid": "R", "levels": "L"}[mode]
     rows = []
     for i, name in enumerate(c.name for c in qs[0].coats):

@@ -76,7 +76,9 @@ class FieldGrid(NamedTuple):
     ``V`` (N,3) and ``NTU`` (N,9: normal, tangent, U = T x N) are in position order, ``order[q]`` is the
     vertex index at position ``q`` and ``rank`` its inverse. ``scale`` is the coordinates' magnitude
     (for the slack); ``params`` are n1, n2, k1, k2, b, eps; ``ik1``, ``ik2`` are k1, k2 as whole numbers
-    (or -1); ``K`` is the number of neighbours (``K == N``: all vertices).
+    (or -1); ``K`` is the number of neighbours searched (``K == N``: all vertices). ``smooth``: the
+    cut-off mode, where K is one more than the neighbours summed and each term is weighted by
+    ``(1 - (d / R)^2)^2``, R the distance of the K-th (see _sums).
     """
 
     origin: np.ndarray
@@ -92,6 +94,7 @@ class FieldGrid(NamedTuple):
     params: np.ndarray
     ik1: int
     ik2: int
+    smooth: bool
 
 
 def _whole(k: float) -> int:
@@ -99,17 +102,18 @@ def _whole(k: float) -> int:
     return int(k) if float(k).is_integer() and k < 2**62 else -1
 
 
-def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps) -> FieldGrid:
+def build_grid(V, N, T, U, K, n1, n2, k1, k2, b, eps, smooth=False) -> FieldGrid:
     """The grid and constants for the kernels. The cell side is about the typical distance to the
-    K-th nearest vertex, so that most searches end after the first shell (27 cells)."""
+    K-th nearest vertex, so that most searches end after the first shell (27 cells). ``smooth``: K
+    nearest are searched and weighted by the smooth cut-off (K is then the neighbours summed + 1)."""
     extent = V.max(axis=0) - V.min(axis=0)
     # K >= N: one cell (extent / h < 1 on every axis), positions are vertex indices.
     h = 2.0 * float(extent.max()) + 1.0 if K >= len(V) else _CELL_SIDE * _typical_distance(V, K, extent)
     params = np.array([n1, n2, k1, k2, b, eps], dtype=np.float64)
-    return _bucketed(V, np.concatenate([N, T, U], axis=1), K, h, params, _whole(k1), _whole(k2))
+    return _bucketed(V, np.concatenate([N, T, U], axis=1), K, h, params, _whole(k1), _whole(k2), bool(smooth))
 
 
-def _bucketed(V, NTU, K, h, params, ik1, ik2) -> FieldGrid:
+def _bucketed(V, NTU, K, h, params, ik1, ik2, smooth) -> FieldGrid:
     """V (and its rows NTU) sorted into cells of side about h (larger if that makes too many)."""
     lo, hi = V.min(axis=0), V.max(axis=0)
     extent = hi - lo
@@ -138,6 +142,7 @@ def _bucketed(V, NTU, K, h, params, ik1, ik2) -> FieldGrid:
         params,
         ik1,
         ik2,
+        smooth,
     )
 
 
@@ -146,7 +151,7 @@ def _typical_distance(V: np.ndarray, K: int, extent: np.ndarray) -> float:
     vertices; a vertex is its own nearest), over a fixed sample, found by ``nearest_kernel`` on a
     grid with the spacing of a cube (so no k-d tree library is loaded for it). K < N."""
     cube = max(float(extent.max()) / np.cbrt(len(V)), 1e-300)
-    probe = _bucketed(V, np.zeros((len(V), 9)), K + 1, cube, np.zeros(6), -1, -1)
+    probe = _bucketed(V, np.zeros((len(V), 9)), K + 1, cube, np.zeros(6), -1, -1, False)
     sample = V[np.linspace(0, len(V) - 1, min(len(V), 2048)).astype(np.int64)]
     index = np.empty((len(sample), K + 1), dtype=np.int64)
     dist = np.empty((len(sample), K + 1))
@@ -359,20 +364,35 @@ def _power(x, k, ik):
 
 
 @njit(**_INLINE)
-def _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2):
+def _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2, smooth):
     """F and G at p over slots 0..K-1, times one common factor ``dmin^kc`` (kc the larger exponent
-    when dmin < 1, else the smaller: the largest weight of the point), so no weight exceeds 1."""
+    when dmin < 1, else the smaller: the largest weight of the point), so no weight exceeds 1.
+
+    ``smooth``: every term (normal and tangent, in F and G) is also weighted by the cut-off
+    ``(1 - (d_i / R)^2)^2``, 0 when ``d_i >= R``, R the largest of the K distances: in effect the
+    K - 1 nearest are summed, and a vertex leaving or entering them weighs 0 as it does, so F and G
+    are continuous in p. The cut-off is at most 1, so the rescaled weights still do not exceed 1."""
     n1, n2, k1, k2, b, eps = params[0], params[1], params[2], params[3], params[4], params[5]
     dmin = max(bd[near], eps)
     kc = max(k1, k2) if dmin < 1.0 else min(k1, k2)
     c1 = 1.0 if kc == k1 else dmin ** (kc - k1)
     c2 = 1.0 if kc == k2 else dmin ** (kc - k2)
+    cut = 0.0
+    if smooth:
+        # The K-th of a sorted list, the farthest of all N in index order (_all): the largest.
+        for i in range(K):
+            cut = max(cut, bd[i])
     sa0 = sa1 = sa2 = st0 = st1 = st2 = su0 = su1 = su2 = 0.0
     for i in range(K):
         q = bq[i]
         ratio = dmin / max(bd[i], eps)
         w1 = c1 * _power(ratio, k1, ik1)
         w2 = w1 if k1 == k2 else c2 * _power(ratio, k2, ik2)
+        if smooth:
+            x = bd[i] / cut if bd[i] < cut else 1.0
+            taper = (1.0 - x * x) * (1.0 - x * x)
+            w1 *= taper
+            w2 *= taper
         dx = p0 - V[q, 0]
         dy = p1 - V[q, 1]
         dz = p2 - V[q, 2]
@@ -434,11 +454,11 @@ def _width(G0, G1, G2, f0, f1, f2, q, NTU):
 
 
 @njit(**_INLINE)
-def _frame(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2, mode, out, row):
+def _frame(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2, smooth, mode, out, row):
     """What ``mode`` asks of p, from its K nearest (grid positions bq, distances bd; ``near`` the
     slot of the nearest): EVALUATE writes F, G into out (6 numbers), FRAMES the rows g, f, n (9),
     DIRECTIONS f (3)."""
-    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2)
+    F0, F1, F2, G0, G1, G2 = _sums(p0, p1, p2, near, bd, bq, V, NTU, params, K, ik1, ik2, smooth)
     if mode == EVALUATE:
         out[row, 0], out[row, 1], out[row, 2], out[row, 3], out[row, 4], out[row, 5] = F0, F1, F2, G0, G1, G2
         return
@@ -462,7 +482,9 @@ def _point(p0, p1, p2, grid, bd, bo, bq, radius, mode, out, row):
     else:
         _knn(p0, p1, p2, grid, bd, bo, bq, radius)
         near = 0
-    _frame(p0, p1, p2, near, bd, bq, grid.V, grid.NTU, grid.params, grid.K, grid.ik1, grid.ik2, mode, out, row)
+    _frame(
+        p0, p1, p2, near, bd, bq, grid.V, grid.NTU, grid.params, grid.K, grid.ik1, grid.ik2, grid.smooth, mode, out, row
+    )
 
 
 # -- parallel drivers ------------------------------------------------------------------------------
@@ -644,7 +666,7 @@ def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known, near, R):
             if listed and _listed(
                 p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, _slack(grid, p0, p1, p2), bd, bo, bq, radius
             ):
-                _frame(p0, p1, p2, 0, bd, bq, V, NTU, params, K, ik1, ik2, FRAMES, B, i - first)
+                _frame(p0, p1, p2, 0, bd, bq, V, NTU, params, K, ik1, ik2, grid.smooth, FRAMES, B, i - first)
             else:
                 _point(p0, p1, p2, grid, bd, bo, bq, radius, FRAMES, B, i - first)
             for k in range(grid.K):

@@ -206,6 +206,7 @@ class CoatInputs:
     k2: float = 8.0
     b: float = 0.01
     neighbours: int = 10
+    cutoff: str = "hard"
     roots: Roots = field(default_factory=Roots)
     scale: float = 1.0
     orientation: str = "heat"
@@ -257,7 +258,9 @@ def orient_surface(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.n
     """The orientation field (T, s) of a coat on ``surface`` and the vector field built from it."""
     keys = surface.surface_indices(spec.key_vertices, "key vertex")
     T, s = orientation_field(surface.vertices, surface.faces, keys, spec.key_vectors, method=spec.orientation)
-    vf = VectorField(surface.vertices, surface.normals, T, spec.n1, spec.n2, spec.k1, spec.k2, spec.b, spec.neighbours)
+    vf = VectorField(
+        surface.vertices, surface.normals, T, spec.n1, spec.n2, spec.k1, spec.k2, spec.b, spec.neighbours, spec.cutoff
+    )
     return T, s, vf
 
 

@@ -5,6 +5,11 @@
 compiled kernels (:mod:`farmcoat._kernels`, numba): an exact K-nearest search fused with the sums and
 the frame, one point at a time in parallel, so memory is just the output and results do not depend on
 the thread count. ``FARMCOAT_THREADS`` limits the threads (for worker processes sharing a machine).
+
+``cutoff="smooth"`` is a mode beside FIELD.md's exact sums (``"hard"``, the default): the K+1 nearest
+are found and each of the K nearest terms is weighted by ``(1 - (d_i / R)^2)^2``, R the distance of
+the (K+1)-th, so a vertex entering or leaving the K nearest weighs 0 as it does and F and G are
+continuous in p (with ``K >= N`` nothing is cut and the two modes agree).
 """
 
 from __future__ import annotations
@@ -17,6 +22,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import FarmcoatError
 from .geometry import bounding_diagonal
+
+#: The field's modes where the K nearest set changes: FIELD.md's exact sums, or the smooth cut-off.
+CUTOFFS = ("hard", "smooth")
 
 
 def _compiled() -> ModuleType:
@@ -54,6 +62,8 @@ class VectorField:
     Parameters follow the paper: ``n1`` repulsion at the surface, ``n2`` cut-over distance, ``k1`` and
     ``k2`` decay of the normal and tangent terms, ``b`` the weight of the normal term in G, and
     ``neighbours`` (K) the number of nearest vertices summed (``K >= len(V)`` sums all of them).
+    ``cutoff``: ``"hard"`` (FIELD.md) or ``"smooth"`` (the K nearest tapered to 0 at the (K+1)-th
+    nearest distance; see the module's docstring).
     """
 
     def __init__(
@@ -67,6 +77,7 @@ class VectorField:
         k2: float,
         b: float,
         neighbours: int = 10,
+        cutoff: str = "hard",
     ) -> None:
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.N = np.ascontiguousarray(N, dtype=np.float64)
@@ -85,9 +96,15 @@ class VectorField:
         self.eps = 1e-7 * bounding_diagonal(self.V)
         if not self.eps > 0:
             raise FarmcoatError("field: the vertices are all at one point (bounding box diagonal 0)")
+        if cutoff not in CUTOFFS:
+            raise FarmcoatError(f"field parameter cutoff: unknown {cutoff!r} (choose {' or '.join(CUTOFFS)})")
+        self.cutoff = cutoff
         self.K = min(self.neighbours, len(self.V))
+        # Smooth: the kernels search one more than they sum (its weight is 0); K == N has no cut.
+        smooth = cutoff == "smooth" and self.K < len(self.V)
+        searched = self.K + 1 if smooth else self.K
         self._grid = _compiled().build_grid(
-            self.V, self.N, self.T, self.U, self.K, self.n1, self.n2, self.k1, self.k2, self.b, self.eps
+            self.V, self.N, self.T, self.U, searched, self.n1, self.n2, self.k1, self.k2, self.b, self.eps, smooth
         )
 
     def _points(self, P: ArrayLike) -> NDArray[np.float64]:
@@ -114,11 +131,12 @@ class VectorField:
         Q = self._points(P)
         if self.K == len(self.V):
             return self._all_sorted(Q)
-        index = np.empty((len(Q), self.K), dtype=np.int64)
-        dist = np.empty((len(Q), self.K))
+        # The grid's K: one more in the smooth mode, whose first K are the K nearest.
+        index = np.empty((len(Q), self._grid.K), dtype=np.int64)
+        dist = np.empty((len(Q), self._grid.K))
         with _compiled().threads():
             _compiled().nearest_kernel(Q, index, dist, self._grid)
-        return index, dist
+        return index[:, : self.K], dist[:, : self.K]
 
     def _all_sorted(self, P: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """K == N: every vertex, sorted by (distance, index), a bounded number of rows at a time."""

@@ -69,7 +69,15 @@ def test_defaults(shot):
         "heat",
         "field",
     )
-    assert down.field.at(5) == {"n1": 0.5, "n2": 2.0, "k1": 8.0, "k2": 8.0, "b": 0.01, "neighbours": 10}
+    assert down.field.at(5) == {
+        "n1": 0.5,
+        "n2": 2.0,
+        "k1": 8.0,
+        "k2": 8.0,
+        "b": 0.01,
+        "neighbours": 10,
+        "cutoff": "hard",
+    }
     assert down.keys[0].space == "surface" and down.keys[0].interpolation == "smooth"
     assert job.render.variant == "auto" and job.render.half is True and job.render.png is False
     assert (job.check.warn, job.check.fail, job.check.hardfail, job.check.failpercent) == (0.01, 0.03, 0.5, 1.0)

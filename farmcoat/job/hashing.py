@@ -17,6 +17,7 @@ from .schema import Job
 LATER_FIELDS = {
     "Job": {"quality", "export"},
     "RenderSpec": {"channel_names", "exr_parts", "lod"},
+    "FieldSpec": {"cutoff"},
     "MaterialSpec": {
         "tip_colour",
         "tip_length",

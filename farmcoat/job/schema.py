@@ -113,8 +113,8 @@ def _roots(value):
 
 
 class FieldSpec(Spec):
-    """The field parameters of FIELD.md; all but ``neighbours`` may be keyframed. ``n2`` is a distance
-    in mesh units."""
+    """The field parameters of FIELD.md; all but ``neighbours`` and ``cutoff`` may be keyframed. ``n2``
+    is a distance in mesh units."""
 
     n1: keyframable() = 0.5
     n2: keyframable(gt=0)
@@ -122,11 +122,13 @@ class FieldSpec(Spec):
     k2: keyframable(ge=0) = 8.0
     b: keyframable(ge=0) = 0.01
     neighbours: Count = 10
+    #: Where the K nearest set changes: FIELD.md's exact sums (hard) or the smooth cut-off weight.
+    cutoff: Literal["hard", "smooth"] = "hard"
 
     def at(self, frame) -> dict:
         """The parameters at ``frame`` as keyword arguments of ``VectorField``."""
         values = {name: value_at(getattr(self, name), frame) for name in ("n1", "n2", "k1", "k2", "b")}
-        return {**values, "neighbours": self.neighbours}
+        return {**values, "neighbours": self.neighbours, "cutoff": self.cutoff}
 
 
 class KeyFrameSpec(Spec):
