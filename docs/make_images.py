@@ -2,14 +2,19 @@
 
 docs/demo.png is frame 1 of the demo; docs/examples.png is a contact sheet of one frame of each
 example, labelled with the job's name, led by the bird: frame 12 of its flap (the downstroke) and a
-close-up of its left wing (coverts over the remiges' vanes, rachis and barbs). Run the jobs first
-(their preview settings, as committed; the wing close-up is the bird's frame 12 seen from nearer):
+close-up of its left wing with every feather drawn as barb curves (``render.lod``: coverts over the
+remiges, rachis and barbs). Run the jobs first (their preview settings, as committed; the wing
+close-up is the bird's frame 12 seen from nearer):
 
-    for j in demo wingfold elephant scales quills cow bunny povray; do .venv/bin/farmcoat run jobs/$j.yaml -j 2; done
+    for j in demo wingfold elephant scales quills cow bunny povray spot; do
+        .venv/bin/farmcoat run jobs/$j.yaml -j 2
+    done
     .venv/bin/farmcoat run jobs/bird.yaml --frames 12
-    .venv/bin/farmcoat run jobs/bird.yaml --frames 12 --out out/bird-wing --set render.visible_only=true \
+    B='{alpha_px: 0, barb_px: 0.000001}'    # every feather in view as barbs
+    L="{down: $B, contour: $B, coverts: $B, secondaries: $B, primaries: $B, rectrices: $B}"
+    .venv/bin/farmcoat run jobs/bird.yaml --frames 12 --out out/bird-wing-barbs --set render.visible_only=true \
         --set 'render.camera.origin=[2.75, 0.65, 1.25]' --set 'render.camera.target=[1.2, -0.45, -0.25]' \
-        --set render.camera.fov=26
+        --set render.camera.fov=26 --set "render.lod=$L"
     .venv/bin/python docs/make_images.py
 
 docs/colour-map.png is Spot's colour map (scenes/spot/spot_patches.png), her body textured with it
@@ -40,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: (job, frame) shown on the sheet, in order; a job "NAME/RUN" reads job NAME's frames from out/RUN.
 SHEET = [
     ("bird", 12),
-    ("bird/bird-wing", 12),
+    ("bird/bird-wing-barbs", 12),
     ("demo", 1),
     ("wingfold", 21),
     ("wingfold", 48),
@@ -50,6 +55,7 @@ SHEET = [
     ("cow", 1),
     ("bunny", 1),
     ("povray", 1),
+    ("spot", 1),
 ]
 
 
@@ -59,7 +65,8 @@ def frame_image(job: str, frame: int):
 
 
 def label(job: str, frame: int) -> str:
-    return "bird, wing close-up" if job == "bird/bird-wing" else f"{job}, frame {frame}"
+    named = {"bird/bird-wing-barbs": "bird, wing close-up: barb curves", "spot": "spot, colour map"}
+    return named.get(job, f"{job}, frame {frame}")
 
 
 def colour_map_sheet() -> None:
