@@ -26,7 +26,8 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
         owl 35.3-35.9 ms (CPU 68.6-72 ms), 54 ms while another job held a core;
         feathers at random vertices (they fall more often where the body is dense, so they cost more
         than the owl's spread ones): 1k 0.010 s, 10k 0.099 s, 100k 1.07-1.26 s (CPU 2.1-2.6 s),
-        1M 21.8 s with another job on one core (CPU 21.7 s: about 11 s on two free cores);
+        1M 21.8 s with another job on one core (CPU 21.7 s); on the idle machine, end of the session:
+        1M 14.3 s (CPU 27.0 s, 14.3 us a feather), 100k 1.57 s, owl 37-53 ms (CPU 73-117 ms) over runs;
         peak memory 4.9 MiB for the owl, 0.11 GiB for 100k, 1.11 GiB for 1M (the output is 1.10 GiB);
         the first deform of a process (numba's start now falls in the field's grid) 12-22 ms
     Run by turns with f83e17c's kernels in one process (so both see the same load), the deformation
