@@ -214,7 +214,34 @@ class LevelPlan:
     beta: float = PHONG
 
     @classmethod
-    def build(
+    def build(cls, vertices, faces, normals, tangents, scales, roots, template, max_stem=None, **options) -> LevelPlan:
+        """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
+        (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
+        already times the coat's scale); ``options`` are :meth:`build_once`'s.
+
+        With ``max_stem`` (in feather lengths: the distance from the template's base to its farthest
+        vertex, times the feather's scale), a feather whose level would float its base higher than
+        that above its root is left out, and the plan is built again for the others, until none
+        floats so high. Where many feathers overlap, the few that sink deepest stand far off the
+        skin and meet the others there; leaving them out settles the rest (on the demo, ``max_stem``
+        0.5 leaves out 16 % of the feathers and removes 96 % of the intersecting pairs). The plan's
+        ``roots`` are then the kept ones, in their order."""
+        roots = np.asarray(roots, np.int64).reshape(-1)
+        while True:
+            plan = cls.build_once(vertices, faces, normals, tangents, scales, roots, template, **options)
+            if max_stem is None or not len(roots):
+                return plan
+            t = template.vertices
+            extent = float(np.linalg.norm(t - t[template.base], axis=1).max())
+            s = np.asarray(scales, np.float64)
+            length = (np.full(len(roots), float(s)) if s.ndim == 0 else s[roots]) * extent
+            floating = plan.height[:, template.base] > float(max_stem) * length
+            if not floating.any():
+                return plan
+            roots = roots[~floating]
+
+    @classmethod
+    def build_once(
         cls,
         vertices,
         faces,
@@ -234,9 +261,8 @@ class LevelPlan:
         fan=True,
         overlap=True,
     ) -> LevelPlan:
-        """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
-        (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
-        already times the coat's scale). ``delta`` is in units of the median feather scale."""
+        """One plan for all of ``roots`` (see :meth:`build`). ``delta`` is in units of the median
+        feather scale."""
         K = _kernels()
         V = np.ascontiguousarray(vertices, np.float64)
         F = np.ascontiguousarray(faces, np.int64)

@@ -140,8 +140,15 @@ class Shot:
                 s * float(spec.scale),
                 self.root_indices[coat_index],
                 self.templates[coat_index],
+                max_stem=self.job.coats[coat_index].max_stem,
             )
         return self._plans[coat_index]
+
+    def coat_roots(self, coat_index: int) -> np.ndarray:
+        """The surface vertices that grow the coat's feathers: its placement, less those that a
+        ``deform: levels`` coat's ``max_stem`` leaves out (the same for every frame of the shot)."""
+        plan = self.plan(coat_index)
+        return self.root_indices[coat_index] if plan is None else plan.roots
 
     def coat_inputs(self, coat_index: int, frame: int, keys, vectors) -> CoatInputs:
         """The coat's inputs at ``frame`` with its key vectors there."""
@@ -357,7 +364,7 @@ def frame_coat(shot: Shot | Job, frame: int, roots: list | None = None) -> Frame
         keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
         spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
-            chosen = shot.root_indices[i] if roots is None else np.asarray(roots[i], dtype=np.int64)
+            chosen = shot.coat_roots(i) if roots is None else np.asarray(roots[i], dtype=np.int64)
             out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=shot.plan(i)))
             levels = shot.lod_levels(i)
             out.levels.append(None if levels is None else levels[out.grown[-1].roots])

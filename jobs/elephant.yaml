@@ -16,6 +16,11 @@ coats:
   - name: fur
     template: builtin:clump
     field: {n1: 0.5, n2: 2.0, k1: 8, k2: 8, b: 0.01, neighbours: 10}
+    # Each clump on its own level set (README: the deform modes), the few that would stand more
+    # than half a clump's length off the skin left out: 8 intersecting pairs at frame 0 against
+    # field-line's 6905, 0.05 % of vertices inside the body against 2.95 %, less bald skin.
+    deform: levels
+    max_stem: 0.5
     keys:
       - near: [0, 124, -1]          # top of the head
         curve: [{frame: 0, direction: [0, 0, -1], length: 7}]

@@ -59,6 +59,10 @@ def test_example_renders_at_preview_settings(path):
     assert job.output == ROOT / "out" / job.name
 
 
+def job_coat(shot, i):
+    return shot.job.coats[i]
+
+
 @pytest.mark.parametrize("path", JOBS, ids=lambda p: p.stem)
 def test_example_first_frame_grows_sane_coats(path):
     shot = shot_of(path)
@@ -67,17 +71,22 @@ def test_example_first_frame_grows_sane_coats(path):
     assert np.isfinite(coats.vertices).all()
     for i, grown in enumerate(coats.grown):
         name = grown.spec.name
-        expected = len(shot.roots[i].select(shot.surface))
+        expected = len(shot.coat_roots(i))  # the placement, less what a levels coat's max_stem leaves out
+        assert expected == len(shot.roots[i].select(shot.surface)) or job_coat(shot, i).max_stem is not None
         assert coats.counts[name] == {"generated": expected, "placed": expected}, name
         # A sane count: at least a few dozen feathers, at most one per vertex of the body.
         assert 30 <= expected <= len(shot.surface.vertices), name
         feathers = grown.feathers
         assert feathers.shape == (expected, len(shot.templates[i].vertices), 3), name
         assert np.isfinite(feathers).all(), name
-        # FIELD.md's bound: every feather lies within s * radius of its root vertex, so none has
-        # flown off the body.
+        # FIELD.md's bound (or a levels plan's): every feather lies within s * radius of its root
+        # vertex, so none has flown off the body.
         roots = grown.surface.vertices[grown.roots]
-        reach = grown.scales[grown.roots] * float(grown.spec.scale) * shot.templates[i].radius
+        plan = shot.plan(i)
+        if plan is None:
+            reach = grown.scales[grown.roots] * float(grown.spec.scale) * shot.templates[i].radius
+        else:
+            reach = plan.radii(grown.surface.vertices, grown.roots)
         distance = np.linalg.norm(feathers - roots[:, None, :], axis=2).max(axis=1)
         assert (distance <= reach * (1 + 1e-9)).all(), name
         # Coats that should lie along the body do: the mean direction from the root into the

@@ -342,3 +342,51 @@ def test_cached_plan_equals_the_built_one_and_follows_its_inputs(bumpy, tmp_path
     LevelPlan.cached(*args[:5], g.roots[1:], spec.template)
     LevelPlan.cached(*args, delta=0.03)
     assert len(list(tmp_path.glob("levels-*.npz"))) == 3
+
+
+def test_max_stem_leaves_out_the_feathers_that_float_and_settles_the_rest(bumpy):
+    """With max_stem, no kept feather's base floats higher than that (in feather lengths); the kept
+    roots are a subset of the placement in its order, and the others settle."""
+    surface, spec = bumpy
+    g, free = _plan(surface, spec)
+    t = spec.template
+    extent = float(np.linalg.norm(t.vertices - t.vertices[t.base], axis=1).max())
+
+    def stems(plan):
+        return plan.height[:, t.base] / (g.scales[plan.roots] * float(spec.scale) * extent)
+
+    limit = float(np.percentile(stems(free), 60))  # a limit that this coat's plan exceeds
+    assert (stems(free) > limit).any()
+    _, held = _plan(surface, spec, max_stem=limit)
+    assert (stems(held) <= limit).all()
+    assert len(held.roots) < len(free.roots)
+    assert np.isin(held.roots, free.roots).all()
+    order = {int(r): i for i, r in enumerate(free.roots)}
+    assert np.all(np.diff([order[int(r)] for r in held.roots]) > 0)  # in the placement's order
+    # the others settle: a plan of only the kept roots without the limit is the same plan
+    again = LevelPlan.build(
+        surface.vertices, surface.faces, surface.normals, g.tangents, g.scales * float(spec.scale), held.roots, t
+    )
+    assert np.array_equal(again.slot, held.slot) and np.array_equal(again.height, held.height)
+
+
+def test_max_stem_in_a_job():
+    from pathlib import Path
+
+    from farmcoat.errors import FarmcoatError
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot
+
+    scales = Path(__file__).resolve().parents[1] / "jobs" / "scales.yaml"
+    job = load_job(scales, {"render": None, "coats.0.deform": "levels", "coats.0.max_stem": 0.5})
+    shot = Shot(job, frames=[1])
+    kept = shot.coat_roots(0)
+    assert len(kept) < len(shot.root_indices[0])
+    from farmcoat.pipeline import frame_coat
+
+    grown = frame_coat(shot, 1).grown[0]
+    assert np.array_equal(grown.roots, kept)
+    with pytest.raises(FarmcoatError, match=r"coats\[0\]\.max_stem: max_stem needs deform: levels"):
+        load_job(scales, {"coats.0.max_stem": 0.5})
+    with pytest.raises(FarmcoatError, match=r"coats\[0\]\.max_stem"):
+        load_job(scales, {"coats.0.deform": "levels", "coats.0.max_stem": -1})

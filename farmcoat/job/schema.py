@@ -189,7 +189,16 @@ class CoatSpec(Spec):
     orientation: Literal["heat", "diffusion"] = "heat"
     field: FieldSpec
     deform: Literal["field", "rigid", "levels"] = "field"
+    #: ``deform: levels`` only: leave out the feathers whose level would float their base more than
+    #: this many feather lengths above the root (see :meth:`farmcoat.levels.LevelPlan.build`)
+    max_stem: Optional[Positive] = None
     keys: Annotated[list[KeySpec], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _stem_needs_levels(self):
+        if self.max_stem is not None and self.deform != "levels":
+            raise invalid(f"max_stem needs deform: levels (this coat is deform: {self.deform})", "max_stem")
+        return self
 
     def scale_at(self, frame) -> float:
         return value_at(self.scale, frame)
