@@ -34,7 +34,10 @@ The construction (see ``../shared/LAYERS.md`` for the reasoning and the measured
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -404,10 +407,6 @@ class LevelPlan:
         """:meth:`build`, kept on disk by :mod:`farmcoat.diskcache` under a hash of every input, the
         options and this construction's code (so a changed body, key, template or farmcoat builds
         anew): each process of a farm that renders the shot loads the plan instead of building it."""
-        import dataclasses
-        import hashlib
-        from pathlib import Path
-
         from . import _levels_kernels
         from .diskcache import cached_arrays
 

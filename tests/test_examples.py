@@ -59,10 +59,6 @@ def test_example_renders_at_preview_settings(path):
     assert job.output == ROOT / "out" / job.name
 
 
-def job_coat(shot, i):
-    return shot.job.coats[i]
-
-
 @pytest.mark.parametrize("path", JOBS, ids=lambda p: p.stem)
 def test_example_first_frame_grows_sane_coats(path):
     shot = shot_of(path)
@@ -72,7 +68,7 @@ def test_example_first_frame_grows_sane_coats(path):
     for i, grown in enumerate(coats.grown):
         name = grown.spec.name
         expected = len(shot.coat_roots(i))  # the placement, less what a levels coat's max_stem leaves out
-        assert expected == len(shot.roots[i].select(shot.surface)) or job_coat(shot, i).max_stem is not None
+        assert expected == len(shot.roots[i].select(shot.surface)) or shot.job.coats[i].max_stem is not None
         assert coats.counts[name] == {"generated": expected, "placed": expected}, name
         # A sane count: at least a few dozen feathers, at most one per vertex of the body.
         assert 30 <= expected <= len(shot.surface.vertices), name
