@@ -54,6 +54,47 @@ def _closest_bary(p, a, b, c):
     return 1.0 - v - w, v, w
 
 
+@njit(**_INLINE)
+def _closest_on_face(px, py, pz, V, F, f):
+    """``_closest_bary`` for face f of (V, F) in scalar arithmetic (no temporaries, for the hot
+    loops): (squared distance, u, v, w)."""
+    a, b, c = F[f, 0], F[f, 1], F[f, 2]
+    ax, ay, az = V[a, 0], V[a, 1], V[a, 2]
+    abx, aby, abz = V[b, 0] - ax, V[b, 1] - ay, V[b, 2] - az
+    acx, acy, acz = V[c, 0] - ax, V[c, 1] - ay, V[c, 2] - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    bpx, bpy, bpz = apx - abx, apy - aby, apz - abz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    cpx, cpy, cpz = apx - acx, apy - acy, apz - acz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    if d1 <= 0.0 and d2 <= 0.0:
+        v, w = 0.0, 0.0
+    elif d3 >= 0.0 and d4 <= d3:
+        v, w = 1.0, 0.0
+    elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v, w = d1 / (d1 - d3), 0.0
+    elif d6 >= 0.0 and d5 <= d6:
+        v, w = 0.0, 1.0
+    elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        v, w = 0.0, d2 / (d2 - d6)
+    elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        v = 1.0 - w
+    else:
+        denom = 1.0 / (va + vb + vc)
+        v, w = vb * denom, vc * denom
+    u = 1.0 - v - w
+    x, y, z = v * abx + w * acx - apx, v * aby + w * acy - apy, v * abz + w * acz - apz
+    return x * x + y * y + z * z, u, v, w
+
+
 # -- rest pose: patches and foot points ------------------------------------------------------------
 @njit(parallel=True, **_OPTS)
 def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, face_out, bary_out):
@@ -145,6 +186,45 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                         face_out[m, j] = f
                         bary_out[m, j, 0], bary_out[m, j, 1], bary_out[m, j, 2] = u, v, t
                 seed = best_qi
+
+
+@njit(parallel=True, **_OPTS)
+def tracked_feet(V, F, fv_ptr, fv_idx, roots, radius, targets, seed_face, face_out, bary_out):
+    """Foot points that follow their targets: from each point's seed face (its foot in a nearby key
+    state), step to whichever face of feather m's patch (as in ``foot_points``: every corner within
+    ``radius[m]`` of ``roots[m]``) sharing a vertex with the current one holds a strictly closer
+    point, until none does. A local closest point on the branch of the seed, so a foot moves
+    continuously as its target moves (the global closest point can jump across a ridge or a
+    hollow). Ties keep the first face in table order."""
+    M, J = targets.shape[0], targets.shape[1]
+    for m in prange(M):
+        w = roots[m]
+        wx, wy, wz = V[w, 0], V[w, 1], V[w, 2]
+        r2 = radius[m] * radius[m]
+        for j in range(J):
+            px, py, pz = targets[m, j, 0], targets[m, j, 1], targets[m, j, 2]
+            f = seed_face[m, j]
+            best, u, v, t = _closest_on_face(px, py, pz, V, F, f)
+            for _ in range(F.shape[0]):
+                g_best = f
+                for e in range(fv_ptr[f], fv_ptr[f + 1]):
+                    g = fv_idx[e]
+                    inside = True
+                    for k in range(3):
+                        dx, dy, dz = V[F[g, k], 0] - wx, V[F[g, k], 1] - wy, V[F[g, k], 2] - wz
+                        if dx * dx + dy * dy + dz * dz > r2:
+                            inside = False
+                    if not inside:
+                        continue
+                    d, gu, gv, gt = _closest_on_face(px, py, pz, V, F, g)
+                    if d < best:
+                        best, u, v, t = d, gu, gv, gt
+                        g_best = g
+                if g_best == f:
+                    break
+                f = g_best
+            face_out[m, j] = f
+            bary_out[m, j, 0], bary_out[m, j, 1], bary_out[m, j, 2] = u, v, t
 
 
 @njit(**_OPTS)

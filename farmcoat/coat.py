@@ -264,7 +264,7 @@ def orient_surface(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.n
     return T, s, vf
 
 
-def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None) -> GrownCoat:
+def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None, state=0) -> GrownCoat:
     """Grow one coat: orientation field, vector field, placement and deformation.
 
     ``roots`` (surface indices) are the spec's placement, computed once for an animation since it
@@ -272,7 +272,8 @@ def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None) -
     ``cull(centres (M,3), radii (M,)) -> keep (M,) bool``, when given, drops feathers before they are
     deformed, from the bounding sphere of FIELD.md (e.g. those outside the camera's view).
     ``plan`` (``deform: levels``): the shot's :class:`farmcoat.levels.LevelPlan`, built once on the
-    rest pose; when None it is built here, taking ``surface`` as the rest pose.
+    rest pose; when None it is built here, taking ``surface`` as the rest pose. ``state``: the
+    frame's key state in it (:func:`farmcoat.levels.levels_deform`).
     """
     if spec.deform not in ("field", "rigid", "levels"):
         raise FarmcoatError(f"deform: unknown mode {spec.deform!r} (choose field, rigid or levels)")
@@ -292,7 +293,7 @@ def grow(surface: Surface, spec: CoatInputs, roots=None, cull=None, plan=None) -
     if spec.deform == "levels":
         from .levels import levels_deform
 
-        feathers = levels_deform(vf, spec.template, roots, scales, plan, surface.vertices, surface.faces)
+        feathers = levels_deform(vf, spec.template, roots, scales, plan, surface.vertices, surface.faces, state)
     else:
         feathers = (deform if spec.deform == "field" else rigid)(vf, spec.template, roots, scales)
     return GrownCoat(spec, surface, T, s, vf, roots, feathers, placed, ids)

@@ -15,10 +15,14 @@ The construction (see ``../shared/LAYERS.md`` for the reasoning and the measured
   - one integer level slot ``m_i`` per feather, greedily in order of decreasing ``lambda``: the
     largest integer below ``min over its footprint of lambda / delta`` that no conflicting feather
     holds yet. So conflicting feathers get level values ``c_i = m_i delta`` at least ``delta``
-    apart, and no feather sinks more than its conflict degree (no chaining).
+    apart, and no feather sinks more than its conflict degree (no chaining);
+  - all of this in each key state of the shot (the orientation field and scales at its frames,
+    when its keys move): footprints that overlap in any state conflict, each slot lies below the
+    feather's levels in every state, and each later state's feet follow the previous one's by the
+    laid template's motion (so none jumps across the body as the keys turn).
 
-* Every frame (:func:`levels_deform`): vertex j of feather i is its foot point ``q_j`` on the moved
-  surface, lifted along the interpolated vertex normal by
+* Every frame (:func:`levels_deform`): vertex j of feather i is its foot point ``q_j`` (in the
+  frame's key state) on the moved surface, lifted along the interpolated vertex normal by
 
       h_j = rho(q_j) * (h0 + alpha * (lambda(q_j) - c_i + theta * delta * z_j))
 
@@ -38,6 +42,7 @@ import dataclasses
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -72,7 +77,7 @@ def _csr(rows, cols, n):
     return ptr, np.ascontiguousarray(cols, dtype=np.int64)
 
 
-def level_function(V, F, T) -> np.ndarray:
+def level_function(V, F, T) -> tuple[np.ndarray, np.ndarray]:
     """lambda (N,) with grad lambda ~ T in least squares (area-weighted, per face), mean zero on
     each connected component up to a tiny mass regulariser that pins it."""
     V = np.asarray(V, np.float64)
@@ -182,17 +187,195 @@ def _vertex_grid(V, reach, max_cells=1 << 21):
     return origin, cell, dims, ptr, idx
 
 
+def _thickness(z, template_z) -> np.ndarray:
+    """Template thickness coordinates ``z`` as a share of the template's z range (0 without one)."""
+    lo, hi = template_z.min(), template_z.max()
+    return (z - lo) / (hi - lo) if hi > lo else np.zeros(len(z))
+
+
+def _patch_radius(s, t) -> np.ndarray:
+    """The radius of each feather's own patch about its root: 1.3 times its laid template's reach."""
+    return 1.3 * s * float(np.sqrt((t[:, 0] ** 2 + t[:, 1] ** 2).max())) + 1e-12
+
+
+def _conflicts(rest, roots, face, bary, template, overlap) -> np.ndarray:
+    """Candidate conflicts (P,2), row pairs a < b: footprints that share a face or touch faces
+    sharing a vertex; with ``overlap``, only those whose footprints overlap, or nearly."""
+    M, J = face.shape
+    t, tri, E = template.vertices, template.faces, template.edges
+    A = sp.csr_matrix((np.ones(M * J), (np.repeat(np.arange(M), J), face.reshape(-1))), shape=(M, len(rest.F)))
+    A.data[:] = 1.0
+    A.sum_duplicates()
+    A.data[:] = 1.0
+    C = sp.triu(A @ rest.FF @ A.T, 1).tocoo()
+    ca, cb = C.row.astype(np.int64), C.col.astype(np.int64)
+    if overlap and len(ca):
+        # Face-level contact is coarse on a coarse body (half of those pairs lie more than a
+        # footprint edge apart): keep the pairs whose footprints really overlap, or nearly.
+        X = np.ascontiguousarray((rest.V[rest.F[face]] * bary[..., None]).sum(axis=-2))
+        edge_len = np.linalg.norm(X[:, E[:, 0]] - X[:, E[:, 1]], axis=-1)
+        margin = OVERLAP_MARGIN * float(np.median(edge_len))
+        hit = np.zeros(len(ca), np.bool_)
+        _kernels().footprints_overlap(
+            X, np.ascontiguousarray(rest.N[roots]), ca, cb, _outline_edges(t, tri), tri, margin, hit
+        )
+        ca, cb = ca[hit], cb[hit]
+    return np.stack([ca, cb], axis=1)
+
+
+class _RestSurface:
+    """The rest pose with the adjacency tables the foot-point search needs."""
+
+    def __init__(self, V, N, F):
+        self.V = np.ascontiguousarray(V, np.float64)
+        self.N = np.ascontiguousarray(N, np.float64)
+        self.F = np.ascontiguousarray(F, np.int64)
+        self.vf_ptr, self.vf_idx, self.FF = _adjacency(self.F, len(self.V))
+        self.ff_ptr = self.FF.indptr.astype(np.int64)
+        self.ff_idx = self.FF.indices.astype(np.int64)
+
+    def feet(self, roots, radius, points) -> tuple[np.ndarray, np.ndarray]:
+        """Foot points (face, barycentrics) of (M, P, 3) points on each feather's own patch."""
+        face = np.zeros(points.shape[:2], np.int64)
+        bary = np.zeros((*points.shape[:2], 3))
+        _kernels().foot_points(
+            self.V,
+            self.F,
+            self.vf_ptr,
+            self.vf_idx,
+            self.ff_ptr,
+            self.ff_idx,
+            roots,
+            radius,
+            np.ascontiguousarray(points),
+            face,
+            bary,
+        )
+        return face, bary
+
+    def tracked(self, roots, radius, points, seed_face) -> tuple[np.ndarray, np.ndarray]:
+        """Foot points (face, barycentrics) of (M, P, 3) points on each feather's own patch that
+        follow them from ``seed_face`` (M, P): their feet in a nearby key state (``tracked_feet``)."""
+        face = np.zeros(points.shape[:2], np.int64)
+        bary = np.zeros((*points.shape[:2], 3))
+        _kernels().tracked_feet(
+            self.V,
+            self.F,
+            self.ff_ptr,
+            self.ff_idx,
+            roots,
+            radius,
+            np.ascontiguousarray(points),
+            seed_face,
+            face,
+            bary,
+        )
+        return face, bary
+
+    def laid(self, roots, T, s, points) -> np.ndarray:
+        """Template-space ``points`` (P, 3; x and y used) laid in each root's tangent frame, x along
+        U = T x N and y along T (``T`` (M,3) the tangents at the roots), times its scale ``s`` (M,):
+        (M, P, 3)."""
+        U = np.cross(T, self.N[roots])
+        return self.V[roots][:, None, :] + s[:, None, None] * (
+            points[None, :, 0:1] * U[:, None, :] + points[None, :, 1:2] * T[:, None, :]
+        )
+
+    def at(self, face, bary) -> np.ndarray:
+        """The points at foot points (face, barycentrics)."""
+        return (self.V[self.F[face]] * bary[..., None]).sum(axis=-2)
+
+    def followed(self, roots, radius, points, before, laid_before, face_before):
+        """Foot points of laid ``points`` in a key state next to one whose laid points
+        ``laid_before`` have their feet at ``before`` (positions) on faces ``face_before``: each foot
+        moves from there by its laid point's motion and is tracked to the surface, so feet move as
+        the keys do, never faster (projecting the laid points themselves, a few of which lie deep
+        below a curved surface, would move some feet several times as far)."""
+        return self.tracked(roots, radius, before + (points - laid_before), face_before)
+
+
+def _check_roots(roots, nv) -> np.ndarray:
+    roots = np.asarray(roots, np.int64).reshape(-1)
+    if roots.size and (roots.min() < 0 or roots.max() >= nv):
+        raise FarmcoatError(f"levels: root vertices must lie in 0..{nv - 1}")
+    if len(np.unique(roots)) != len(roots):
+        raise FarmcoatError("levels: root vertices must be distinct")
+    return roots
+
+
+def _between_points(template) -> np.ndarray:
+    """Template points between the vertices (edge midpoints, then centroids): the discretisation
+    error is how far the feather's triangles there lie from its level surface."""
+    t, E, tri = template.vertices, template.edges, template.faces
+    return np.concatenate([0.5 * (t[E[:, 0]] + t[E[:, 1]]), t[tri].mean(axis=1)])
+
+
+def _state_feet(rest, Ts, ss, roots, template, smooth) -> list[dict]:
+    """Per key state, what each root's feather has on its own: foot points of the template's
+    vertices (``face``, ``bary``) and of the points between them (``xface``, ``xbary``), lambda
+    (``lam``) and its values there (``lam_foot``, ``lam_x``), the laid points (``lv``, ``lx``).
+    Later states follow the previous one's feet, so no foot jumps as the keys move."""
+    V, F = rest.V, rest.F
+    t, extra = template.vertices, _between_points(template)
+    out: list[dict] = []
+    for T, s in zip(Ts, ss):
+        radius = _patch_radius(s[roots], t)
+        lv, lx = rest.laid(roots, T[roots], s[roots], t), rest.laid(roots, T[roots], s[roots], extra)
+        if out:
+            b = out[-1]
+            face, bary = rest.followed(roots, radius, lv, rest.at(b["face"], b["bary"]), b["lv"], b["face"])
+            xface, xbary = rest.followed(roots, radius, lx, rest.at(b["xface"], b["xbary"]), b["lx"], b["xface"])
+        else:
+            face, bary = rest.feet(roots, radius, lv)
+            xface, xbary = rest.feet(roots, radius, lx)
+        lam, grad = level_function(V, F, T)
+        out.append(
+            {
+                "face": face,
+                "bary": bary,
+                "xface": xface,
+                "xbary": xbary,
+                "lam": lam,
+                "lam_foot": foot_levels(V, F, lam, grad, face, bary, smooth),
+                "lam_x": foot_levels(V, F, lam, grad, xface, xbary, smooth),
+                "lv": lv,
+                "lx": lx,
+            }
+        )
+    return out
+
+
+def _key_states(tangents, scales, nv) -> tuple[np.ndarray, np.ndarray]:
+    """Tangents (S, N, 3) and scales (S, N): one row per key state, from (N, 3) or (S, N, 3)
+    tangents and scales that are a number, (N,) or (S, N)."""
+    T = np.asarray(tangents, np.float64)
+    T = T[None] if T.ndim == 2 else T
+    s = np.asarray(scales, np.float64)
+    if T.ndim != 3 or T.shape[1:] != (nv, 3):
+        raise FarmcoatError(f"levels: tangents must be (N, 3) or (states, N, 3) with N = {nv}")
+    try:
+        s = np.broadcast_to(s if s.ndim != 1 else s[None], (len(T), nv)).copy()
+    except ValueError:
+        raise FarmcoatError(f"levels: scales must be one finite number per surface vertex ({nv})") from None
+    if not np.isfinite(s).all():
+        raise FarmcoatError(f"levels: scales must be one finite number per surface vertex ({nv})")
+    return np.ascontiguousarray(T), s
+
+
 @dataclass
 class LevelPlan:
     """Everything ``deform: levels`` computes once per shot on the rest pose (see the module text).
 
-    Per plan row (one per root, rows in the order of ``roots``): ``face`` (M,J) and ``bary`` (M,J,3)
-    the foot points, ``height`` (M,J) the heights before the clearance factor, ``slot`` (M,) the
-    level slot (``c = slot * delta``), ``hmax`` (M,) the largest height, and the patch vertices
-    (faces, ``pv_ptr``, ``pv_idx``) for the culling radius, ``err`` (M,) the discretisation error
-    bound and ``degree`` (M,) the number of conflicting feathers. ``lam`` (N,) is lambda per surface
-    vertex, ``hv`` (N,) the largest height over each vertex and ``rest_rho`` the clearance factor at
-    rest. :meth:`cached` keeps plans on disk (:mod:`farmcoat.diskcache`), keyed by every input.
+    A plan holds one or more key states (the orientation field and scales at the shot's frames,
+    when its keys move): S of them. Per plan row (one per root, rows in the order of ``roots``):
+    ``face`` (S,M,J) and ``bary`` (S,M,J,3) the foot points in each state, ``height`` (S,M,J) the
+    heights before the clearance factor, ``slot`` (M,) the level slot (``c = slot * delta``, one for
+    every state), ``hmax`` (M,) the largest height, and the patch vertices (faces, ``pv_ptr``,
+    ``pv_idx``) for the culling radius, ``err`` (M,) the discretisation error bound and ``degree``
+    (M,) the number of conflicting feathers, over all states; ``root_tangents`` (S,M,3) and
+    ``root_scales`` (S,M) each state's frame at the roots. ``lam`` (S,N) is lambda per surface
+    vertex, ``hv`` (N,) the largest height over each vertex and ``rest_rho`` the clearance factor
+    at rest. :meth:`cached` keeps plans on disk (:mod:`farmcoat.diskcache`), keyed by every input.
     """
 
     roots: np.ndarray
@@ -207,41 +390,55 @@ class LevelPlan:
     pv_idx: np.ndarray
     hv: np.ndarray
     rest_vertices: np.ndarray
+    rest_normals: np.ndarray
     rest_rho: np.ndarray | None
     faces: np.ndarray
     alpha: float
     delta: float
     degree: np.ndarray
     err: np.ndarray
+    root_tangents: np.ndarray
+    root_scales: np.ndarray
+    h0: float
+    theta: float
+    smooth: bool
     clearance: float = CLEARANCE
     beta: float = PHONG
 
     @classmethod
     def build(cls, vertices, faces, normals, tangents, scales, roots, template, max_stem=None, **options) -> LevelPlan:
         """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
-        (``vertices``, ``faces``, unit ``normals``, unit ``tangents`` T and per-vertex ``scales``,
-        already times the coat's scale); ``options`` are :meth:`build_once`'s.
+        (``vertices``, ``faces``, unit ``normals``), in one or more key states: unit ``tangents`` T
+        (N,3), or (S,N,3) for S states, and ``scales`` (a number, per vertex, or (S,N); already
+        times the coat's scale). ``options`` are :meth:`build_once`'s.
+
+        With several states, two feathers conflict when their footprints overlap in any of them,
+        and each slot lies below the feather's levels in every state: so each state's coat keeps
+        the guarantee, and a feather keeps its slot as the keys move (no level jumps).
 
         With ``max_stem`` (in feather lengths: the distance from the template's base to its farthest
         vertex, times the feather's scale), a feather whose level would float its base higher than
-        that above its root is left out, and the plan is built again for the others, until none
-        floats so high. Where many feathers overlap, the few that sink deepest stand far off the
-        skin and meet the others there; leaving them out settles the rest (on the demo, ``max_stem``
-        0.5 leaves out 16 % of the feathers and removes 96 % of the intersecting pairs). The plan's
-        ``roots`` are then the kept ones, in their order."""
-        roots = np.asarray(roots, np.int64).reshape(-1)
+        that above its root in any state is left out, and the plan is built again for the others,
+        until none floats so high. Where many feathers overlap, the few that sink deepest stand far
+        off the skin and meet the others there; leaving them out settles the rest (on the demo,
+        ``max_stem`` 0.5 leaves out 16 % of the feathers and removes 96 % of the intersecting
+        pairs). The plan's ``roots`` are then the kept ones, in their order."""
+        rest = _RestSurface(vertices, normals, faces)
+        roots = _check_roots(roots, len(rest.V))
+        Ts, ss = _key_states(tangents, scales, len(rest.V))
+        # What each feather has on its own is found once; leaving feathers out only re-plans.
+        feet = _state_feet(rest, Ts, ss, roots, template, options.get("smooth", True))
         while True:
-            plan = cls.build_once(vertices, faces, normals, tangents, scales, roots, template, **options)
+            plan = cls.build_once(vertices, faces, normals, tangents, scales, roots, template, feet=feet, **options)
             if max_stem is None or not len(roots):
                 return plan
             t = template.vertices
             extent = float(np.linalg.norm(t - t[template.base], axis=1).max())
-            s = np.asarray(scales, np.float64)
-            length = (np.full(len(roots), float(s)) if s.ndim == 0 else s[roots]) * extent
-            floating = plan.height[:, template.base] > float(max_stem) * length
+            floating = (plan.height[:, :, template.base] > float(max_stem) * extent * ss[:, roots]).any(axis=0)
             if not floating.any():
                 return plan
             roots = roots[~floating]
+            feet = [{k: v if k == "lam" else v[~floating] for k, v in state.items()} for state in feet]
 
     @classmethod
     def build_once(
@@ -263,114 +460,78 @@ class LevelPlan:
         safety=SAFETY,
         fan=True,
         overlap=True,
+        feet=None,
     ) -> LevelPlan:
         """One plan for all of ``roots`` (see :meth:`build`). ``delta`` is in units of the median
-        feather scale."""
+        feather scale (of the first state). ``feet``: :func:`_state_feet` of these roots, when
+        known."""
         K = _kernels()
-        V = np.ascontiguousarray(vertices, np.float64)
-        F = np.ascontiguousarray(faces, np.int64)
-        N = np.ascontiguousarray(normals, np.float64)
-        T = np.ascontiguousarray(tangents, np.float64)
-        roots = np.asarray(roots, np.int64).reshape(-1)
+        rest = _RestSurface(vertices, normals, faces)
+        V, F = rest.V, rest.F
         nv = len(V)
-        if roots.size and (roots.min() < 0 or roots.max() >= nv):
-            raise FarmcoatError(f"levels: root vertices must lie in 0..{nv - 1}")
-        if len(np.unique(roots)) != len(roots):
-            raise FarmcoatError("levels: root vertices must be distinct")
-        s = np.asarray(scales, np.float64)
-        s = np.full(nv, float(s)) if s.ndim == 0 else s
-        if s.shape != (nv,) or not np.isfinite(s).all():
-            raise FarmcoatError(f"levels: scales must be one finite number per surface vertex ({nv})")
-        U = np.cross(T, N)
+        roots = _check_roots(roots, nv)
+        Ts, ss = _key_states(tangents, scales, nv)
         t = template.vertices
         M, J = len(roots), len(t)
-        sm = s[roots]
-        lam, grad = level_function(V, F, T)
-        # Footprints: the template in the root's tangent frame, projected onto the own patch.
-        targets = V[roots][:, None, :] + sm[:, None, None] * (
-            t[None, :, 0:1] * U[roots][:, None, :] + t[None, :, 1:2] * T[roots][:, None, :]
-        )
-        reach = float(np.sqrt((t[:, 0] ** 2 + t[:, 1] ** 2).max()))
-        radius = 1.3 * sm * reach + 1e-12
-        vf_ptr, vf_idx, FF = _adjacency(F, nv)
-        ptr, idx = FF.indptr.astype(np.int64), FF.indices.astype(np.int64)
-
-        def feet(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            """Foot points (face, barycentrics) of (M, P, 3) points on each feather's own patch."""
-            face = np.zeros(points.shape[:2], np.int64)
-            bary = np.zeros((*points.shape[:2], 3))
-            K.foot_points(V, F, vf_ptr, vf_idx, ptr, idx, roots, radius, np.ascontiguousarray(points), face, bary)
-            return face, bary
-
-        face, bary = feet(targets)
-        lam_foot = foot_levels(V, F, lam, grad, face, bary, smooth)
-        z = t[:, 2]
-        zt = (z - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(J)
-        scale_unit = float(np.median(sm)) if M else 1.0
+        zt = _thickness(t[:, 2], t[:, 2])
+        scale_unit = float(np.median(ss[0, roots])) if M else 1.0
         d = float(delta) * scale_unit
         h0 = lift * alpha * d
-        lam_min = lam_foot.min(axis=1) if M else np.zeros(0)
-        # Discretisation error per feather, on the rest pose: how far its triangles' edge midpoints
-        # and centroids lie from its level surface (the same construction at those template points).
         E = template.edges
         tri = template.faces
-        extra = np.concatenate([0.5 * (t[E[:, 0]] + t[E[:, 1]]), t[tri].mean(axis=1)])
-        xt = V[roots][:, None, :] + sm[:, None, None] * (
-            extra[None, :, 0:1] * U[roots][:, None, :] + extra[None, :, 1:2] * T[roots][:, None, :]
-        )
-        xface, xbary = feet(xt)
-        ez = extra[:, 2]
-        ezt = (ez - z.min()) / (z.max() - z.min()) if z.max() > z.min() else np.zeros(len(extra))
-        hv_ = h0 + alpha * (lam_foot - lam_min[:, None] + theta * d * zt[None, :])
-        hx_ = h0 + alpha * (
-            foot_levels(V, F, lam, grad, xface, xbary, smooth) - lam_min[:, None] + theta * d * ezt[None, :]
-        )
+        extra = _between_points(template)
+        ezt = _thickness(extra[:, 2], t[:, 2])
+        edge_face = _edge_faces(E, tri)
+        at_base = np.concatenate([(E == template.base).any(axis=1), (tri == template.base).any(axis=1)])
         rows_ = np.arange(M)
         ones = np.ones(nv)
-        Pv = np.empty((M, J, 3))
-        Px = np.empty((M, len(extra), 3))
-        K.feathers_kernel(Pv, rows_, V, N, F, face, bary, np.ascontiguousarray(hv_), ones, float(phong))
-        K.feathers_kernel(Px, rows_, V, N, F, xface, xbary, np.ascontiguousarray(hx_), ones, float(phong))
-        chord = np.concatenate([0.5 * (Pv[:, E[:, 0]] + Pv[:, E[:, 1]]), Pv[:, tri].mean(axis=2)], axis=1)
-        # Only the offset across the sheet matters (along it a point just slides in its level set):
-        # measure along the normal of the feather's triangle at that point.
-        tn = np.cross(Pv[:, tri[:, 1]] - Pv[:, tri[:, 0]], Pv[:, tri[:, 2]] - Pv[:, tri[:, 0]])
-        tn /= np.maximum(np.linalg.norm(tn, axis=-1, keepdims=True), 1e-300)
-        edge_face = _edge_faces(E, tri)
-        nrm = np.concatenate([tn[:, edge_face], tn], axis=1)
-        dev = np.abs(np.einsum("mkd,mkd->mk", chord - Px, nrm))
-        if not fan:
-            # Leave the base vertex's own triangles out (measure.feather_pairs(drop_fan=True)).
-            at_base = np.concatenate([(E == template.base).any(axis=1), (tri == template.base).any(axis=1)])
-            dev = dev[:, ~at_base] if (~at_base).any() else dev
-        err = safety * dev.max(axis=1) if M else np.zeros(0)
-        # Conflicts: footprints that share a face or touch faces sharing a vertex (candidates).
-        A = sp.csr_matrix((np.ones(M * J), (np.repeat(np.arange(M), J), face.reshape(-1))), shape=(M, len(F)))
-        A.data[:] = 1.0
-        A.sum_duplicates()
-        A.data[:] = 1.0
-        C = sp.triu(A @ FF @ A.T, 1).tocoo()
-        ca, cb = C.row.astype(np.int64), C.col.astype(np.int64)
-        if overlap and len(ca):
-            # Face-level contact is coarse on a coarse body (half of those pairs lie more than a
-            # footprint edge apart): keep the pairs whose footprints really overlap, or nearly.
-            X = np.ascontiguousarray((V[F[face]] * bary[..., None]).sum(axis=-2))
-            edge_len = np.linalg.norm(X[:, E[:, 0]] - X[:, E[:, 1]], axis=-1)
-            margin = OVERLAP_MARGIN * float(np.median(edge_len))
-            hit = np.zeros(len(ca), np.bool_)
-            K.footprints_overlap(X, np.ascontiguousarray(N[roots]), ca, cb, _outline_edges(t, tri), tri, margin, hit)
-            ca, cb = ca[hit], cb[hit]
+        if feet is None:
+            feet = _state_feet(rest, Ts, ss, roots, template, smooth)
+        states: list[tuple] = []
+        errs, pairs = [], []
+        for state in feet:
+            face, bary, xface, xbary = state["face"], state["bary"], state["xface"], state["xbary"]
+            lam_foot = state["lam_foot"]
+            lam_min = lam_foot.min(axis=1) if M else np.zeros(0)
+            hv_ = h0 + alpha * (lam_foot - lam_min[:, None] + theta * d * zt[None, :])
+            hx_ = h0 + alpha * (state["lam_x"] - lam_min[:, None] + theta * d * ezt[None, :])
+            Pv = np.empty((M, J, 3))
+            Px = np.empty((M, len(extra), 3))
+            K.feathers_kernel(Pv, rows_, V, rest.N, F, face, bary, np.ascontiguousarray(hv_), ones, float(phong))
+            K.feathers_kernel(Px, rows_, V, rest.N, F, xface, xbary, np.ascontiguousarray(hx_), ones, float(phong))
+            chord = np.concatenate([0.5 * (Pv[:, E[:, 0]] + Pv[:, E[:, 1]]), Pv[:, tri].mean(axis=2)], axis=1)
+            # Only the offset across the sheet matters (along it a point just slides in its level
+            # set): measure along the normal of the feather's triangle at that point.
+            tn = np.cross(Pv[:, tri[:, 1]] - Pv[:, tri[:, 0]], Pv[:, tri[:, 2]] - Pv[:, tri[:, 0]])
+            tn /= np.maximum(np.linalg.norm(tn, axis=-1, keepdims=True), 1e-300)
+            nrm = np.concatenate([tn[:, edge_face], tn], axis=1)
+            dev = np.abs(np.einsum("mkd,mkd->mk", chord - Px, nrm))
+            if not fan and (~at_base).any():
+                # Leave the base vertex's own triangles out (measure.feather_pairs(drop_fan=True)).
+                dev = dev[:, ~at_base]
+            errs.append(safety * dev.max(axis=1) if M else np.zeros(0))
+            pairs.append(_conflicts(rest, roots, face, bary, template, overlap))
+            states.append((face, bary, lam_foot, lam_min))
+        err = np.max(errs, axis=0)
+        ca, cb = np.unique(np.concatenate(pairs), axis=0).T if M else (np.zeros(0, np.int64),) * 2
         nb_ptr, nb_idx = _csr(np.concatenate([ca, cb]), np.concatenate([cb, ca]), M)
         degree = np.diff(nb_ptr)
-        # Level slots: in order of decreasing lambda (ties: lower root vertex first).
+        # Level slots, below every state's levels: in order of decreasing lambda (ties: lower root
+        # vertex first).
+        lam_min = np.min([state[3] for state in states], axis=0)
         lam_slot = np.floor(lam_min / d).astype(np.int64)
         order = np.lexsort((roots, -lam_min)).astype(np.int64)
         slot = np.zeros(M, np.int64)
         K.assign_slots(order, lam_slot, nb_ptr, nb_idx, err, alpha * d, float(theta), slot)
-        height = h0 + alpha * (lam_foot - (slot * d)[:, None] + theta * d * zt[None, :])
-        hmax = height.max(axis=1) if M else np.zeros(0)
-        # Patch faces (those of the foot points) for the culling bound; largest height per vertex.
-        pf = np.unique(np.stack([np.repeat(np.arange(M), J), face.reshape(-1)], axis=1), axis=0)
+        height = np.stack(
+            [h0 + alpha * (lf - (slot * d)[:, None] + theta * d * zt[None, :]) for _, _, lf, *_ in states]
+        )
+        hmax = height.max(axis=(0, 2)) if M else np.zeros(0)
+        # Patch faces (those of the foot points in any state) for the culling bound; the largest
+        # height over each vertex.
+        pf = np.unique(
+            np.concatenate([np.stack([np.repeat(rows_, J), f.reshape(-1)], axis=1) for f, *_ in states]), axis=0
+        )
         pv_ptr, pv_idx = _csr(pf[:, 0], pf[:, 1], M)
         hv = np.zeros(nv)
         for corner in range(3):
@@ -380,9 +541,9 @@ class LevelPlan:
         plan = cls(
             roots,
             row_of,
-            lam,
-            face,
-            bary,
+            np.stack([state["lam"] for state in feet]),
+            np.stack([f for f, *_ in states]),
+            np.stack([b for _, b, *_ in states]),
             height,
             slot,
             hmax,
@@ -390,17 +551,51 @@ class LevelPlan:
             pv_idx,
             hv,
             V.copy(),
+            rest.N.copy(),
             None,
             F.copy(),
             float(alpha),
             d,
             degree,
             err,
+            np.ascontiguousarray(Ts[:, roots]),
+            np.ascontiguousarray(ss[:, roots]),
+            float(h0),
+            float(theta),
+            bool(smooth),
             float(clearance),
             float(phong),
         )
-        plan.rest_rho = plan.rho(V, N)
+        plan.rest_rho = plan.rho(V, rest.N)
         return plan
+
+    def footprint(self, template, rows, tangents, scales, seed=0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Foot points (face (R,J), barycentrics (R,J,3)) and heights (R,J) of plan ``rows`` in a key
+        state that the plan does not hold (rest-pose ``tangents`` (N,3) and ``scales``), with the
+        plan's slots, the feet followed from those of its state ``seed`` (the nearest): what a frame
+        between the plan's states uses. The guarantee holds where the footprints' overlaps are
+        those of the plan's states."""
+        rest = _RestSurface(self.rest_vertices, self.rest_normals, self.faces)
+        T, s = _key_states(tangents, scales, len(self.row_of))
+        T, s = T[0], s[0]
+        t = template.vertices
+        roots = self.roots[rows]
+        before = self.face[seed][rows], self.bary[seed][rows]
+        face, bary = rest.followed(
+            roots,
+            _patch_radius(s[roots], t),
+            rest.laid(roots, T[roots], s[roots], t),
+            rest.at(*before),
+            rest.laid(roots, self.root_tangents[seed][rows], self.root_scales[seed][rows], t),
+            np.ascontiguousarray(before[0]),
+        )
+        lam, grad = level_function(rest.V, rest.F, T)
+        lam_foot = foot_levels(rest.V, rest.F, lam, grad, face, bary, self.smooth)
+        zt = _thickness(t[:, 2], t[:, 2])
+        height = self.h0 + self.alpha * (
+            lam_foot - (self.slot[rows] * self.delta)[:, None] + self.theta * self.delta * zt[None, :]
+        )
+        return face, bary, np.maximum(height, self.h0)
 
     @classmethod
     def cached(cls, vertices, faces, normals, tangents, scales, roots, template, **options) -> LevelPlan:
@@ -425,9 +620,10 @@ class LevelPlan:
             return {name: np.asarray(getattr(plan, name)) for name in names}
 
         arrays = cached_arrays("levels-" + digest.hexdigest(), compute)
-        fields = {name: arrays[name] for name in names}
-        for name in ("alpha", "delta", "clearance", "beta"):
+        fields: dict[str, Any] = {name: arrays[name] for name in names}
+        for name in ("alpha", "delta", "h0", "theta", "clearance", "beta"):
             fields[name] = float(fields[name])
+        fields["smooth"] = bool(fields["smooth"])
         return cls(**fields)
 
     # -- per frame --------------------------------------------------------------------------------
@@ -478,10 +674,15 @@ class LevelPlan:
         return out
 
 
-def levels_deform(field, template, roots, scale, plan: LevelPlan, surface_vertices, surface_faces) -> np.ndarray:
+def levels_deform(
+    field, template, roots, scale, plan: LevelPlan, surface_vertices, surface_faces, state=0
+) -> np.ndarray:
     """Feathers (M,J,3) on their level sets, in FIELD.md's output order, at the frame's surface
     (``surface_vertices``, ``surface_faces``; normals from ``field.N``, or computed when ``field``
-    is None). ``scale`` is accepted for the common signature: a feather's size is the plan's."""
+    is None). ``state`` is the index of the plan's key state of this frame, or the frame's own
+    ``(tangents, scales, seed)`` on the rest pose when the plan holds none for it
+    (:meth:`LevelPlan.footprint`). ``scale`` is accepted for the common signature: a feather's size
+    is the plan's."""
     from ._kernels import threads
     from .geometry import area_weighted_normals
 
@@ -489,12 +690,17 @@ def levels_deform(field, template, roots, scale, plan: LevelPlan, surface_vertic
     F = np.ascontiguousarray(surface_faces, np.int64)
     if F.shape != plan.faces.shape or not np.array_equal(F, plan.faces):
         raise FarmcoatError("levels: the surface's faces differ from those the plan was built on")
-    if len(template.vertices) != plan.face.shape[1]:
+    if len(template.vertices) != plan.face.shape[2]:
         raise FarmcoatError("levels: the template differs from the one the plan was built for")
     N = area_weighted_normals(V, F) if field is None else np.ascontiguousarray(field.N, np.float64)
     rows = plan.rows(roots)
     rho = plan.rho(V, N)
-    out = np.empty((len(rows), plan.face.shape[1], 3))
+    if isinstance(state, tuple):
+        face, bary, height = plan.footprint(template, rows, *state)
+        rows = np.arange(len(rows))
+    else:
+        face, bary, height = plan.face[state], plan.bary[state], plan.height[state]
+    out = np.empty((len(rows), plan.face.shape[2], 3))
     with threads():
-        _kernels().feathers_kernel(out, rows, V, N, F, plan.face, plan.bary, plan.height, rho, plan.beta)
+        _kernels().feathers_kernel(out, rows, V, N, F, face, bary, height, rho, plan.beta)
     return out

@@ -69,24 +69,56 @@ class Shot:
         self.root_indices = [roots.select(self.surface) for roots in self.roots]
         self.texcoords = self._texcoords()
         self._plans: dict[int, object] = {}
-        self._rest: dict[int, tuple] = {}
+        self._rest: dict[tuple, tuple] = {}
+        self._states: dict[int, dict] = {}
         self._lods: dict[int, np.ndarray] = {}
 
-    def _rest_field(self, coat_index: int) -> tuple:
+    def _rest_field(self, coat_index: int, frame: int | None = None) -> tuple:
         """``(inputs, T, s)``: the coat's inputs and orientation field on the rest pose with the keys
-        of the job's first frame (once per shot: what the level plan and the level of detail use)."""
-        if coat_index not in self._rest:
+        of ``frame`` (default the job's first: what the level of detail uses, once per shot)."""
+        frame = self.job.frame_set().first if frame is None else frame
+        if (coat_index, frame) not in self._rest:
             from .coat import orient_surface
 
-            first = self.job.frame_set().first
-            rest = self.body.rest_vertices
-            keys, vectors = key_vectors_at(
-                self.curves[coat_index], first, rest, rest, self.body.faces, self.rest_normals, self.rest_normals
-            )
-            spec = self.coat_inputs(coat_index, first, keys, vectors)
+            keys, vectors = self._rest_keys(coat_index, frame)
+            spec = self.coat_inputs(coat_index, frame, keys, vectors)
             T, s, _ = orient_surface(self.surface, spec)
-            self._rest[coat_index] = (spec, T, s)
-        return self._rest[coat_index]
+            self._rest[coat_index, frame] = (spec, T, s)
+        return self._rest[coat_index, frame]
+
+    def _rest_keys(self, coat_index: int, frame: int) -> tuple:
+        rest, normals = self.body.rest_vertices, self.rest_normals
+        return key_vectors_at(self.curves[coat_index], frame, rest, rest, self.body.faces, normals, normals)
+
+    def _key_state(self, coat_index: int, frame: int) -> bytes:
+        """What the orientation field and scales of a coat at ``frame`` depend on: its key vectors on
+        the rest pose and its scale (equal bytes, equal fields)."""
+        _, vectors = self._rest_keys(coat_index, frame)
+        return vectors.tobytes() + np.float64(self.job.coats[coat_index].scale_at(frame)).tobytes()
+
+    def _level_states(self, coat_index: int) -> dict:
+        """The key states a ``deform: levels`` coat's plan holds: {state bytes: (index, frame)}, from
+        the distinct states at up to :attr:`KEY_STATES` of the job's frames spread over it (one
+        state when the keys and scale do not move)."""
+        if coat_index not in self._states:
+            states: dict = {}
+            for frame in self.job.frame_set().sample(self.KEY_STATES):
+                states.setdefault(self._key_state(coat_index, frame), (len(states), frame))
+            self._states[coat_index] = states
+        return self._states[coat_index]
+
+    def level_state(self, coat_index: int, frame: int):
+        """The key state of a ``deform: levels`` coat at ``frame`` for
+        :func:`farmcoat.levels.levels_deform`: the plan's index of it, or, for a state the plan does
+        not hold (a frame between those it sampled, with keys that move there), the rest-pose
+        ``(tangents, scales, seed)`` of the frame, ``seed`` the state of the nearest sampled frame."""
+        states = self._level_states(coat_index)
+        held = states.get(self._key_state(coat_index, frame))
+        if held is not None:
+            return held[0]
+        spec, T, s = self._rest_field(coat_index, frame)
+        nearest = min(states.values(), key=lambda state: (abs(state[1] - frame), state[1]))
+        return T, s * float(spec.scale), nearest[0]
 
     def lod_levels(self, coat_index: int) -> np.ndarray | None:
         """(surface vertices,) int8: the level (:data:`farmcoat.lod.LEVELS`) of the feather rooted at
@@ -123,21 +155,21 @@ class Shot:
 
     def plan(self, coat_index: int):
         """The :class:`farmcoat.levels.LevelPlan` of a ``deform: levels`` coat (None for the other
-        modes): built once per shot, on the rest pose, with the keys of the job's first frame, so
-        every frame and every process gets the same plan whatever frames it computes (and kept in
-        the disk cache, so that later processes load it)."""
+        modes): built once per shot, on the rest pose, in the key states of the job's frames
+        (:meth:`level_state`), so every frame and every process gets the same plan whatever frames it
+        computes (and kept in the disk cache, so that later processes load it)."""
         if self.job.coats[coat_index].deform != "levels":
             return None
         if coat_index not in self._plans:
             from .levels import LevelPlan
 
-            spec, T, s = self._rest_field(coat_index)
+            fields = [self._rest_field(coat_index, frame) for _, frame in self._level_states(coat_index).values()]
             self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
                 self.surface.faces,
                 self.surface.normals,
-                T,
-                s * float(spec.scale),
+                np.stack([T for _, T, _ in fields]),
+                np.stack([s * float(spec.scale) for spec, _, s in fields]),
                 self.root_indices[coat_index],
                 self.templates[coat_index],
                 max_stem=self.job.coats[coat_index].max_stem,
@@ -194,6 +226,8 @@ class Shot:
 
     #: The most frames at which the camera is checked against the body (every frame of a shorter job).
     CAMERA_PROBES = 256
+    #: a ``deform: levels`` plan holds the key states of at most this many of the job's frames
+    KEY_STATES = 16
 
     def _check_camera(self):
         """A camera inside the body sees nothing but the inside of the coat: refuse it.
@@ -365,7 +399,9 @@ def frame_coat(shot: Shot | Job, frame: int, roots: list | None = None) -> Frame
         spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
             chosen = shot.coat_roots(i) if roots is None else np.asarray(roots[i], dtype=np.int64)
-            out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=shot.plan(i)))
+            plan = shot.plan(i)
+            state = 0 if plan is None else shot.level_state(i, frame)
+            out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=plan, state=state))
             levels = shot.lod_levels(i)
             out.levels.append(None if levels is None else levels[out.grown[-1].roots])
         except FarmcoatError as exc:

@@ -19,6 +19,11 @@ coats:
   - name: contour
     template: builtin:contour
     field: {n1: 0.3, n2: 0.03, k1: 8, k2: 8, b: 0.01, neighbours: 10}
+    # Each feather on its own level set (README: the deform modes), planned in the key state of
+    # every frame as the back's keys turn; the few that would stand more than half a feather's
+    # length off the skin are left out: 94 intersecting pairs at frame 1 against field-line's 8007.
+    deform: levels
+    max_stem: 0.5
     keys:
       - near: [0.0, 0.30, -0.67]      # snout: small feathers pointing up the face
         curve: [{frame: 1, direction: [0, 1, 0], length: 0.06}]

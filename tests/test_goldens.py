@@ -124,9 +124,9 @@ def _all_fail(report) -> str:
     return text
 
 
-def test_n1_off_by_five_percent_fails(tmp_path):
-    n1 = load_job(JOBS / "demo.yaml").coats[0].field.n1
-    out = _run("demo", tmp_path / "out", **{"coats.0.field.n1": n1 * 1.05})
+def test_feathers_five_percent_larger_fail(tmp_path):
+    # (The demo's coat is on deform: levels, where the field's n1 does not enter; its size does.)
+    out = _run("demo", tmp_path / "out", **{"coats.0.scale": 1.05})
     report = check_dirs(out, GOLDENS / "demo", thresholds=BROAD)
     print(_all_fail(report))
     assert all(f.percent_fail > 10 * BROAD.failpercent for f in report.frames)
@@ -238,7 +238,9 @@ def test_visible_only_close_up_generates_fewer_feathers(close_up):
         assert full[coat]["generated"] == full[coat]["placed"] == counts["placed"]
         assert 0 < counts["generated"] < counts["placed"]
     generated, placed = (sum(c[k] for c in seen.values()) for k in ("generated", "placed"))
-    assert generated < 0.7 * placed, seen
+    # (deform: levels bounds a feather by its patch and its highest point, looser than the field's
+    # s * h: the demo's close-up keeps 79 % of its feathers)
+    assert generated < 0.8 * placed, seen
 
 
 # Culling renumbers the feathers (GrownCoat.coat() gives the kept ones ids 0..M'-1), so each feather's
@@ -254,7 +256,8 @@ def test_visible_only_close_up_matches_the_full_coat(close_up):
 #: on her back and shoulder shadow it. The frustum with ``visible_margin`` alone (the cull before issue
 #: 12) generated 1534 of 2930 feathers and failed here (2.61% of the pixels over 0.04, FLIP 0.0206);
 #: keeping the feathers that can shadow the view (farmcoat.camera.spheres_casting_into_frustum)
-#: generates 1876 and passes (0 pixels over 0.04, FLIP 7e-4).
+#: generates 1876 and passes (0 pixels over 0.04, FLIP 7e-4). With the demo on deform: levels
+#: (2446 feathers, bounded more loosely) it generates 1829.
 FLANK = {
     "render.camera.origin": [1.5, 0.0, 0.6],
     "render.camera.target": [0.36, -0.1, 0.45],
@@ -268,6 +271,6 @@ def test_visible_only_keeps_the_shadows_cast_into_a_close_up(tmp_path):
         job = load_job(JOBS / "demo.yaml", overrides("demo", frames="1", **FLANK, **{"render.visible_only": visible}))
         coats = frame_coat(Shot(job), 1)
         runs[visible] = _render(job, [coats], tmp_path / str(visible)), sum(len(g.roots) for g in coats.grown)
-    assert runs[True][1] < 0.7 * runs[False][1], runs
+    assert runs[True][1] < 0.8 * runs[False][1], runs
     report = check_dirs(runs[True][0], runs[False][0] / "frames", thresholds=GOLDEN["demo"][1])
     assert report.passed, "\n".join(report.lines())

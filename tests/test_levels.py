@@ -170,9 +170,9 @@ def test_unknown_mode_and_foreign_roots(sphere):
         levels_deform(g.field, spec.template, other, 1.0, plan, surface.vertices, surface.faces)
 
 
-def _footprint_points(plan, row, per_edge=8):
+def _footprint_points(plan, row, per_edge=8, state=0):
     """Dense samples of a feather's footprint triangles (on the rest surface)."""
-    X = (plan.rest_vertices[plan.faces[plan.face[row]]] * plan.bary[row][..., None]).sum(axis=-2)
+    X = (plan.rest_vertices[plan.faces[plan.face[state][row]]] * plan.bary[state][row][..., None]).sum(axis=-2)
     w = np.array([(i, j, per_edge - i - j) for i in range(per_edge + 1) for j in range(per_edge + 1 - i)])
     return X, (w / per_edge) @ X[_TRI].reshape(len(_TRI), 3, 3)
 
@@ -180,7 +180,7 @@ def _footprint_points(plan, row, per_edge=8):
 _TRI = Template.builtin("contour").faces
 
 
-def _overlap(plan, a, b, normals):
+def _overlap(plan, a, b, normals, state=0):
     """Do footprints a and b overlap, seen along their mean root normal? (dense samples of each
     tested against the other's triangles, numpy: independent of the plan's kernel)"""
     n = normals[plan.roots[a]] + normals[plan.roots[b]]
@@ -193,8 +193,8 @@ def _overlap(plan, a, b, normals):
         return np.stack([x @ u, x @ w], axis=-1)
 
     for p, q in ((a, b), (b, a)):
-        _, samples = _footprint_points(plan, p)
-        Xq, _ = _footprint_points(plan, q)
+        _, samples = _footprint_points(plan, p, state=state)
+        Xq, _ = _footprint_points(plan, q, state=state)
         pts = flat(samples.reshape(-1, 3))
         T = flat(Xq)[_TRI]  # (T,3,2)
         e0, e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 1], T[:, 0] - T[:, 2]
@@ -206,6 +206,17 @@ def _overlap(plan, a, b, normals):
     return False
 
 
+def _face_sharing_pairs(face):
+    """Row pairs (P,2) whose footprints share a foot face."""
+    owner = np.repeat(np.arange(len(face)), face.shape[1])
+    faces = face.reshape(-1)
+    order = np.lexsort((owner, faces))
+    faces, owner = faces[order], owner[order]
+    same = faces[1:] == faces[:-1]
+    a, b = owner[1:][same], owner[:-1][same]
+    return np.unique(np.sort(np.stack([a, b], 1)[a != b], axis=1), axis=0)
+
+
 def test_heights_positive_and_overlapping_footprints_on_separate_levels(bumpy):
     """The construction's invariant: feathers whose footprints overlap hold level slots at least
     one apart, and every height is positive. Feathers on a shared foot face with the same slot
@@ -213,14 +224,7 @@ def test_heights_positive_and_overlapping_footprints_on_separate_levels(bumpy):
     surface, spec = bumpy
     g, plan = _plan(surface, spec)
     assert (plan.height > 0).all()
-    F = plan.face
-    owner = np.repeat(np.arange(len(F)), F.shape[1])
-    faces = F.reshape(-1)
-    order = np.lexsort((owner, faces))
-    faces, owner = faces[order], owner[order]
-    same = faces[1:] == faces[:-1]
-    a, b = owner[1:][same], owner[:-1][same]
-    pairs = np.unique(np.sort(np.stack([a, b], 1)[a != b], axis=1), axis=0)
+    pairs = _face_sharing_pairs(plan.face[0])
     assert len(pairs) > 100
     tied = pairs[plan.slot[pairs[:, 0]] == plan.slot[pairs[:, 1]]]
     assert len(tied)  # the refinement frees some face-sharing pairs: the case is not trivial
@@ -353,7 +357,7 @@ def test_max_stem_leaves_out_the_feathers_that_float_and_settles_the_rest(bumpy)
     extent = float(np.linalg.norm(t.vertices - t.vertices[t.base], axis=1).max())
 
     def stems(plan):
-        return plan.height[:, t.base] / (g.scales[plan.roots] * float(spec.scale) * extent)
+        return plan.height[0][:, t.base] / (g.scales[plan.roots] * float(spec.scale) * extent)
 
     limit = float(np.percentile(stems(free), 60))  # a limit that this coat's plan exceeds
     assert (stems(free) > limit).any()
@@ -390,3 +394,109 @@ def test_max_stem_in_a_job():
         load_job(scales, {"coats.0.max_stem": 0.5})
     with pytest.raises(FarmcoatError, match=r"coats\[0\]\.max_stem"):
         load_job(scales, {"coats.0.deform": "levels", "coats.0.max_stem": -1})
+
+
+def _turned(g, spec, degrees, shrink):
+    """The coat's rest tangents turned by ``degrees`` about the normals, scales times ``shrink``:
+    another key state."""
+    a = np.radians(degrees)
+    U = np.cross(g.tangents, g.surface.normals)
+    return np.cos(a) * g.tangents + np.sin(a) * U, g.scales * float(spec.scale) * shrink
+
+
+def test_key_states_each_keep_the_guarantee_and_feet_follow_the_keys(bumpy):
+    """A plan over two key states (the keys turned 12 degrees and shrunk): in each state, feathers
+    whose footprints overlap hold separate slots and the coat has no intersecting pair and
+    nothing inside; one slot per feather for both; each foot moves at most twice as far as its
+    laid template point (it follows it, and never jumps across the body)."""
+    from farmcoat.measure import feather_pairs, inside
+
+    surface, spec = bumpy
+    g = grow(surface, spec)
+    T1, s1 = _turned(g, spec, 12.0, 0.9)
+    args = (surface.vertices, surface.faces, surface.normals)
+    plan = LevelPlan.build(
+        *args, np.stack([g.tangents, T1]), np.stack([g.scales * float(spec.scale), s1]), g.roots, spec.template
+    )
+    assert plan.face.shape[:2] == (2, len(g.roots)) and plan.slot.shape == (len(g.roots),)
+    outer = np.delete(np.arange(len(spec.template.vertices)), spec.template.base)
+    coats = []
+    for state in (0, 1):
+        pairs = _face_sharing_pairs(plan.face[state])
+        tied = pairs[plan.slot[pairs[:, 0]] == plan.slot[pairs[:, 1]]]
+        assert not any(_overlap(plan, i, j, surface.normals, state) for i, j in tied)
+        P = levels_deform(g.field, spec.template, g.roots, 1.0, plan, *args[:2], state)
+        assert len(feather_pairs(P, spec.template.faces, spec.template.base)) == 0
+        assert not inside(surface.vertices, surface.faces, P[:, outer].reshape(-1, 3)).any()
+        coats.append(P)
+    assert not np.allclose(coats[0], coats[1])  # the second state's feathers really turned
+    t = spec.template.vertices
+    U0, U1 = np.cross(g.tangents, surface.normals), np.cross(T1, surface.normals)
+    s0 = g.scales * float(spec.scale)
+    r = g.roots
+    laid0 = s0[r][:, None, None] * (t[None, :, :1] * U0[r][:, None] + t[None, :, 1:2] * g.tangents[r][:, None])
+    laid1 = s1[r][:, None, None] * (t[None, :, :1] * U1[r][:, None] + t[None, :, 1:2] * T1[r][:, None])
+    X = [(plan.rest_vertices[plan.faces[plan.face[k]]] * plan.bary[k][..., None]).sum(axis=-2) for k in (0, 1)]
+    moved = np.linalg.norm(X[1] - X[0], axis=-1)
+    assert (moved <= 2 * np.linalg.norm(laid1 - laid0, axis=-1) + 1e-12).all()
+    # the first state alone is the plan of one state
+    one = LevelPlan.build(*args, g.tangents, g.scales * float(spec.scale), g.roots, spec.template)
+    assert np.array_equal(one.face[0], plan.face[0]) and np.array_equal(one.bary[0], plan.bary[0])
+
+
+def test_a_state_between_the_plans_follows_from_the_nearest(bumpy):
+    """A frame whose keys lie between the plan's states gets its footprint from the nearest held
+    state (``LevelPlan.footprint``); asked for a held state, it finds that state's feet again."""
+    surface, spec = bumpy
+    g = grow(surface, spec)
+    states = [_turned(g, spec, a, k) for a, k in ((0.0, 1.0), (12.0, 0.9))]
+    plan = LevelPlan.build(
+        surface.vertices,
+        surface.faces,
+        surface.normals,
+        np.stack([T for T, _ in states]),
+        np.stack([s for _, s in states]),
+        g.roots,
+        spec.template,
+    )
+    rows = np.arange(len(g.roots))
+    face, bary, height = plan.footprint(spec.template, rows, *states[1], seed=1)
+    assert np.array_equal(face, plan.face[1])
+    np.testing.assert_allclose(bary, plan.bary[1], atol=1e-9)
+    np.testing.assert_allclose(height, plan.height[1], atol=1e-9)
+    between = _turned(g, spec, 6.0, 0.95)
+    P = levels_deform(g.field, spec.template, g.roots, 1.0, plan, surface.vertices, surface.faces, (*between, 1))
+    ends = [
+        levels_deform(g.field, spec.template, g.roots, 1.0, plan, surface.vertices, surface.faces, k) for k in (0, 1)
+    ]
+    step = np.linalg.norm(ends[1] - ends[0], axis=-1).max()
+    assert np.linalg.norm(P - ends[0], axis=-1).max() < step and np.linalg.norm(P - ends[1], axis=-1).max() < step
+
+
+def test_a_job_with_moving_keys_plans_each_frames_state():
+    """In a job whose keys move, the plan holds the key state of each of the job's frames (equal
+    states once), frames between them are followed from the nearest, and a job whose keys
+    stand still plans one state."""
+    from pathlib import Path
+
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot, frame_coat
+
+    scales = Path(__file__).resolve().parents[1] / "jobs" / "scales.yaml"
+    keys = "coats.0.keys.1.curve"
+    moving = [
+        {"frame": 1, "direction": [0, 1, 0], "length": 2.0},
+        {"frame": 5, "direction": [0.5, 1, 0], "length": 1.6},
+    ]
+    job = load_job(scales, {"render": None, "frames": "1,3,5-6", "coats.0.deform": "levels", keys: moving})
+    shot = Shot(job)
+    assert shot.plan(0).face.shape[0] == 3  # frames 1, 3 and 5; 6 holds 5's keys
+    assert [shot.level_state(0, f) for f in (1, 3, 5, 6)] == [0, 1, 2, 2]
+    T, s, seed = shot.level_state(0, 2)
+    assert seed == 0 and T.shape == shot.surface.normals.shape  # frame 2: nearest of 1 and 3 is 1
+    coats = {f: frame_coat(shot, f).grown[0].feathers for f in (1, 2, 3)}
+    assert not np.array_equal(coats[1], coats[3])
+    step = np.linalg.norm(coats[3] - coats[1], axis=-1).max()
+    assert np.linalg.norm(coats[2] - coats[1], axis=-1).max() < step
+    still = Shot(load_job(scales, {"render": None, "frames": "1-3", "coats.0.deform": "levels"}))
+    assert still.plan(0).face.shape[0] == 1 and still.level_state(0, 2) == 0
