@@ -572,8 +572,8 @@ class LevelPlan:
     def footprint(self, template, rows, tangents, scales, seed=0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Foot points (face (R,J), barycentrics (R,J,3)) and heights (R,J) of plan ``rows`` in a key
         state that the plan does not hold (rest-pose ``tangents`` (N,3) and ``scales``), with the
-        plan's slots, the feet followed from those of its state ``seed`` (the nearest): what a frame
-        between the plan's states uses. The guarantee holds where the footprints' overlaps are
+        plan's slots, the feet followed from those of its state ``seed`` (the one sampled before):
+        what a frame between the plan's states uses. The guarantee holds where the footprints' overlaps are
         those of the plan's states."""
         rest = _RestSurface(self.rest_vertices, self.rest_normals, self.faces)
         T, s = _key_states(tangents, scales, len(self.row_of))

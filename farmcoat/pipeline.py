@@ -111,14 +111,16 @@ class Shot:
         """The key state of a ``deform: levels`` coat at ``frame`` for
         :func:`farmcoat.levels.levels_deform`: the plan's index of it, or, for a state the plan does
         not hold (a frame between those it sampled, with keys that move there), the rest-pose
-        ``(tangents, scales, seed)`` of the frame, ``seed`` the state of the nearest sampled frame."""
+        ``(tangents, scales, seed)`` of the frame, ``seed`` the state of the sampled frame before it."""
         states = self._level_states(coat_index)
         held = states.get(self._key_state(coat_index, frame))
         if held is not None:
             return held[0]
         spec, T, s = self._rest_field(coat_index, frame)
-        nearest = min(states.values(), key=lambda state: (abs(state[1] - frame), state[1]))
-        return T, s * float(spec.scale), nearest[0]
+        # Followed from the state sampled before it, as the next sampled state was: so the frames
+        # between two sampled ones run continuously into the later one.
+        before = [state for state in states.values() if state[1] <= frame] or [min(states.values(), key=lambda x: x[1])]
+        return T, s * float(spec.scale), max(before, key=lambda state: state[1])[0]
 
     def lod_levels(self, coat_index: int) -> np.ndarray | None:
         """(surface vertices,) int8: the level (:data:`farmcoat.lod.LEVELS`) of the feather rooted at

@@ -444,9 +444,10 @@ def test_key_states_each_keep_the_guarantee_and_feet_follow_the_keys(bumpy):
     assert np.array_equal(one.face[0], plan.face[0]) and np.array_equal(one.bary[0], plan.bary[0])
 
 
-def test_a_state_between_the_plans_follows_from_the_nearest(bumpy):
-    """A frame whose keys lie between the plan's states gets its footprint from the nearest held
-    state (``LevelPlan.footprint``); asked for a held state, it finds that state's feet again."""
+def test_a_state_between_the_plans_follows_from_the_one_before(bumpy):
+    """A frame whose keys lie between the plan's states gets its footprint followed from the held
+    state before it (``LevelPlan.footprint``), as the next held state was: so frames running into
+    the next held state arrive at it exactly, and in between the feathers lie between."""
     surface, spec = bumpy
     g = grow(surface, spec)
     states = [_turned(g, spec, a, k) for a, k in ((0.0, 1.0), (12.0, 0.9))]
@@ -460,12 +461,11 @@ def test_a_state_between_the_plans_follows_from_the_nearest(bumpy):
         spec.template,
     )
     rows = np.arange(len(g.roots))
-    face, bary, height = plan.footprint(spec.template, rows, *states[1], seed=1)
-    assert np.array_equal(face, plan.face[1])
-    np.testing.assert_allclose(bary, plan.bary[1], atol=1e-9)
-    np.testing.assert_allclose(height, plan.height[1], atol=1e-9)
+    face, bary, height = plan.footprint(spec.template, rows, *states[1], seed=0)
+    assert np.array_equal(face, plan.face[1]) and np.array_equal(bary, plan.bary[1])
+    assert np.array_equal(height, plan.height[1])
     between = _turned(g, spec, 6.0, 0.95)
-    P = levels_deform(g.field, spec.template, g.roots, 1.0, plan, surface.vertices, surface.faces, (*between, 1))
+    P = levels_deform(g.field, spec.template, g.roots, 1.0, plan, surface.vertices, surface.faces, (*between, 0))
     ends = [
         levels_deform(g.field, spec.template, g.roots, 1.0, plan, surface.vertices, surface.faces, k) for k in (0, 1)
     ]
@@ -475,7 +475,7 @@ def test_a_state_between_the_plans_follows_from_the_nearest(bumpy):
 
 def test_a_job_with_moving_keys_plans_each_frames_state():
     """In a job whose keys move, the plan holds the key state of each of the job's frames (equal
-    states once), frames between them are followed from the nearest, and a job whose keys
+    states once), frames between them are followed from the one before, and a job whose keys
     stand still plans one state."""
     from pathlib import Path
 
@@ -493,7 +493,8 @@ def test_a_job_with_moving_keys_plans_each_frames_state():
     assert shot.plan(0).face.shape[0] == 3  # frames 1, 3 and 5; 6 holds 5's keys
     assert [shot.level_state(0, f) for f in (1, 3, 5, 6)] == [0, 1, 2, 2]
     T, s, seed = shot.level_state(0, 2)
-    assert seed == 0 and T.shape == shot.surface.normals.shape  # frame 2: nearest of 1 and 3 is 1
+    assert seed == 0 and T.shape == shot.surface.normals.shape  # frame 2 follows frame 1
+    assert shot.level_state(0, 4)[2] == 1  # and frame 4 frame 3
     coats = {f: frame_coat(shot, f).grown[0].feathers for f in (1, 2, 3)}
     assert not np.array_equal(coats[1], coats[3])
     step = np.linalg.norm(coats[3] - coats[1], axis=-1).max()
