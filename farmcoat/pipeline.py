@@ -73,10 +73,9 @@ class Shot:
         self._states: dict[int, dict] = {}
         self._lods: dict[int, np.ndarray] = {}
 
-    def _rest_field(self, coat_index: int, frame: int | None = None) -> tuple:
+    def _rest_field(self, coat_index: int, frame: int) -> tuple:
         """``(inputs, T, s)``: the coat's inputs and orientation field on the rest pose with the keys
-        of ``frame`` (default the job's first: what the level of detail uses, once per shot)."""
-        frame = self.job.frame_set().first if frame is None else frame
+        of ``frame``."""
         if (coat_index, frame) not in self._rest:
             from .coat import orient_surface
 
@@ -96,10 +95,11 @@ class Shot:
         _, vectors = self._rest_keys(coat_index, frame)
         return vectors.tobytes() + np.float64(self.job.coats[coat_index].scale_at(frame)).tobytes()
 
-    def _level_states(self, coat_index: int) -> dict:
-        """The key states a ``deform: levels`` coat's plan holds: {state bytes: (index, frame)}, from
-        the distinct states at up to :attr:`KEY_STATES` of the job's frames spread over it (one
-        state when the keys and scale do not move)."""
+    def _key_states(self, coat_index: int) -> dict:
+        """A coat's key states over the shot, {state bytes: (index, frame)}: the distinct states at
+        up to :attr:`KEY_STATES` of the job's frames spread over it (one state when the keys and
+        scale do not move). A ``deform: levels`` plan holds them; the level of detail sizes
+        feathers by them."""
         if coat_index not in self._states:
             states: dict = {}
             for frame in self.job.frame_set().sample(self.KEY_STATES):
@@ -112,7 +112,7 @@ class Shot:
         :func:`farmcoat.levels.levels_deform`: the plan's index of it, or, for a state the plan does
         not hold (a frame between those it sampled, with keys that move there), the rest-pose
         ``(tangents, scales, seed)`` of the frame, ``seed`` the state of the sampled frame before it."""
-        states = self._level_states(coat_index)
+        states = self._key_states(coat_index)
         held = states.get(self._key_state(coat_index, frame))
         if held is not None:
             return held[0]
@@ -128,9 +128,9 @@ class Shot:
 
         One choice per shot, so no feather changes level between frames: the largest projected
         size of each feather's bounding sphere over the job's frames (the camera's probe frames,
-        :meth:`farmcoat.job.Job.camera_probe_frames`, for a long job), its radius from the rest
-        field's scale times the coat's scale at each frame. A pure function of the job: any frame,
-        in any process, culled or not, gets the same levels."""
+        :meth:`farmcoat.job.Job.camera_probe_frames`, for a long job), its radius from its largest
+        scale in the shot's key states (:meth:`_key_states`) times the coat's scale at each frame.
+        A pure function of the job: any frame, in any process, culled or not, gets the same levels."""
         render = self.job.render
         coat = self.job.coats[coat_index]
         lod = None if render is None else render.lod.get(coat.name)
@@ -139,9 +139,13 @@ class Shot:
         if coat_index not in self._lods:
             from .lod import choose_levels, projected_size
 
-            _, _, s = self._rest_field(coat_index)
             roots = self.root_indices[coat_index]
-            radius = s[roots] * self.templates[coat_index].radius
+            # The largest each feather is in any key state (as the keys move, feathers grow and shrink).
+            s = np.max(
+                [self._rest_field(coat_index, frame)[2][roots] for _, frame in self._key_states(coat_index).values()],
+                axis=0,
+            )
+            radius = s * self.templates[coat_index].radius
             body_roots = self.surface.original[roots]
             size = np.zeros(len(roots))
             for frame in self.job.camera_probe_frames(limit=self.CAMERA_PROBES):
@@ -165,7 +169,7 @@ class Shot:
         if coat_index not in self._plans:
             from .levels import LevelPlan
 
-            fields = [self._rest_field(coat_index, frame) for _, frame in self._level_states(coat_index).values()]
+            fields = [self._rest_field(coat_index, frame) for _, frame in self._key_states(coat_index).values()]
             self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
                 self.surface.faces,

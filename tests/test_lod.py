@@ -109,6 +109,20 @@ def test_a_feathers_level_is_the_same_at_every_frame_and_in_any_process(job_path
     assert (shot.lod_levels(0)[shot.root_indices[0]] == BARBS).any()
 
 
+def test_sizes_follow_keys_that_grow_over_the_shot(job_path):
+    """Feathers are sized by their largest key state, not the first frame's: quills whose key grows
+    three times over the shot get the levels of quills that large throughout."""
+    grown = {"frame": 43, "direction": [0.3, 0, -1], "length": 1.2}  # 43: the job's last frame
+    growing = [{"frame": 1, "direction": [0.3, 0, -1], "length": 0.4}, grown]
+    levels = {
+        name: Shot(load_job(job_path, overrides={"coats.1.keys.0.curve": curve})).lod_levels(1)
+        for name, curve in (("growing", growing), ("large", [{**grown, "frame": 1}]))
+    }
+    small = Shot(load_job(job_path)).lod_levels(1)
+    assert np.array_equal(levels["growing"], levels["large"])
+    assert (levels["growing"] == BARBS).sum() > (small == BARBS).sum()
+
+
 def test_levels_do_not_depend_on_culling(job_path):
     narrow = {"render.camera.fov": 12}  # a narrow view, so that the cull drops feathers
     full = Shot(load_job(job_path, overrides=narrow))
