@@ -837,5 +837,56 @@ def assemble(out_dir, usd_path, name, frames_text):
     click.echo(f"{path}: {path.stat().st_size} bytes")
 
 
+# -- the disk cache -------------------------------------------------------------------------------------
+@main.group()
+def cache():
+    """The disk cache of parsed meshes and levels plans ($FARMCOAT_CACHE; every store prunes it,
+    least recently used first, to $FARMCOAT_CACHE_MAX, default 8G, 0 or off for no bound)."""
+
+
+@cache.command("info")
+def cache_info():
+    """Print the cache's folder and bound, its entries and size per kind, and their least and most
+    recent use."""
+    from .diskcache import describe
+
+    click.echo(describe())
+
+
+@cache.command("prune")
+@click.option("--max-size", metavar="SIZE", help="Remove the least recently used until at most SIZE remain (500M, 8G).")
+@click.option("--older-than", metavar="DAYS", help="Remove the entries not used for DAYS days (a number >= 0).")
+@click.option("--all", "everything", is_flag=True, help="Remove every entry.")
+def cache_prune(max_size, older_than, everything):
+    """Remove entries from the cache (temporaries older than an hour go too; other files in the
+    folder are left alone). Give at least one of the options."""
+    from . import diskcache
+
+    if max_size is None and older_than is None and not everything:
+        raise FarmcoatError("cache prune: give --max-size SIZE, --older-than DAYS or --all")
+    try:
+        max_bytes = None if max_size is None else diskcache.parse_size(max_size)
+    except FarmcoatError as exc:
+        raise FarmcoatError(f"--max-size: {exc}") from None
+    seconds = None if older_than is None else _days(older_than) * 86400
+    if diskcache.cache_dir() is None:
+        click.echo(f"cache: off ({diskcache.ENV}=off), nothing to prune")
+        return
+    removed, freed = diskcache.prune(max_bytes=max_bytes, older_than=seconds, everything=everything)
+    left = diskcache.summarise(diskcache.entries())
+    click.echo(f"removed {diskcache.summarise(removed)}: freed {diskcache.format_size(freed)}; left {left}")
+
+
+def _days(text):
+    """--older-than's DAYS as a number >= 0."""
+    try:
+        days = float(text)
+    except ValueError:
+        days = -1.0
+    if not 0 <= days < float("inf"):  # (NaN fails it too)
+        raise FarmcoatError(f"--older-than: {text[:40]!r}: must be a number of days >= 0")
+    return days
+
+
 if __name__ == "__main__":
     main()

@@ -8,23 +8,55 @@ reader and its library's version), so an edited file or a new reader is a new en
 is never stale. Entries are written atomically. One that cannot be read is computed anew, and a
 cache that cannot be written is passed over: it only saves time, and the arrays are the same
 either way.
+
+Housekeeping: a hit sets the entry's modification time, so that it is the entry's last use.
+:func:`entries` lists the cache, :func:`prune` removes entries by age or least recently used first
+down to a size, and every store prunes the cache down to ``FARMCOAT_CACHE_MAX`` (default 8 GiB).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
+import re
+import stat
+import time
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import EnvironmentFailure
+from .errors import EnvironmentFailure, FarmcoatError
 from .fileio import atomic_path, file_sha256
 
 ENV = "FARMCOAT_CACHE"
+MAX_ENV = "FARMCOAT_CACHE_MAX"
+DEFAULT_MAX = 8 * 2**30
+
+MESH, LEVELS, TEMPORARY = "mesh", "levels plan", "temporary"
+#: A temporary file younger than this may belong to a writer still at work: prune leaves it.
+TEMPORARY_AGE = 3600.0
+
+_KEY = r"(?:levels-)?[0-9a-f]{64}"
+_ENTRY_NAME = re.compile(rf"{_KEY}\.npz")
+#: fileio.atomic_path's temporaries: ``.NAME.`` + mkstemp's random letters + ``.tmp`` + the extension.
+_TEMPORARY_NAME = re.compile(rf"\.{_KEY}\.npz\.[A-Za-z0-9_]+\.tmp\.npz")
+_SIZE = re.compile(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:([kmgt])(?:i?b)?|b)?\s*", re.IGNORECASE)
+_SIZE_HELP = "a size in bytes, or with K, M, G or T (powers of 1024), e.g. 500M, 8G, 1.5GiB"
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    """One file of the cache: ``last_used`` is its modification time (POSIX seconds), ``kind``
+    :data:`MESH`, :data:`LEVELS` or :data:`TEMPORARY` (a write that has not finished, or died)."""
+
+    path: Path
+    size: int
+    last_used: float
+    kind: str
 
 
 def cache_dir() -> Path | None:
@@ -38,22 +70,65 @@ def cache_dir() -> Path | None:
     return Path(base) / "farmcoat"
 
 
+def parse_size(text: str) -> int:
+    """Bytes in ``text``: a number, optionally with K, M, G or T (and ``B`` or ``iB``), powers of
+    1024, any case: ``"500M"``, ``"8g"``, ``"1.5GiB"``, ``"4096"``. Else a one-line FarmcoatError."""
+    match = _SIZE.fullmatch(text)
+    if match is None:
+        raise FarmcoatError(f"{text[:40]!r}: not {_SIZE_HELP}")
+    number, unit = match.groups()
+    power = "kmgt".index(unit.lower()) + 1 if unit else 0
+    return int(float(number) * 1024**power)
+
+
+def format_size(n: float) -> str:
+    """``n`` bytes in words: ``512 B``, ``3.0 KiB``, ``70.4 MiB``, ``1.5 GiB``."""
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024:
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} TiB"
+
+
+def cache_limit() -> int | None:
+    """``FARMCOAT_CACHE_MAX`` in bytes (default :data:`DEFAULT_MAX`), or None for no bound (``0``
+    or ``off``)."""
+    given = os.environ.get(MAX_ENV, "").strip()
+    if not given:
+        return DEFAULT_MAX
+    if given.lower() == "off":
+        return None
+    try:
+        limit = parse_size(given)
+    except FarmcoatError:
+        raise FarmcoatError(f"{MAX_ENV}={given[:40]!r}: must be {_SIZE_HELP}, or 0 or off for no bound") from None
+    return limit or None
+
+
 def file_key(path: str | os.PathLike[str], *what: str) -> str:
     """The entry name for ``what`` computed from the file at ``path``: a SHA-256 of both."""
     return hashlib.sha256("\0".join((*what, file_sha256(path))).encode()).hexdigest()
 
 
 def cached_arrays(key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """The arrays stored under ``key``, or ``compute()``'s, stored for next time. An error that
+    """The arrays stored under ``key``, or ``compute()``'s, stored for next time (then the cache is
+    pruned to ``FARMCOAT_CACHE_MAX``, least recently used first, sparing this entry). An error that
     ``compute`` raises is raised, and nothing is stored."""
     folder = cache_dir()
+    limit = None if folder is None else cache_limit()  # a bad bound is refused before any work
     entry = None if folder is None else folder / f"{key}.npz"
     if entry is not None and entry.is_file():
         try:
             with np.load(entry, allow_pickle=False) as stored:
-                return {name: stored[name] for name in stored.files}
+                arrays = {name: stored[name] for name in stored.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile):
             pass  # unreadable (truncated by a full disk, say): computed and written again below
+        else:
+            try:
+                os.utime(entry)  # the last use, for pruning least recently used first
+            except OSError:
+                pass  # a read-only cache is still a cache
+            return arrays
     arrays = compute()
     if entry is not None:
         named: dict[str, Any] = arrays  # (numpy's stubs would take a name for one of savez's options)
@@ -61,5 +136,134 @@ def cached_arrays(key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dic
             with atomic_path(entry) as tmp, open(tmp, "wb") as f:
                 np.savez(f, **named)
         except EnvironmentFailure:
-            pass  # no room or no permission: the next process computes them too
+            return arrays  # no room or no permission: the next process computes them too
+        if limit is not None:
+            _remove(entries(), max_bytes=limit, keep=entry)
     return arrays
+
+
+def entries() -> list[Entry]:
+    """farmcoat's files in the cache (entries, and temporaries that :func:`~farmcoat.fileio.atomic_path`
+    left), least recently used first, ties by name; other files in the folder are not listed."""
+    folder = cache_dir()
+    if folder is None:
+        return []
+    try:
+        listing = list(os.scandir(folder))
+    except OSError:  # not made yet (or not a folder): nothing cached
+        return []
+    found = []
+    for item in listing:
+        kind = _kind(item.name)
+        if kind is None:
+            continue
+        try:
+            info = item.stat(follow_symlinks=False)
+        except OSError:
+            continue  # removed since the listing
+        if stat.S_ISREG(info.st_mode):  # a link or folder under an entry's name is not farmcoat's
+            found.append(Entry(Path(item.path), info.st_size, info.st_mtime, kind))
+    return sorted(found, key=lambda e: (e.last_used, e.path.name))
+
+
+def prune(
+    max_bytes: int | None = None,
+    older_than: float | None = None,
+    everything: bool = False,
+    now: float | None = None,
+) -> tuple[list[Entry], int]:
+    """Remove every entry (``everything``), or those not used for ``older_than`` seconds, then the
+    least recently used until the entries take at most ``max_bytes``; temporaries older than an
+    hour go too. ``(removed, bytes freed)``. Files that are not farmcoat's are never touched, and
+    one that another process removed first, or that cannot be removed, is passed over."""
+    return _remove(entries(), max_bytes=max_bytes, older_than=older_than, everything=everything, now=now)
+
+
+def summarise(found: Sequence[Entry]) -> str:
+    """Count and size per kind: ``2 mesh (1.2 KiB), 1 levels plan (70.0 MiB)``, or ``nothing``."""
+    parts = []
+    for kind in (MESH, LEVELS, TEMPORARY):
+        sizes = [e.size for e in found if e.kind == kind]
+        if sizes:
+            parts.append(f"{len(sizes)} {kind} ({format_size(sum(sizes))})")
+    return ", ".join(parts) or "nothing"
+
+
+def describe(now: float | None = None) -> str:
+    """``farmcoat cache info``: the folder (or that the cache is off), the bound, the entries and
+    their size per kind, and the least and most recent use."""
+    folder = cache_dir()
+    if folder is None:
+        return f"cache: off ({ENV}=off)"
+    limit = cache_limit()
+    found = entries()
+    now = time.time() if now is None else now
+    lines = [
+        f"cache: {folder}",
+        f"bound: {format_size(limit)} ({MAX_ENV})" if limit else f"bound: none ({MAX_ENV})",
+        f"entries: {summarise(found)}",
+        f"total: {format_size(sum(e.size for e in found))}",
+    ]
+    used = [e for e in found if e.kind != TEMPORARY]
+    if used:
+        lines += [f"least recently used: {_when(used[0], now)}", f"most recently used: {_when(used[-1], now)}"]
+    return "\n".join(lines)
+
+
+def _when(e: Entry, now: float) -> str:
+    """When ``e`` was last used (local time), how many days before ``now``, and its name."""
+    when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(e.last_used))
+    return f"{when}, {(now - e.last_used) / 86400:.1f} days ago ({e.path.name})"
+
+
+def _kind(name: str) -> str | None:
+    """What the file called ``name`` in the cache folder is, or None when it is not farmcoat's."""
+    if _ENTRY_NAME.fullmatch(name):
+        return LEVELS if name.startswith("levels-") else MESH
+    return TEMPORARY if _TEMPORARY_NAME.fullmatch(name) else None
+
+
+def _remove(
+    found: Sequence[Entry],
+    max_bytes: int | None = None,
+    older_than: float | None = None,
+    everything: bool = False,
+    now: float | None = None,
+    keep: Path | None = None,
+) -> tuple[list[Entry], int]:
+    """:func:`prune` over the listing ``found`` (least recently used first), sparing ``keep``."""
+    now = time.time() if now is None else now
+    removed: list[Entry] = []
+    freed = 0
+
+    def unlink(e: Entry) -> bool:
+        """Remove ``e``: False when it cannot be (no permission). One gone already (another process
+        pruned it) is gone, though neither removed nor freed here."""
+        nonlocal freed
+        try:
+            os.unlink(e.path)
+        except FileNotFoundError:
+            return True
+        except OSError:
+            return False
+        removed.append(e)
+        freed += e.size
+        return True
+
+    kept: list[Entry] = []
+    for e in found:
+        if e.kind == TEMPORARY:
+            if now - e.last_used > TEMPORARY_AGE:
+                unlink(e)
+        elif e.path == keep or not (everything or (older_than is not None and now - e.last_used >= older_than)):
+            kept.append(e)
+        elif not unlink(e):
+            kept.append(e)
+    if max_bytes is not None:
+        total = sum(e.size for e in kept)
+        for e in kept:
+            if total <= max_bytes:
+                break
+            if e.path != keep and unlink(e):
+                total -= e.size
+    return removed, freed

@@ -288,9 +288,9 @@ class _RestSurface:
     def followed(self, roots, radius, points, before, laid_before, face_before):
         """Foot points of laid ``points`` in a key state next to one whose laid points
         ``laid_before`` have their feet at ``before`` (positions) on faces ``face_before``: each foot
-        moves from there by its laid point's motion and is tracked to the surface, so feet move as
-        the keys do, never faster (projecting the laid points themselves, a few of which lie deep
-        below a curved surface, would move some feet several times as far)."""
+        moves from there by its laid point's motion and is tracked to the surface, so a foot moves
+        at most twice as far as its laid point (projecting the laid points themselves, a few of
+        which lie deep below a curved surface, would move some feet several times as far)."""
         return self.tracked(roots, radius, before + (points - laid_before), face_before)
 
 
