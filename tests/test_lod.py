@@ -259,6 +259,8 @@ def test_bad_curves_in_a_scene_are_one_line():
         (dict(radii=np.full((2, 5), -1.0)), "radii finite and >= 0"),
         (dict(feather_id=np.array([0])), r"\.feather_id: shape \(1,\)"),
         (dict(colours=np.ones((3, 3))), r"\.colours: must be \(2 or 4, 3\)"),
+        (dict(motion=np.zeros((2, 4, 2))), r"\.motion: must be \(2, 5, 2\) finite values"),
+        (dict(motion=np.full((2, 5, 2), np.nan)), r"\.motion: must be \(2, 5, 2\) finite values"),
     ]
     for change, message in cases:
         bad = dataclasses.replace(good, **change)
@@ -325,7 +327,7 @@ def test_scalar_and_llvm_variants_draw_the_same_curves_with_the_same_ids():
     for variant in ("scalar_rgb", "llvm_ad_rgb"):  # scalar reads the curves from a file, llvm from buffers
         layers = mitsuba.render(scene, variant=variant)
         ids[variant] = layers["feather_id"]
-        assert not layers["motion"].any()  # curves carry no motion
+        assert not layers["motion"].any()  # curves without motion: 0
     for v, found in ids.items():
         assert set(np.unique(found)) == {-1, 5, 6, 7, 8}, v
     # the same curves, seen by different samples: nearly the same pixels
@@ -375,3 +377,141 @@ def test_a_coat_mesh_splits_by_level_with_its_arrays_and_colours():
     assert (barbs.feather_id == 10).all() and len(barbs.points) == 20
     assert np.allclose(barbs.colours, face_colours(item)[0])
     assert barbs.radii.max() == pytest.approx(feather_curves(template, P[:1], 2.0, 10, 0.6)["barbs"].radii.max())
+    # a mesh with motion gives its curves motion: 0 alone, with the next frame's feathers their points' motion
+    assert all(c.motion.shape == (*c.points.shape[:2], 2) and not c.motion.any() for c in curves)
+    later = P + [0.5, -0.25, 1.0]
+    _, moving = split_by_level(item, grown, np.array([2, 0, 1]), LodSpec(), later, lambda a, b: (b - a)[..., :2])
+    for c in moving:
+        np.testing.assert_allclose(c.motion, np.broadcast_to([0.5, -0.25], c.motion.shape), atol=1e-12)
+    still = dataclasses.replace(item, motion=None)
+    assert all(c.motion is None for c in split_by_level(still, grown, np.array([2, 0, 1]), LodSpec(), later)[1])
+
+
+# -- motion vectors on curves -----------------------------------------------------------------------------
+def _curve_points_and_motion(item, n=32):
+    """``n`` points per segment along each curve of ``item`` and the motion there: its control
+    points' combined by the basis (as the renderer draws the points), ((C, S*n, 3), (C, S*n, 2))."""
+    t = (np.arange(n) + 0.5) / n
+    if item.basis == "linear":
+        w = np.stack([1 - t, t], axis=1)
+    else:
+        w = np.stack([(1 - t) ** 3, 3 * t**3 - 6 * t**2 + 4, -3 * t**3 + 3 * t**2 + 3 * t + 1, t**3], axis=1) / 6
+    window = np.arange(item.segments)[:, None] + np.arange(w.shape[1])  # each segment's control points
+    points = np.einsum("tk,cskd->cstd", w, np.asarray(item.points)[:, window])
+    motion = np.einsum("tk,cskd->cstd", w, np.asarray(item.motion)[:, window])
+    return points.reshape(len(item.points), -1, 3), motion.reshape(len(item.points), -1, 2)
+
+
+@pytest.mark.parametrize("variant", ["llvm_ad_rgb", "scalar_rgb", pytest.param("cuda_ad_rgb", marks=pytest.mark.gpu)])
+def test_a_curve_moved_by_a_known_amount_carries_that_motion(variant):
+    """Two straight curves along x in the plane z = 0, seen square on: the neighbour frame has them
+    stretched by ``s`` and shifted by ``(dx, dy)``, so a point at x moves f/d ((s - 1) x + dx)
+    pixels right and f/d dy up (f the focal length in pixels, d the depth): along the curve the
+    motion changes, so it is checked at each pixel against where the pixel's hit lies."""
+    from farmcoat.render import mitsuba
+    from farmcoat.render.frame import screen_motion
+    from farmcoat.render.scene import CurveItem, Light, Scene
+    from farmcoat.render.variant import cuda_status
+
+    if variant.startswith("cuda") and not cuda_status()[0]:
+        pytest.skip(f"no CUDA here: {cuda_status()[1]}")
+    W, H, depth = 32, 24, 4.0
+    camera = Camera(origin=np.array([0.0, 0.0, depth]), target=np.zeros(3), fov=40.0)
+    pixels = (W / 2) / np.tan(np.radians(20.0)) / depth  # pixels per world unit at z = 0
+    s, dx, dy = 1.2, 0.1, 0.05
+    items = []
+    for i, (basis, y) in enumerate((("linear", 0.45), ("bspline", -0.45))):
+        P = np.zeros((1, 6, 3))
+        P[0, :, 0], P[0, :, 1] = np.linspace(-1.0, 1.0, 6), y
+        moved = P * [s, 1.0, 1.0] + [dx, dy, 0.0]
+        motion = screen_motion(camera, W, H, P, camera, moved).reshape(1, 6, 2)
+        items.append(CurveItem(basis, P, np.full((1, 6), 0.1), basis, feather_id=np.array([i]), motion=motion))
+    ends = {0: (-1.0, 1.0), 1: (-0.6, 0.6)}  # the B-spline runs from its second to its last but one point
+    scene = Scene(
+        meshes=[],
+        camera=camera,
+        lights=[Light("constant")],
+        width=W,
+        height=H,
+        spp=1,
+        aovs=("feather_id", "motion", "position"),
+        curves=items,
+    )
+    layers = mitsuba.render(scene, variant=variant)
+    fid, motion, P = layers["feather_id"], layers["motion"], layers["position"]
+    for i, (lo, hi) in ends.items():
+        on = fid == i
+        assert on.sum() >= 15, (i, on.sum())
+        x = np.clip(P[on][:, 0], lo, hi)  # past a polyline's ends (its round caps) the motion is its end's
+        np.testing.assert_allclose(motion[on][:, 0], pixels * ((s - 1) * x + dx), atol=2e-3)
+        np.testing.assert_allclose(motion[on][:, 1], -pixels * dy, atol=2e-3)
+    assert (motion[fid == -1] == 0).all()
+
+
+@pytest.fixture(scope="module")
+def moving_frame(job_path):
+    """The job's frame 43 with the motion AOV, its coats and its neighbour frame (44)."""
+    from farmcoat.runner import motion_neighbour
+
+    job = load_job(job_path, overrides={"render.aovs": ["feather_id", "motion", "position"]})
+    shot = Shot(job)
+    coats = frame_coat(shot, 43)
+    return job, shot, coats, motion_neighbour(shot, 43, coats)
+
+
+def test_barb_curves_move_with_their_feathers(moving_frame):
+    from scipy.ndimage import binary_dilation
+
+    from farmcoat.camera import project
+    from farmcoat.render import mitsuba
+    from farmcoat.render.curves import job_curve_settings
+    from farmcoat.render.frame import build_scene
+
+    job, shot, coats, neighbour = moving_frame
+    other, next_camera, step = neighbour
+    camera = shot.camera(43)
+    W, H = job.render.width, job.render.height
+    scene = build_scene(job, coats, camera, neighbour)
+    # each control point moves as its point does: the same curves on the neighbour's feathers, projected
+    settings = job_curve_settings(job)
+    for index, grown in enumerate(coats.grown):
+        selected = coats.levels[index] == BARBS
+        scales = grown.scales[grown.roots[selected]] * float(grown.spec.scale)
+        later = feather_curves(
+            grown.spec.template, other.grown[index].feathers[selected], scales, *settings[grown.spec.name]
+        )
+        for kind, curves in later.items():
+            item = next(c for c in scene.curves if c.name == f"{grown.spec.name}/{kind}")
+            now = project(camera, W, H, item.points.reshape(-1, 3))[0]
+            then = project(next_camera, W, H, curves.points.reshape(-1, 3))[0]
+            np.testing.assert_allclose(item.motion.reshape(-1, 2), (then - now) / step, atol=1e-9)
+            assert np.abs(item.motion).max() > 0.5  # the wing folds and the camera flies in: a pixel or so
+    # rendered: a curve pixel's motion is the motion at the nearest point on its feather's curves
+    layers = mitsuba.render(scene)
+    fid, motion, P = layers["feather_id"], layers["motion"], layers["position"]
+    errors = []
+    samples = [(c.feather_id, *_curve_points_and_motion(c)) for c in scene.curves]
+    curve_ids = np.concatenate([ids for ids, _, _ in samples])
+    on = np.isin(fid, curve_ids)
+    assert on.sum() >= 20 and (np.abs(motion[on]).sum(axis=-1) > 0).all()
+    for y, x in zip(*np.nonzero(on)):
+        points = np.concatenate([p[ids == fid[y, x]].reshape(-1, 3) for ids, p, _ in samples])
+        moves = np.concatenate([m[ids == fid[y, x]].reshape(-1, 2) for ids, _, m in samples])
+        errors.append(np.abs(moves[np.linalg.norm(points - P[y, x], axis=1).argmin()] - motion[y, x]).max())
+    assert np.median(errors) < 0.01 and max(errors) < 0.1, (np.median(errors), max(errors))
+    # and much like the cards and body beside them (the same wing, moving alike)
+    beside = binary_dilation(on, iterations=2) & ~on & (layers["position"] != 0).any(axis=-1)
+    assert beside.sum() >= 20
+    assert np.allclose(np.median(motion[on], axis=0), np.median(motion[beside], axis=0), atol=0.3)
+
+
+def test_barb_curves_without_a_neighbour_do_not_move(moving_frame):
+    from farmcoat.render import mitsuba
+    from farmcoat.render.frame import build_scene
+
+    job, shot, coats, _ = moving_frame
+    scene = build_scene(job, coats, shot.camera(43))
+    assert scene.curves and all(c.motion.shape == (*c.points.shape[:2], 2) and not c.motion.any() for c in scene.curves)
+    layers = mitsuba.render(scene)
+    assert np.isin(layers["feather_id"], np.concatenate([c.feather_id for c in scene.curves])).sum() >= 20
+    assert not layers["motion"].any()

@@ -70,11 +70,19 @@ def _curve_colours(item: MeshItem, first_face: np.ndarray, curves) -> np.ndarray
     return None
 
 
-def split_by_level(item: MeshItem, grown, levels: np.ndarray, lod) -> tuple[list[MeshItem], list[CurveItem]]:
+def split_by_level(
+    item: MeshItem, grown, levels: np.ndarray, lod, next_feathers=None, motion_of=None
+) -> tuple[list[MeshItem], list[CurveItem]]:
     """A coat's mesh ``item`` (of the grown coat ``grown``) as the meshes of its card-level
     feathers (the material without outline and barbs) and alpha-level feathers (the material as
     it is), and the curves of its barb-level ones (``levels``: one per feather, as
-    :attr:`farmcoat.pipeline.FrameCoats.levels` has them; ``lod``: the coat's ``render.lod``)."""
+    :attr:`farmcoat.pipeline.FrameCoats.levels` has them; ``lod``: the coat's ``render.lod``).
+
+    An ``item`` with ``motion`` gives its curves motion too: with ``next_feathers`` (M,J,3), the
+    same feathers at the neighbour frame, the curves are built on those as well (their control
+    points correspond one to one, being fixed combinations of the vertices) and
+    ``motion_of(points, next_points)`` gives each control point's (N,2) screen motion
+    (:func:`farmcoat.render.frame.screen_motion`); without them the motion is 0, as for meshes."""
     template = grown.spec.template
     J, T = len(template.vertices), len(template.faces)
     levels = np.asarray(levels)
@@ -90,10 +98,18 @@ def split_by_level(item: MeshItem, grown, levels: np.ndarray, lod) -> tuple[list
     barbs, coverage = curve_settings(lod, item.material)
     scales = grown.scales[grown.roots[selected]] * float(grown.spec.scale)
     found = feather_curves(template, grown.feathers[selected], scales, barbs, coverage, lod.curve)
+    moved = None
+    if item.motion is not None and next_feathers is not None:
+        moved = feather_curves(template, np.asarray(next_feathers)[selected], scales, barbs, coverage, lod.curve)
     first_face = selected * T
     items = []
     for kind, curves in found.items():
         fid = None if item.feather_id is None else np.asarray(item.feather_id)[first_face[curves.feather]]
+        motion = None
+        if moved is not None:
+            motion = motion_of(curves.points, moved[kind].points).reshape(*curves.points.shape[:2], 2)
+        elif item.motion is not None:
+            motion = np.zeros((*curves.points.shape[:2], 2))
         items.append(
             CurveItem(
                 f"{item.name}/{kind}",
@@ -103,6 +119,7 @@ def split_by_level(item: MeshItem, grown, levels: np.ndarray, lod) -> tuple[list
                 item.material,
                 feather_id=fid,
                 colours=_curve_colours(item, first_face, curves),
+                motion=motion,
             )
         )
     return meshes, items

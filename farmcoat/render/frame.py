@@ -145,8 +145,9 @@ def build_scene(job, coats, camera: Camera, neighbour=None) -> Scene:
     ``neighbour`` (for the ``motion`` AOV): ``(coats, camera, step)`` of the frame ``step`` frames
     away (+1 the next, -1 the previous: the motion is mirrored), its coats grown for exactly this
     frame's feathers (``frame_coat(shot, t + step, roots=[g.roots for g in coats.grown])``) so the
-    vertices correspond; each mesh gets its per-vertex motion (:func:`screen_motion`). None with
-    ``motion`` asked: zero motion."""
+    vertices correspond; each mesh gets its per-vertex motion (:func:`screen_motion`), each barb
+    curve its per-control-point motion (its curves built on the neighbour's feathers too). None
+    with ``motion`` asked: zero motion."""
     render = job.render
     want_motion = "motion" in render.aovs
     if neighbour is not None and want_motion:
@@ -200,7 +201,11 @@ def build_scene(job, coats, camera: Camera, neighbour=None) -> Scene:
         if levels is None:
             meshes.append(item)
         else:  # render.lod: cards, cards with alpha and barb curves (farmcoat.lod)
-            cards, strands = split_by_level(item, grown, levels, render.lod[grown.spec.name])
+            lod = render.lod[grown.spec.name]
+            if other is None:
+                cards, strands = split_by_level(item, grown, levels, lod)
+            else:  # the curves on the neighbour's same feathers too, for their motion
+                cards, strands = split_by_level(item, grown, levels, lod, other.grown[index].feathers, motion_of)
             meshes += cards
             curves += strands
         offset += coat.id_count

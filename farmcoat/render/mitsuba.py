@@ -44,13 +44,17 @@ Choices that matter downstream:
   shapes whose buffers are filled from numpy (:func:`build_curves`), coloured per curve or per
   segment by a one-texel-each bitmap over the curves' ``v``. Curves carry no attributes, so the
   data pass takes a curve hit's feather id from its segment (``prim_index``) through a table per
-  curve shape; their ``motion`` is 0.
+  curve shape, and its ``motion`` (``CurveItem.motion``, per control point) from a table of the
+  control points' motion: the segment's control points combined by the curve's basis at the
+  hit's parameter along the segment (the preliminary intersection's ``prim_uv.x``), as Mitsuba
+  combines the points themselves (0 for curves without motion).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import numpy as np
 
@@ -414,6 +418,33 @@ def build_curves(item):
     return shape
 
 
+class _CurveTable(NamedTuple):
+    """What the data pass looks up for a hit on one curve shape, curves having no attributes: the
+    feather id + 1 of each curve (``ids``) and the flat ``x, y`` motion of each control point
+    (``motion``; None: 0), in the variant's array type; ``segments`` and ``points`` per curve."""
+
+    shape: object
+    ids: object
+    segments: int
+    points: int
+    basis: str
+    motion: object
+
+
+def _curve_weights(basis: str, t) -> tuple:
+    """The weights of a curve segment's control points at its parameter ``t`` in [0, 1] (a float or
+    a Dr.Jit array): a polyline's two ends, a uniform cubic B-spline's four points."""
+    if basis == "linear":
+        return (1.0 - t, t)
+    s, t2 = 1.0 - t, t * t
+    return (
+        s * s * s / 6.0,
+        (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0,
+        (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
+        t2 * t / 6.0,
+    )
+
+
 @functools.cache
 def _data_integrator_class(variant: str):
     """A SamplingIntegrator returning depth, normal and feather id of the first surface hit,
@@ -432,10 +463,24 @@ def _data_integrator_class(variant: str):
             self.far = float(far)
             self.lights = lights
             self.motion, self.position = motion, position
-            # (shape, feather id + 1 per curve, segments per curve) of each curve shape: curves
-            # carry no attributes, so a hit's id comes from its segment's curve
-            table = (lambda ids: mi.Float(ids)) if jit else (lambda ids: ids)  # noqa: E731
-            self.curves = [(shape, table(np.asarray(ids, dtype=np.float32)), int(s)) for shape, ids, s in curves]
+            # curves carry no attributes, so a hit's id and motion come from its segment's curve
+            table = (lambda a: mi.Float(a)) if jit else (lambda a: a)  # noqa: E731
+            self.curves = []
+            for shape, item in curves:
+                ids = (np.full(len(item.points), -1) if item.feather_id is None else np.asarray(item.feather_id)) + 1
+                moves = None
+                if motion and item.motion is not None:
+                    moves = table(np.asarray(item.motion, dtype=np.float32).reshape(-1))
+                self.curves.append(
+                    _CurveTable(
+                        shape,
+                        table(ids.astype(np.float32)),
+                        item.segments,
+                        int(item.points.shape[1]),
+                        item.basis,
+                        moves,
+                    )
+                )
 
         def aov_names(self):
             names = ["Z", "N.X", "N.Y", "N.Z", "fid"]
@@ -445,26 +490,52 @@ def _data_integrator_class(variant: str):
                 names += ["P.X", "P.Y", "P.Z"]
             return names
 
-        def _motion(self, si, hit):
-            if jit:  # curves have no attributes: 0 there
-                return dr.select(hit, si.shape.eval_attribute_3(_MOTION, si, hit), 0.0)
-            if not hit or any(si.shape == shape for shape, _, _ in self.curves):
-                return mi.Color3f(0.0)
+        @staticmethod
+        def _curve_motion(curve, prim, t, on=True):
+            """(x, y) motion at parameter ``t`` of segment ``prim`` of ``curve`` (a _CurveTable with
+            motion): its control points' motion weighted as the basis weights the points."""
+            first = (prim // curve.segments) * curve.points + prim % curve.segments
+            if jit:
+                get = lambda i: dr.gather(mi.Float, curve.motion, i, on)  # noqa: E731
+            else:
+                get = lambda i: float(curve.motion[i])  # noqa: E731
+            weights = _curve_weights(curve.basis, t)
+            return [sum(w * get(2 * (first + j) + k) for j, w in enumerate(weights)) for k in (0, 1)]
+
+        def _motion(self, si, hit, t):
+            """The screen motion at the hit: a mesh's interpolated vertex attribute, a curve's from its
+            curve shape's table at the segment parameter ``t`` (0 on a curve without motion)."""
+            if jit:
+                m = dr.select(hit, si.shape.eval_attribute_3(_MOTION, si, hit), 0.0)  # 0 on curves
+                for curve in self.curves:
+                    if curve.motion is not None:
+                        on = hit & (si.shape == mi.ShapePtr(curve.shape))
+                        x, y = self._curve_motion(curve, si.prim_index, t, on)
+                        m = dr.select(on, mi.Color3f(x, y, 0.0), m)
+                return m
+            if not hit:
+                return mi.Color3f(0.0)  # a miss has no shape
+            for curve in self.curves:
+                if si.shape == curve.shape:
+                    if curve.motion is None:
+                        return mi.Color3f(0.0)
+                    x, y = self._curve_motion(curve, si.prim_index, t)
+                    return mi.Color3f(x, y, 0.0)
             return si.shape.eval_attribute_3(_MOTION, si, True)
 
         def _fid(self, si, hit):
             """The feather id + 1 of the shape hit (0: none; a curve's from its curve shape's table)."""
             if jit:
                 fid = dr.select(hit, si.shape.eval_attribute_1(_FID, si, hit), 0.0)  # 0 on curves
-                for shape, ids, segments in self.curves:
-                    on = hit & (si.shape == mi.ShapePtr(shape))
-                    fid = dr.select(on, dr.gather(mi.Float, ids, si.prim_index // segments, on), fid)
+                for curve in self.curves:
+                    on = hit & (si.shape == mi.ShapePtr(curve.shape))
+                    fid = dr.select(on, dr.gather(mi.Float, curve.ids, si.prim_index // curve.segments, on), fid)
                 return fid
             if not hit:
                 return 0.0  # a miss has no shape
-            for shape, ids, segments in self.curves:
-                if si.shape == shape:
-                    return float(ids[si.prim_index // segments])
+            for curve in self.curves:
+                if si.shape == curve.shape:
+                    return float(curve.ids[si.prim_index // curve.segments])
             return si.shape.eval_attribute_1(_FID, si, True)
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -473,14 +544,16 @@ def _data_integrator_class(variant: str):
                 si = scene.ray_intersect(mi.Ray3f(origin, ray.d), active)
                 light = si.is_valid() & (self._fid(si, si.is_valid()) < -0.5)
                 origin = dr.select(light, si.spawn_ray(ray.d).o, origin)
-            si = scene.ray_intersect(mi.Ray3f(origin, ray.d), active)
+            # preliminary first: its prim_uv.x is a curve hit's parameter along its segment
+            pi = scene.ray_intersect_preliminary(mi.Ray3f(origin, ray.d), active)
+            si = pi.compute_surface_interaction(mi.Ray3f(origin, ray.d))
             fid = self._fid(si, si.is_valid())
             hit = si.is_valid() & (fid > -0.5)
             z = dr.select(hit, dr.dot(si.p - self.origin, self.forward), self.far)
             n = dr.select(hit, si.sh_frame.n, 0.0)
             aovs = [z, n.x, n.y, n.z, dr.select(hit, fid, 0.0)]
-            if self.motion:  # barycentric interpolation of the vertices' motion at the hit
-                m = self._motion(si, hit)
+            if self.motion:  # the vertices' (control points') motion interpolated at the hit
+                m = self._motion(si, hit, pi.prim_uv.x)
                 aovs += [dr.select(hit, m[0], 0.0), dr.select(hit, m[1], 0.0), mi.Float(0.0)]
             if self.position:
                 aovs += [dr.select(hit, si.p.x, 0.0), dr.select(hit, si.p.y, 0.0), dr.select(hit, si.p.z, 0.0)]
@@ -490,8 +563,7 @@ def _data_integrator_class(variant: str):
 
 
 def _data_pass(mi, mscene, scene, curves=()) -> dict[str, np.ndarray]:
-    """The data AOVs; ``curves``: ``(shape, feather id + 1 per curve, segments per curve)`` of
-    each curve shape in ``mscene``."""
+    """The data AOVs; ``curves``: ``(shape, CurveItem)`` of each curve shape in ``mscene``."""
     _, _, forward = camera_basis(scene.camera)
     lights = sum(light.kind == "area" for light in scene.lights)
     motion, position = "motion" in scene.aovs, "position" in scene.aovs
@@ -548,10 +620,6 @@ def render(scene, variant: str = "auto", threads: int | None = None) -> dict[str
     rgba = np.array(mi.render(mscene, spp=int(scene.spp), seed=int(scene.seed)), dtype=np.float32)
     layers = {"rgba": rgba}
     if scene.aovs:
-        curves = [
-            (d[f"curves_{i}"], (np.full(len(c.points), -1) if c.feather_id is None else c.feather_id) + 1, c.segments)
-            for i, c in enumerate(scene.curves)
-            if f"curves_{i}" in d
-        ]
+        curves = [(d[f"curves_{i}"], c) for i, c in enumerate(scene.curves) if f"curves_{i}" in d]
         layers.update(_data_pass(mi, mscene, scene, curves))
     return layers

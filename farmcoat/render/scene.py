@@ -114,7 +114,9 @@ class CurveItem:
     or ``linear``, each curve with ``segments`` segments; ``feather_id`` (C,) the feather of each
     curve (-1: none); ``colours`` linear RGB per curve (C,3) or per segment (C*segments,3), curve
     by curve (None: the material's colour). The material's patterns and alpha do not apply (the
-    colours carry the patterns)."""
+    colours carry the patterns). ``motion`` (C,K,2), when given, is each control point's
+    screen-space motion to the next frame in pixels, as :attr:`MeshItem.motion` is each vertex's
+    (None: no motion); a point on a curve moves as the basis combines its control points' motion."""
 
     name: str
     points: np.ndarray
@@ -123,6 +125,7 @@ class CurveItem:
     material: Material = field(default_factory=Material)
     feather_id: np.ndarray | None = None
     colours: np.ndarray | None = None
+    motion: np.ndarray | None = None
 
     @property
     def segments(self) -> int:

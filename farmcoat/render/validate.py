@@ -121,7 +121,7 @@ def validate_mesh(item, where: str) -> None:
 
 def validate_curves(item, where: str) -> None:
     """Control points and radii of matching, finite shapes (enough points per curve for the basis),
-    feather ids and colours of the right lengths."""
+    feather ids, colours and motion of the right lengths."""
     p = np.asarray(item.points)
     r = np.asarray(item.radii)
     if item.basis not in CURVE_BASES:
@@ -144,6 +144,11 @@ def validate_curves(item, where: str) -> None:
         rows = (p.shape[0], p.shape[0] * item.segments)
         if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] not in rows or not np.isfinite(c).all() or (c < 0).any():
             raise FarmcoatError(f"{where}.colours: must be ({rows[0]} or {rows[1]}, 3) finite values >= 0")
+    motion = getattr(item, "motion", None)
+    if motion is not None:
+        m = np.asarray(motion, dtype=np.float64)
+        if m.shape != (*p.shape[:2], 2) or not np.isfinite(m).all():
+            raise FarmcoatError(f"{where}.motion: must be ({p.shape[0]}, {p.shape[1]}, 2) finite values")
     validate_material(item.material, f"{where}.material")
 
 
