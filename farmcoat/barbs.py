@@ -293,6 +293,16 @@ def feather_curves(
     return {"barbs": _curves(barb, P, s, basis), "rachis": _curves(rachis, P, s, basis)}
 
 
+def curve_counts(
+    template: Template, barbs: int = DEFAULT_BARBS, coverage: float = DEFAULT_COVERAGE, basis: str = "bspline"
+) -> tuple[int, int]:
+    """(curves, control points) that :func:`feather_curves` makes per feather of ``template``:
+    what a frame's curves cost, known before any feather is deformed."""
+    layouts = [_strand_layout(template)] if template.uv is None else _vane_layout(template, int(barbs), float(coverage))
+    extra = 2 if basis == "bspline" else 0  # the mirrored end points
+    return sum(x.curves for x in layouts), sum(x.curves * (x.points + extra) for x in layouts)
+
+
 # -- Mitsuba's curve file -------------------------------------------------------------------------------------
 def curve_file_text(curves: Curves, start: int = 0, stop: int | None = None) -> str:
     """Curves ``start:stop`` in Mitsuba's curve file format: one control point ``x y z radius`` a

@@ -8,13 +8,19 @@ machine to a halt) mid-frame. The estimate is linear in what the job asks for:
     peak = BASE                                    interpreter, numpy/scipy, Mitsuba and its LLVM JIT
          + BODY_VERTEX x body vertices + BODY_FACE x body faces       field, orientation solve, scene
          + COAT_VERTEX x coat vertices + COAT_FACE x coat triangles   feathers, coat mesh, scene, BVH
+         + CURVE_POINT x curve control points                         barbs and strands (render.lod)
          + pixels x (PIXEL + AOV_CHANNEL x AOV channels)              film, image, EXR and PNG buffers
 
 where the coat has, per coat, (roots placed at rest) x (template vertices or triangles): an upper
-bound, since culling to the camera only removes feathers. The coefficients were measured with
-``/usr/bin/time -v farmcoat run`` of one frame (peak RSS) on jobs/demo.yaml scaled up in template
+bound, since culling to the camera only removes feathers. The curves are those of the feathers
+the shot's level of detail draws as barbs (:meth:`farmcoat.pipeline.Shot.lod_levels`, exact:
+one choice per shot), :func:`farmcoat.barbs.curve_counts` control points each. The coefficients
+were measured with ``/usr/bin/time -v farmcoat run`` of one frame (peak RSS) on jobs/demo.yaml scaled up in template
 size (x13 vertices), body size (x4), image size (x16) and AOVs, on the llvm_ad_rgb variant; they
-fit those runs within a few percent, and round up.
+fit those runs within a few percent, and round up. ``CURVE_POINT`` comes from
+``benchmarks/bench_bird.py``: 1 M strands of 11 M control points peaked at 2.5 GiB (215 bytes a
+point over the base), the bird's 149k barb curves of about 1.3 M points added 0.17 GiB to its
+cards' 0.97 GiB less the 184k triangles they replaced (180 bytes a point).
 
 The limit is this machine's memory (its physical memory, or its cgroup's limit when lower). To
 validate or submit, on a small machine, a job meant for a bigger render node, set
@@ -34,6 +40,7 @@ from .errors import FarmcoatError
 BASE = 300 * 2**20
 BODY_VERTEX, BODY_FACE = 400, 250
 COAT_VERTEX, COAT_FACE = 160, 260
+CURVE_POINT = 220
 PIXEL, AOV_CHANNEL = 200, 20
 AOV_CHANNELS = {"depth": 1, "normal": 3, "feather_id": 1}
 
@@ -56,13 +63,16 @@ def estimate(shot) -> dict:
         template = shot.templates[i]
         feathers = len(shot.root_indices[i])
         vertices, faces = feathers * len(template.vertices), feathers * len(template.faces)
+        curves, points = _curves(shot, i)
         per_coat.append(
             {
                 "name": coat.name,
                 "feathers": feathers,
                 "vertices": vertices,
                 "faces": faces,
-                "bytes": COAT_VERTEX * vertices + COAT_FACE * faces,
+                "curves": curves,
+                "curve_points": points,
+                "bytes": COAT_VERTEX * vertices + COAT_FACE * faces + CURVE_POINT * points,
             }
         )
     render = job.render
@@ -87,10 +97,29 @@ def estimate(shot) -> dict:
         **parts,
         "coat_vertices": sum(c["vertices"] for c in per_coat),
         "coat_faces": sum(c["faces"] for c in per_coat),
+        "curves": sum(c["curves"] for c in per_coat),
+        "curve_points": sum(c["curve_points"] for c in per_coat),
         "pixels": pixels,
         "per_coat": per_coat,
         "largest": largest,
     }
+
+
+def _curves(shot, coat_index: int) -> tuple[int, int]:
+    """(curves, control points) of a coat's feathers drawn as barbs by ``render.lod`` (0, 0 without)."""
+    from .barbs import curve_counts
+    from .job import MaterialSpec
+    from .lod import BARBS, curve_settings
+
+    render, coat = shot.job.render, shot.job.coats[coat_index]
+    levels = shot.lod_levels(coat_index)
+    if levels is None:
+        return 0, 0
+    lod = render.lod[coat.name]
+    barbs, coverage = curve_settings(lod, render.coat_materials.get(coat.name, MaterialSpec()))
+    curves, points = curve_counts(shot.templates[coat_index], barbs, coverage, lod.curve)
+    drawn = int((levels[shot.root_indices[coat_index]] == BARBS).sum())
+    return drawn * curves, drawn * points
 
 
 def _cgroup_limit() -> int | None:
@@ -130,7 +159,9 @@ def describe(shot) -> str:
     limit, what = memory_limit()
     return (
         f"memory: about {gib(e['total'])} per frame (coats {e['coat_vertices']:,} vertices and "
-        f"{e['coat_faces']:,} faces: {gib(e['coats'])}; image {gib(e['image'])}; body {gib(e['body'])}; "
+        f"{e['coat_faces']:,} faces"
+        + (f", {e['curves']:,} curves" if e["curves"] else "")
+        + f": {gib(e['coats'])}; image {gib(e['image'])}; body {gib(e['body'])}; "
         f"base {gib(e['base'])}), limit {what}"
     )
 

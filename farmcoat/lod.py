@@ -11,15 +11,23 @@ function of the job and the feather.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .barbs import DEFAULT_BARBS, DEFAULT_COVERAGE
 from .camera import Camera, project, spheres_in_frustum
 from .errors import FarmcoatError
+
+if TYPE_CHECKING:  # the job's schema sits above this layer; only its fields are read here
+    from .job import LodSpec, MaterialSpec
 
 #: The levels, lowest first; a feather's level is an index into this tuple.
 LEVELS = ("card", "alpha", "barbs")
 CARD, ALPHA, BARBS = 0, 1, 2
+#: The least share of the space between barbs a barb fills (a material whose barb_gap is 1).
+MIN_COVERAGE = 0.05
 
 
 def projected_size(
@@ -47,3 +55,15 @@ def choose_levels(size: ArrayLike, alpha_px: float, barb_px: float | None = None
     if not (0 <= float(alpha_px) <= top):
         raise FarmcoatError(f"lod: need 0 <= alpha_px <= barb_px (got {alpha_px!r} and {barb_px!r})")
     return ((s >= float(alpha_px)).astype(np.int8) + (s >= top).astype(np.int8)).astype(np.int8)
+
+
+def curve_settings(lod: LodSpec, material: MaterialSpec) -> tuple[int, float]:
+    """(barbs per vane, coverage) the barb level draws with, from a coat's ``render.lod`` entry and
+    material: the lod's barbs, else the material's, else :data:`farmcoat.barbs.DEFAULT_BARBS`; the
+    lod's ``barb_width``, else ``1 - barb_gap`` of a material with barbs, else
+    :data:`farmcoat.barbs.DEFAULT_COVERAGE`."""
+    barbs = lod.barbs or material.barbs or DEFAULT_BARBS
+    if lod.barb_width is not None:
+        return int(barbs), float(lod.barb_width)
+    coverage = 1.0 - float(material.barb_gap) if material.barbs > 0 else DEFAULT_COVERAGE
+    return int(barbs), max(coverage, MIN_COVERAGE)

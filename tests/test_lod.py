@@ -515,3 +515,29 @@ def test_barb_curves_without_a_neighbour_do_not_move(moving_frame):
     layers = mitsuba.render(scene)
     assert np.isin(layers["feather_id"], np.concatenate([c.feather_id for c in scene.curves])).sum() >= 20
     assert not layers["motion"].any()
+
+
+def test_the_memory_estimate_counts_the_barb_curves(job_path):
+    """``validate``'s estimate holds the curves of the feathers the shot draws as barbs: none
+    without ``render.lod``, every feather's with a level that makes all of them barbs."""
+    from farmcoat.barbs import curve_counts
+    from farmcoat.budget import CURVE_POINT, estimate
+    from farmcoat.lod import curve_settings
+
+    every = {"alpha_px": 0, "barb_px": 1e-6, "barbs": 8}
+    shots = {
+        "none": Shot(load_job(job_path, overrides={"render.lod": {}})),
+        "all": Shot(load_job(job_path, overrides={"render.lod": {"contour": every}})),
+    }
+    e = {name: estimate(shot) for name, shot in shots.items()}
+    assert e["none"]["curves"] == e["none"]["curve_points"] == 0
+    shot = shots["all"]
+    render = shot.job.render
+    barbs, coverage = curve_settings(render.lod["contour"], render.coat_materials["contour"])
+    assert barbs == 8
+    curves, points = curve_counts(shot.templates[0], barbs, coverage, "bspline")
+    seen = (shot.lod_levels(0)[shot.root_indices[0]] == BARBS).sum()
+    assert 0 < seen <= len(shot.root_indices[0])
+    contour = e["all"]["per_coat"][0]
+    assert (contour["curves"], contour["curve_points"]) == (seen * curves, seen * points)
+    assert e["all"]["coats"] - e["none"]["coats"] == CURVE_POINT * seen * points

@@ -17,15 +17,13 @@ import numpy as np
 
 from ..barbs import DEFAULT_BARBS, DEFAULT_COVERAGE, Curves, feather_curves
 from ..job import LodSpec, MaterialSpec
-from ..lod import ALPHA, BARBS, CARD
+from ..lod import ALPHA, BARBS, CARD, curve_settings
 from .colours import feather_colours, pattern_colours
 from .scene import CurveItem, MeshItem
 
 #: The MeshItem arrays with one row per face, and with one row per vertex (besides faces, vertices).
 FACE_ARRAYS = ("feather_id", "face_colours", "base_colours")
 VERTEX_ARRAYS = ("uv", "motion")
-#: The least share of the space between barbs a barb fills (a material whose barb_gap is 1).
-MIN_COVERAGE = 0.05
 
 
 def feathers_of(item: MeshItem, selected: np.ndarray, vertices: int, faces: int, material=None) -> MeshItem:
@@ -41,17 +39,6 @@ def feathers_of(item: MeshItem, selected: np.ndarray, vertices: int, faces: int,
     return dataclasses.replace(
         item, vertices=np.asarray(item.vertices)[vidx], faces=F, material=material or item.material, **rows
     )
-
-
-def curve_settings(lod, material) -> tuple[int, float]:
-    """(barbs per vane, coverage) of a coat's ``render.lod`` entry and material: the lod's barbs,
-    else the material's, else :data:`farmcoat.barbs.DEFAULT_BARBS`; the lod's ``barb_width``, else
-    ``1 - barb_gap`` of a material with barbs, else :data:`farmcoat.barbs.DEFAULT_COVERAGE`."""
-    barbs = lod.barbs or material.barbs or DEFAULT_BARBS
-    if lod.barb_width is not None:
-        return int(barbs), float(lod.barb_width)
-    coverage = 1.0 - float(material.barb_gap) if material.barbs > 0 else DEFAULT_COVERAGE
-    return int(barbs), max(coverage, MIN_COVERAGE)
 
 
 def _curve_colours(item: MeshItem, first_face: np.ndarray, curves) -> np.ndarray | None:
