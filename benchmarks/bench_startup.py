@@ -34,6 +34,11 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
         import and start 0.3-0.35 s (its typing context, built on the first compiled call even when
         the code comes from the cache), potpourri3d with scipy.sparse 0.12 s, Mitsuba's import and
         variant 0.18-0.22 s (farmcoat.render), the orientation field, scene, render and writes 0.1 s
+    later the same day, the demo on deform: levels (a plan of four key states), best of 5 on the
+    2-core machine with nothing else running, though slower than above (the tiny field frame of the
+    morning's commit, run again beside it: 1.87-2.30 s a run): field warm 1.42 s (cold 2.33 s),
+    levels warm 1.51 s (cold 1.75 s; the plan's key states take only their orientation fields, not
+    a vector field each, which had cost 0.17 s a state)
 """
 
 from __future__ import annotations
@@ -50,9 +55,12 @@ ROOT = Path(__file__).resolve().parents[1]
 FARMCOAT = Path(sys.executable).with_name("farmcoat")
 
 
-#: The demo's frame 1, small enough that its own work is negligible.
+#: The demo's frame 1, small enough that its own work is negligible, on deform: field (what the
+#: figures before the demo moved to deform: levels measured) and as the job has it (levels, whose
+#: plan of four key states the warm runs load from the cache).
 TINY_FRAME = ["--frame", "1", "--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
 TINY_FRAME += ["--set", "coats.0.roots.count=50"]
+FIELD = ["--set", "coats.0.deform=field", "--set", "coats.0.max_stem=null"]
 
 
 def best_of(command: list[str], repeat: int, env: dict[str, str] | None = None) -> float:
@@ -91,9 +99,11 @@ def main() -> None:
         print(f"{'import ' + module + ' (importtime)':36s} {import_cost(module):6.3f} s")
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "FARMCOAT_CACHE": str(Path(tmp) / "cache")}
-        frame = [str(FARMCOAT), "frame", "jobs/demo.yaml", "--out", str(Path(tmp) / "out"), *TINY_FRAME]
-        print(f"{'farmcoat frame, tiny (cold cache)':36s} {timed(frame, env):6.3f} s")
-        print(f"{'farmcoat frame, tiny (warm cache)':36s} {best_of(frame, args.repeat, env):6.3f} s")
+        for mode, extra in (("field", FIELD), ("levels", [])):
+            out = str(Path(tmp) / mode)
+            frame = [str(FARMCOAT), "frame", "jobs/demo.yaml", "--out", out, *TINY_FRAME, *extra]
+            print(f"{'farmcoat frame, tiny, ' + mode + ' (cold)':36s} {timed(frame, env):6.3f} s")
+            print(f"{'farmcoat frame, tiny, ' + mode + ' (warm)':36s} {best_of(frame, args.repeat, env):6.3f} s")
 
 
 if __name__ == "__main__":

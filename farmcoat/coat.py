@@ -254,10 +254,15 @@ class GrownCoat:
         return write_polylines(path, self.field.trace(self.surface.vertices[self.roots], step, count))
 
 
+def surface_orientation(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.ndarray]:
+    """The orientation field (T, s) of a coat on ``surface``, from its key vectors."""
+    keys = surface.surface_indices(spec.key_vertices, "key vertex")
+    return orientation_field(surface.vertices, surface.faces, keys, spec.key_vectors, method=spec.orientation)
+
+
 def orient_surface(surface: Surface, spec: CoatInputs) -> tuple[np.ndarray, np.ndarray, VectorField]:
     """The orientation field (T, s) of a coat on ``surface`` and the vector field built from it."""
-    keys = surface.surface_indices(spec.key_vertices, "key vertex")
-    T, s = orientation_field(surface.vertices, surface.faces, keys, spec.key_vectors, method=spec.orientation)
+    T, s = surface_orientation(surface, spec)
     vf = VectorField(
         surface.vertices, surface.normals, T, spec.n1, spec.n2, spec.k1, spec.k2, spec.b, spec.neighbours, spec.cutoff
     )

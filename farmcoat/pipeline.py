@@ -77,11 +77,11 @@ class Shot:
         """``(inputs, T, s)``: the coat's inputs and orientation field on the rest pose with the keys
         of ``frame``."""
         if (coat_index, frame) not in self._rest:
-            from .coat import orient_surface
+            from .coat import surface_orientation
 
             keys, vectors = self._rest_keys(coat_index, frame)
             spec = self.coat_inputs(coat_index, frame, keys, vectors)
-            T, s, _ = orient_surface(self.surface, spec)
+            T, s = surface_orientation(self.surface, spec)
             self._rest[coat_index, frame] = (spec, T, s)
         return self._rest[coat_index, frame]
 
