@@ -114,7 +114,8 @@ def run_job(
     check_writable(rundir.root, "--out" if out_dir else "output")
     previous = rundir.records()
     todo = [f for f in shot.frames if force or not is_up_to_date(shot, f, rundir, previous.get(str(f)))]
-    skipped = [f for f in shot.frames if f not in todo]
+    queued = set(todo)  # (a set: a list's membership test made this quadratic in the frames)
+    skipped = [f for f in shot.frames if f not in queued]
     workers = max(1, min(int(workers), len(todo) or 1))
     threads = max(1, (os.cpu_count() or 1) // workers)
     done: list[int] = []

@@ -221,3 +221,18 @@ def test_feather_ids_are_unique_across_coats(wing_job, tmp_path):
     assert n0 == 120 and n1 > 0
     assert contour.tolist() == list(range(n0)) and flight.tolist() == list(range(n0, n0 + n1))
     assert np.array_equal(np.unique(coats.coat().feather_id), np.arange(n0 + n1))
+
+
+def test_a_frame_before_zero_has_a_valid_seed(tmp_path):
+    """Frames may be negative (a static body has every frame): the render seed wraps into
+    Mitsuba's unsigned range instead of going negative, and later frames keep seed + frame."""
+    from farmcoat.render.frame import build_scene, render_seed
+
+    job = load_job(
+        ROOT / "jobs" / "scales.yaml",
+        {"seed": 0, "coats.0.roots": {"count": 20}, "render.width": 8, "render.height": 6, "frames": "-9"},
+    )
+    shot = Shot(job)
+    scene = build_scene(job, frame_coat(shot, -9), shot.camera(-9))
+    assert scene.seed == 2**31 - 9
+    assert render_seed(7, 3) == 10 and render_seed(2**31 - 1, 2) == 1

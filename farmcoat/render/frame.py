@@ -136,6 +136,12 @@ def screen_motion(
     return motion
 
 
+def render_seed(seed: int, frame: int) -> int:
+    """The renderer's seed of ``frame``: the job's seed plus the frame, modulo 2**31 (Mitsuba's
+    seeds are unsigned, and a frame before 0 is a frame too)."""
+    return (int(seed) + int(frame)) % 2**31
+
+
 def build_scene(job, coats, camera: Camera, neighbour=None) -> Scene:
     """The scene of one frame seen by ``camera``: the body, each coat as one mesh with per-face
     feather ids, unique across the frame's coats (as in :meth:`farmcoat.coat.Coat.concatenate`) for
@@ -219,7 +225,7 @@ def build_scene(job, coats, camera: Camera, neighbour=None) -> Scene:
         width=render.width,
         height=render.height,
         spp=render.spp,
-        seed=job.seed + coats.frame,
+        seed=render_seed(job.seed, coats.frame),
         integrator=render.integrator,
         max_depth=render.max_depth,
         aovs=tuple(render.aovs),
