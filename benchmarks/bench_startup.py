@@ -39,6 +39,10 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     morning's commit, run again beside it: 1.87-2.30 s a run): field warm 1.42 s (cold 2.33 s),
     levels warm 1.51 s (cold 1.75 s; the plan's key states take only their orientation fields, not
     a vector field each, which had cost 0.17 s a state)
+    a chunk, `farmcoat frame --frames 1-8` (field, the same tiny frame): 2.79 s for the eight, 0.35 s a
+    frame, where eight processes pay 1.50 s each: after the chunk's first frame each further one
+    costs about 0.18 s (the managers' chunked tasks, `farmcoat export --opencue/--deadline --chunk
+    N`, now run one process a chunk)
 """
 
 from __future__ import annotations
@@ -104,6 +108,10 @@ def main() -> None:
             frame = [str(FARMCOAT), "frame", "jobs/demo.yaml", "--out", out, *TINY_FRAME, *extra]
             print(f"{'farmcoat frame, tiny, ' + mode + ' (cold)':36s} {timed(frame, env):6.3f} s")
             print(f"{'farmcoat frame, tiny, ' + mode + ' (warm)':36s} {best_of(frame, args.repeat, env):6.3f} s")
+        # A farm task's chunk: eight frames in one process pay the start-up once.
+        chunk = [str(FARMCOAT), "frame", "jobs/demo.yaml", "--out", str(Path(tmp) / "chunk"), *TINY_FRAME[2:], *FIELD]
+        seconds = best_of([*chunk, "--frames", "1-8"], args.repeat, env)
+        print(f"{'farmcoat frame --frames 1-8, field':36s} {seconds:6.3f} s  ({seconds / 8:.3f} s a frame)")
 
 
 if __name__ == "__main__":

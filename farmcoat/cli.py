@@ -424,31 +424,45 @@ def run(job_file, frames_text, workers, out_dir, write_coats, force, settings, u
 
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--frame", type=int, required=True, help="The frame to compute.")
+@click.option("--frame", type=int, default=None, help="The frame to compute.")
+@click.option(
+    "--frames",
+    "frames_text",
+    default=None,
+    metavar="RANGE",
+    help="Frames to compute one after another in this process, instead of --frame (a farm task's "
+    "chunk: 1-10, 1-47x2, 1,5,10-20); the start-up is paid once.",
+)
 @out_option
 @click.option("--coats", "write_coats", is_flag=True, help="Also write the frame's coat (PLY).")
 @set_option
 @usd_option
-def frame(job_file, frame, out_dir, write_coats, settings, usd):
-    """Compute one frame with no queue at all (for SLURM array tasks, Deadline, OpenCue ...).
+def frame(job_file, frame, frames_text, out_dir, write_coats, settings, usd):
+    """Compute one frame, or a chunk of frames, with no queue at all (for SLURM array tasks,
+    Deadline, OpenCue ...).
 
     Exit 0: done; 2: bad input (the job, its files, an output directory that is not writable);
-    1: the environment failed (the renderer, a full disk): running again may pass."""
+    1: the environment failed (the renderer, a full disk): running again may pass. A chunk stops at
+    its first failed frame, with that frame's code."""
     from .fileio import check_writable
     from .runner import execute_frame, shot_for
 
+    if (frame is None) == (frames_text is None):
+        raise FarmcoatError("give --frame N or --frames RANGE (one of them)")
+    frames = [frame] if frame is not None else _frames(frames_text)
     overrides = _overrides(settings, usd)
     if out_dir is not None:
         check_writable(out_dir, "--out")
     else:
         check_writable(shot_for(job_file, overrides).job.output, "output")  # cached: execute_frame reuses it
-    record = execute_frame(
-        job_file, frame, out_dir=out_dir, write_coat=write_coats, overrides=overrides, force=True
-    ).record
-    click.echo(f"frame {frame}: {record['status']} in {record['seconds']} s")
-    if record["status"] != "done":
-        click.echo(f"farmcoat: error: {record['error']}", err=True)
-        sys.exit(2 if record.get("failure") == "input" else 1)
+    for number in frames:
+        record = execute_frame(
+            job_file, number, out_dir=out_dir, write_coat=write_coats, overrides=overrides, force=True
+        ).record
+        click.echo(f"frame {number}: {record['status']} in {record['seconds']} s")
+        if record["status"] != "done":
+            click.echo(f"farmcoat: error: {record['error']}", err=True)
+            sys.exit(2 if record.get("failure") == "input" else 1)
 
 
 # -- rendering -------------------------------------------------------------------------------------------

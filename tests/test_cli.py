@@ -278,3 +278,37 @@ def test_set_overrides_job_values(tmp_path):
     assert_bad(*invoke("validate", job, "--set", "render.spp=0"), "(--set render.spp)", "render.spp")
     assert_bad(*invoke("validate", job, "--set", "coats.3.field.n1=1"), "there is no coats.3")
     assert_bad(*invoke("validate", job, "--set", "render.spp"), "expected KEY=VALUE")
+
+
+TINY = ["--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
+TINY += ["--set", "coats.0.roots={count: 20}"]
+
+
+def test_frame_computes_a_chunk_in_one_process_as_single_frames_would(tmp_path):
+    """``farmcoat frame --frames RANGE`` (a farm task's chunk) writes and records every frame of the
+    range, each the same bit for bit as its own ``--frame N`` run."""
+    from farmcoat.rundir import RunDir
+
+    job = ROOT / "jobs" / "scales.yaml"
+    code, out = invoke("frame", job, "--frames", "1-3", "--out", tmp_path / "chunk", *TINY)
+    assert code == 0, out
+    assert [line.split(":")[0] for line in out.strip().splitlines()] == ["frame 1", "frame 2", "frame 3"]
+    chunk = RunDir(tmp_path / "chunk")
+    assert sorted(chunk.records()) == ["1", "2", "3"]
+    code, out = invoke("frame", job, "--frame", "2", "--out", tmp_path / "one", *TINY)
+    assert code == 0, out
+    name = "scales.0002.exr"
+    assert (tmp_path / "chunk" / "frames" / name).read_bytes() == (tmp_path / "one" / "frames" / name).read_bytes()
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--frame", "1", "--frames", "1-2"], "one of them"),
+        ([], "--frame N or --frames RANGE"),
+        (["--frames", "3-1"], "--frames"),
+    ],
+)
+def test_frame_needs_one_frame_or_one_range(tmp_path, args, needle):
+    code, out = invoke("frame", ROOT / "jobs" / "scales.yaml", *args, "--out", tmp_path, *TINY)
+    assert_bad(code, out, needle)

@@ -3,13 +3,15 @@ an OpenCue job spec (the XML that cuebot reads and pyoutline writes) and an Open
 template for AWS Deadline Cloud. Every task runs ``farmcoat frame JOB --frame N`` (no queue).
 
 OpenCue: one layer per evenly spaced run of the frames (its ``range`` is ``A-BxS``), ``chunk``
-frames per task; a task of one frame runs ``farmcoat frame ... --frame #IFRAME#``, a chunk loops
-``seq #FRAME_START# S #FRAME_END#`` in ``/bin/sh``.
+frames per task; a task of one frame runs ``farmcoat frame ... --frame #IFRAME#``, a chunk
+``farmcoat frame ... --frames #FRAME_START#-#FRAME_END#xS`` (one process: the start-up is paid once
+a chunk).
 
 Deadline Cloud: one step whose task parameter ``Frame`` is ``CHUNK[INT]`` (the ``TASK_CHUNKING``
 extension) over the job parameter ``Frames``, ``ChunkSize`` frames per task (``NONCONTIGUOUS``, so
-any frame list chunks); the task runs an embedded ``bash`` script that expands the chunk's range
-expression (``1-4``, ``1-9:2,12``) and calls ``farmcoat frame`` per frame.
+any frame list chunks); the task runs an embedded ``bash`` script that checks the chunk's range
+expression (``1-4``, ``1-9:2,12``) and passes it to one ``farmcoat frame --frames`` (``:`` read as
+farmcoat's ``x``).
 
 Values are quoted for the shell; control characters, the managers' own substitution tokens
 (``#IFRAME#``) and format strings (``{{ }}``) in values are refused in one line.
@@ -152,9 +154,7 @@ def opencue_outline(
         if chunk == 1:
             cmd = " ".join([exe, "frame", args[0], "--frame", "#IFRAME#", *args[1:]])
         else:
-            loop = " ".join([exe, "frame", args[0], "--frame", '"$f"', *args[1:]])
-            script = f"for f in $(seq #FRAME_START# {step} #FRAME_END#); do {loop} || exit $?; done"
-            cmd = "/bin/sh -c " + shlex.quote(script)
+            cmd = " ".join([exe, "frame", args[0], "--frames", f"#FRAME_START#-#FRAME_END#x{step}", *args[1:]])
         layer = Et.SubElement(layers, "layer", {"name": layer_name, "type": "Render"})
         Et.SubElement(layer, "cmd").text = cmd
         Et.SubElement(layer, "range").text = _cue_range(first, last, step)
@@ -193,7 +193,7 @@ def openjd_range(frames: list[int]) -> str:
     return ",".join(parts)
 
 
-#: The task's script: expand the chunk's range expression ($2) and run farmcoat frame per frame.
+#: The task's script: check the chunk's range expression ($2), then compute it in one process.
 _TASK_SCRIPT = """\
 #!/usr/bin/env bash
 # farmcoat: one Deadline Cloud task, a chunk of frames as a range expression (1-4, 1-9:2,12).
@@ -201,16 +201,11 @@ set -euo pipefail
 FARMCOAT="$1"; CHUNK="$2"; shift 2
 IFS=, read -ra ITEMS <<< "$CHUNK"
 for item in "${ITEMS[@]}"; do
-  if [[ "$item" =~ ^(-?[0-9]+)(-(-?[0-9]+)(:([0-9]+))?)?$ ]]; then
-    first="${BASH_REMATCH[1]}"; last="${BASH_REMATCH[3]:-$first}"; step="${BASH_REMATCH[5]:-1}"
-  else
+  if ! [[ "$item" =~ ^(-?[0-9]+)(-(-?[0-9]+)(:([0-9]+))?)?$ ]]; then
     echo "farmcoat: bad frame range item '$item' in '$CHUNK'" >&2; exit 2
   fi
-  for ((f = first; f <= last; f += step)); do
-    echo "farmcoat: frame $f"
-    "$FARMCOAT" frame "$@" --frame "$f"
-  done
 done
+exec "$FARMCOAT" frame "$@" --frames "${CHUNK//:/x}"
 """
 
 

@@ -236,19 +236,22 @@ def test_a_deadline_task_runs_its_chunk(coat_job, tmp_path):
         _task_command(template, chunks[0], values, tmp_path / "run.sh"), capture_output=True, text=True, timeout=300
     )
     assert out.returncode == 0, out.stderr
-    assert "farmcoat: frame 1" in out.stdout and "farmcoat: frame 3" in out.stdout
+    assert "frame 1: done" in out.stdout and "frame 3: done" in out.stdout  # one process, frame by frame
     assert sorted(_records(coat_job), key=int) == ["1", "3"]
 
 
-def test_the_task_script_expands_range_expressions(job, tmp_path):
+def test_the_task_script_passes_the_chunk_to_one_process(job, tmp_path):
     template = managers.deadline_template(job, farmcoat="echo")
     values = {d["name"]: d["default"] for d in template["parameterDefinitions"]}
     command = _task_command(template, "-3--1,2-6:2,9", values, tmp_path / "run.sh")
     out = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    frames = [line.split("--frame ")[1] for line in out.stdout.splitlines() if "--frame" in line]
-    assert frames == ["-3", "-2", "-1", "2", "4", "6", "9"]
-    assert all(shlex.split(line)[1] == str(job) for line in out.stdout.splitlines() if "--frame" in line)
+    (line,) = out.stdout.splitlines()  # one farmcoat process for the whole chunk
+    words = shlex.split(line)
+    assert words[:2] == ["frame", str(job)] and words[-2:] == ["--frames", "-3--1,2-6x2,9"]
+    from farmcoat.frameranges import parse_frames
+
+    assert parse_frames(words[-1]) == [-3, -2, -1, 2, 4, 6, 9]
     bad = subprocess.run(
         _task_command(template, "1-x", values, tmp_path / "run.sh"), capture_output=True, text=True, timeout=60
     )
