@@ -152,15 +152,23 @@ def _weight_images(
     return bars, tip, opacity
 
 
-def _surface(material, colour: dict) -> dict:
-    """The one-sided BSDF of ``material`` with the reflectance texture ``colour``.
+#: Principled's specular on curves (its default, on cards, is 0.5): a round barb shows a highlight
+#: at every orientation where a flat vane shows one at few, so at 0.5 dark barbs read grey (a
+#: dark wing close-up as barbs was lighter than the same wing as cards; at 0.1 it matches them).
+CURVE_SPECULAR = 0.1
+
+
+def _surface(material, colour: dict, specular: float | None = None) -> dict:
+    """The one-sided BSDF of ``material`` with the reflectance texture ``colour`` (``specular``:
+    principled's, when not its default).
 
     ``roughness`` is Mitsuba's own parameter of each plugin: principled squares it into the GGX
     alpha, roughplastic takes it as the alpha directly."""
     if material.kind == "diffuse":
         return {"type": "diffuse", "reflectance": colour}
     if material.kind == "principled":
-        return {"type": "principled", "base_color": colour, "roughness": float(material.roughness)}
+        bsdf = {"type": "principled", "base_color": colour, "roughness": float(material.roughness)}
+        return bsdf if specular is None else {**bsdf, "specular": float(specular)}
     return {"type": "roughplastic", "diffuse_reflectance": colour, "alpha": max(float(material.roughness), 1e-3)}
 
 
@@ -404,7 +412,7 @@ def build_curves(item):
             {
                 "type": _CURVE_PLUGINS[item.basis],
                 "filename": str(path),
-                "bsdf": {"type": "twosided", "bsdf": _surface(item.material, colour)},
+                "bsdf": {"type": "twosided", "bsdf": _surface(item.material, colour, CURVE_SPECULAR)},
             }
         )
     if not jit:
