@@ -778,7 +778,7 @@ def logs(job_id, frame, broker, farm_dir):
 @out_option
 @click.option("--coats", "write_coats", is_flag=True, help="Also write each frame's coat (PLY).")
 @click.option(
-    "--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task (OpenCue, Deadline)."
+    "--chunk", type=click.IntRange(min=1), default=1, show_default=True, help="Frames per task (one process each)."
 )
 @click.option(
     "--sbatch",
@@ -801,7 +801,7 @@ def export(job_file, manager, script, frames_text, settings, out_dir, write_coat
             if not sep or not key:
                 raise FarmcoatError(f"--sbatch {option}: expected KEY=VALUE, e.g. time=00:30:00")
             sbatch[key] = value
-        path = export_slurm(job_file, script, frames, out_dir, write_coats, overrides, sbatch)
+        path = export_slurm(job_file, script, frames, out_dir, write_coats, overrides, sbatch, chunk)
         click.echo(f"{path}: submit it with sbatch {path}")
         return
     if sbatch_options:

@@ -1,9 +1,11 @@
 """Jobs for farms that already have a manager: a SLURM array job whose tasks each run
-``farmcoat frame JOB --frame N`` (no queue at all).
+``farmcoat frame JOB --frame N`` (no queue at all), or with ``chunk`` frames a task
+``farmcoat frame JOB --frames RANGE`` (one process a chunk, so the start-up is paid once).
 
-When the frames are one range (1-48, or 1-48x2) inside SLURM's default array bounds (0-1000) the
-array indices are the frames themselves; any other frame list (gaps, negative or large frame
-numbers) is run through a mapping from array index to frame, written in the script.
+When the frames are one range (1-48, or 1-48x2) inside SLURM's default array bounds (0-1000) and a
+task is one frame, the array indices are the frames themselves; any other frame list (gaps,
+negative or large frame numbers), or chunks, is run through a mapping from array index to frame
+or chunk, written in the script.
 """
 
 from __future__ import annotations
@@ -65,9 +67,10 @@ def slurm_script(
     write_coats: bool = False,
     overrides: dict | None = None,
     sbatch: dict | None = None,
+    chunk: int = 1,
 ) -> str:
     """The text of an array-job script rendering ``frames`` (a list or range text; default: all the
-    job's frames).
+    job's frames), ``chunk`` consecutive frames of that list per array task.
 
     ``overrides``: ``--set`` values passed on to every task. ``sbatch``: extra ``#SBATCH`` options,
     e.g. ``{"partition": "render", "time": "01:00:00"}``.
@@ -82,8 +85,11 @@ def slurm_script(
     name = _plain(job.name, job.where("name"))
     out = Path(os.path.abspath(out_dir or job.output))
     _plain(out, "--out" if out_dir is not None else job.where("output"))
-    direct = _single_range(frames)
-    array = direct or f"0-{len(frames) - 1}"
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise FarmcoatError(f"--chunk: {chunk!r}: the chunk size must be a whole number >= 1")
+    chunks = [format_frames(frames[i : i + chunk]) for i in range(0, len(frames), chunk)]
+    direct = _single_range(frames) if chunk == 1 else None
+    array = direct or f"0-{len(chunks) - 1}"
     options = {"job-name": f"farmcoat-{name}", "array": array, "output": str(out / "logs" / f"slurm-{name}-%A_%a.out")}
     for key, value in (sbatch or {}).items():
         key = _plain(key, "--sbatch")
@@ -96,7 +102,7 @@ def slurm_script(
         k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else f"{job.where('output')}")
         for k, v in options.items()
     }
-    command = ["frame", shlex.quote(job_file), "--frame", '"$FRAME"']
+    command = ["frame", shlex.quote(job_file), *(["--frame", '"$FRAME"'] if chunk == 1 else ["--frames", '"$CHUNK"'])]
     if out_dir is not None:
         command += ["--out", shlex.quote(str(out))]
     if write_coats:
@@ -106,13 +112,20 @@ def slurm_script(
         command += ["--set", shlex.quote(setting)]
     lines = [
         "#!/bin/bash",
-        f"# farmcoat: job {name}, frames {format_frames(frames)} ({len(frames)}), one array task per frame.",
+        f"# farmcoat: job {name}, frames {format_frames(frames)} ({len(frames)}), "
+        + ("one array task per frame." if chunk == 1 else f"{chunk} frames per array task."),
         "# Submit with: sbatch THIS_FILE (scenes and outputs on a filesystem every node shares).",
         *[f"#SBATCH --{k}={v}" for k, v in options.items()],
         "set -euo pipefail",
     ]
     if direct:
         lines.append('FRAME="$SLURM_ARRAY_TASK_ID"')
+    elif chunk > 1:
+        lines += [
+            "# Array index -> the chunk of frames it computes in one process.",
+            f"CHUNKS=({' '.join(chunks)})",
+            'CHUNK="${CHUNKS[$SLURM_ARRAY_TASK_ID]}"',
+        ]
     else:
         lines += [
             "# Array index -> frame (the frames are not one evenly spaced run inside 0..1000).",
@@ -131,6 +144,7 @@ def export_slurm(
     write_coats: bool = False,
     overrides: dict | None = None,
     sbatch: dict | None = None,
+    chunk: int = 1,
 ) -> Path:
     """Write the SLURM array script (default OUT/NAME.sbatch, executable) and create OUT/logs,
     where SLURM writes each task's output. Returns the script's path."""
@@ -140,6 +154,6 @@ def export_slurm(
     out = Path(os.path.abspath(out_dir or job.output))
     path = Path(script) if script is not None else out / f"{job.name}.sbatch"
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch))
+    atomic_write_text(path, slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch, chunk))
     path.chmod(path.stat().st_mode | 0o111)
     return path

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from farmcoat.errors import FarmcoatError
 from farmcoat.farm import (
     export_slurm,
     open_farm,
@@ -47,6 +48,41 @@ def test_slurm_script_maps_array_indices_to_frames(tmp_path, frames, array, task
     stub.chmod(0o755)
     for index, frame in tasks.items():
         assert _run_array_task(script, index, stub).split() == ["frame", str(job_path), "--frame", str(frame)]
+
+
+@pytest.mark.parametrize(
+    "frames, chunk, array, tasks",
+    [
+        ("1-8", 3, "0-2", {0: "1-3", 1: "4-6", 2: "7,8"}),
+        ("1,3,4,9,10", 2, "0-2", {0: "1,3", 1: "4,9", 2: "10"}),
+        ("-3-2", 4, "0-1", {0: "-3-0", 1: "1,2"}),
+    ],
+)
+def test_slurm_script_chunks_run_one_process_a_chunk(tmp_path, frames, chunk, array, tasks):
+    """With ``chunk``, each array task passes its chunk to one ``farmcoat frame --frames``."""
+    from farmcoat.frameranges import parse_frames
+
+    job_path = make_job(tmp_path, frames="-10-2000")
+    script = export_slurm(job_path, tmp_path / "job.sbatch", frames=frames, chunk=chunk)
+    text = script.read_text()
+    assert f"#SBATCH --array={array}\n" in text and f"{chunk} frames per array task" in text
+    stub = tmp_path / "stub"
+    stub.write_text('#!/bin/sh\necho "$@"\n')
+    stub.chmod(0o755)
+    seen = []
+    for index, expected in tasks.items():
+        words = _run_array_task(script, index, stub).split()
+        assert words[:3] == ["frame", str(job_path), "--frames"]
+        seen += parse_frames(words[3])
+        assert words[3] == expected
+    assert seen == parse_frames(frames)
+
+
+def test_slurm_chunk_must_be_whole_and_positive(tmp_path):
+    job_path = make_job(tmp_path, frames="1-8")
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(FarmcoatError, match="--chunk"):
+            export_slurm(job_path, tmp_path / "job.sbatch", chunk=bad)
 
 
 def test_slurm_script_passes_overrides(tmp_path):
