@@ -64,8 +64,10 @@ def coat_seconds(path: Path, frame: int, mode: str) -> tuple[float, float]:
     from farmcoat.job import load_job
     from farmcoat.pipeline import Shot, frame_coat
 
+    from farmcoat.quality import deform_overrides
+
     job = load_job(path, {"render": None})
-    job = load_job(path, {"render": None, **{f"coats.{i}.deform": mode for i in range(len(job.coats))}})
+    job = load_job(path, {"render": None, **deform_overrides(job, mode)})
     shot = Shot(job, frames=[frame])
     t = time.perf_counter()
     for i in range(len(job.coats)):

@@ -54,6 +54,15 @@ def measure_frame_coats(shot: Shot, frame: int, coats: Any) -> dict[str, Any]:
     return assessed(measure_frame(coats, previous, pop_threshold=threshold), spec)
 
 
+def deform_overrides(job, mode: str) -> dict[str, Any]:
+    """``--set`` values putting every coat of ``job`` on deform ``mode``; for field or rigid they
+    also drop ``max_stem``, a levels setting (every placed feather is then grown)."""
+    out: dict[str, Any] = {f"coats.{i}.deform": mode for i in range(len(job.coats))}
+    if mode != "levels":
+        out.update({f"coats.{i}.max_stem": None for i, coat in enumerate(job.coats) if coat.max_stem is not None})
+    return out
+
+
 def measure_job(
     job_path: str | Path,
     frames: list[int] | None = None,
@@ -65,7 +74,7 @@ def measure_job(
     """Measure frames of a job (default: the job's frames).
 
     ``overrides`` are ``--set`` values; ``deform`` (``field``, ``rigid``, ``levels``) sets every coat's
-    mode; ``full_coat`` drops the job's render section (no camera culling: every placed feather is
+    mode (and, for field or rigid, drops the levels-only ``max_stem``); ``full_coat`` drops the job's render section (no camera culling: every placed feather is
     measured, and no renderer need be installed). ``options`` go to :func:`farmcoat.measure.measure_frame`.
     """
     from .job import load_job
@@ -75,8 +84,7 @@ def measure_job(
         ov.setdefault("render", None)
     job = load_job(job_path, ov)
     if deform is not None:
-        ov.update({f"coats.{i}.deform": deform for i in range(len(job.coats))})
-        job = load_job(job_path, ov)
+        job = load_job(job_path, {**ov, **deform_overrides(job, deform)})
     wanted = [int(f) for f in (job.frame_list() if frames is None else frames)]
     return measure_shot(Shot(job, frames=wanted), wanted, **options)
 

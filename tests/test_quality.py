@@ -75,3 +75,26 @@ def test_bad_quality_thresholds_are_one_line(job):
     result = CliRunner().invoke(main, ["validate", str(job)])
     assert result.exit_code == 2
     assert result.output.strip().endswith("quality.max_pairs: must be >= 0 (got -1)")
+
+
+def test_forcing_field_or_rigid_on_a_levels_job_grows_every_feather():
+    """``measure --deform field`` on a job with ``max_stem`` (a levels setting) measures the coat in
+    that mode with every placed feather, instead of refusing the job."""
+    import tempfile
+    from pathlib import Path
+
+    from farmcoat.job import load_job
+    from farmcoat.quality import deform_overrides
+
+    scales = Path(__file__).resolve().parents[1] / "jobs" / "scales.yaml"
+    job = load_job(scales, {"coats.0.deform": "levels", "coats.0.max_stem": 0.5})
+    assert deform_overrides(job, "levels") == {"coats.0.deform": "levels"}
+    assert deform_overrides(job, "rigid") == {"coats.0.deform": "rigid", "coats.0.max_stem": None}
+    out = Path(tempfile.mkdtemp()) / "q.json"
+    args = ["--set", "coats.0.deform=levels", "--set", "coats.0.max_stem=0.5"]
+    levels = CliRunner().invoke(main, ["measure", str(scales), *args, "--json", str(out)])
+    assert levels.exit_code == 0, levels.output
+    kept = json.loads(out.read_text())["frames"][0]["coats"][0]["feathers"]
+    result = CliRunner().invoke(main, ["measure", str(scales), *args, "--deform", "field", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    assert kept < json.loads(out.read_text())["frames"][0]["coats"][0]["feathers"] == 320  # every placed scale
