@@ -63,7 +63,6 @@ def coat_seconds(path: Path, frame: int, mode: str) -> tuple[float, float]:
     """(best of 3 frame_coat seconds, the shot's per-shot preparation: the levels plans) at ``frame``."""
     from farmcoat.job import load_job
     from farmcoat.pipeline import Shot, frame_coat
-
     from farmcoat.quality import deform_overrides
 
     job = load_job(path, {"render": None})
