@@ -32,6 +32,16 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
         the first deform of a process (numba's start now falls in the field's grid) 12-22 ms
     Run by turns with f83e17c's kernels in one process (so both see the same load), the deformation
     takes 0.63-0.65 of their CPU time. Not reached: the owl at 30 ms and 1M under 10 s on this machine.
+    2026-12-15, 2-core machine, shared (load average 0.8-1.5 from other jobs): a point's gathered
+    vertices within its bound (about K + 2) are ranked against each other without branches instead
+    of inserted one by one into a sorted list, where half of the deformation's time went on
+    mispredicted branches; the same feathers bit for bit. Run by turns with the kernels before it in
+    one process (best of N):
+        owl 33.0 ms (CPU 65.0 ms) against 43.1 ms (CPU 86.9 ms): 0.75-0.85 of the CPU time over runs;
+        100k at random vertices 0.95 s (CPU 1.88 s) against 1.25 s (CPU 2.44 s);
+        1M 13.1 s (CPU 23.6 s) against 16.2 s (CPU 30.6 s), one run each;
+        this script alone, under the same load: owl 35.5 ms (CPU 72.4 ms), 100k 1.10 s (CPU 2.34 s).
+    Still not reached on this shared machine: the owl at 30 ms every run and 1M under 10 s.
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ those of FIELD.md whichever way they were found.
 
 A feather (``deform_kernel``) first gathers the vertices near its root once, bucketed by their
 distance from the root (:class:`Nearby`); each of its points then scans only the buckets that can
-hold its K nearest, and falls back to the grid when the gathered vertices might not hold them all.
+hold its K nearest, and falls back to the grid when the gathered vertices might not hold them all;
+the few scanned vertices within the point's bound are ordered by counting ranks (see _listed).
 
 The small helpers are inlined (``inline="always"``). The per-point and per-feather functions, which
 allocate nothing, are compiled without numba's reference counting (``_nrt=False``, as numba's own
@@ -49,6 +50,9 @@ FEATHERS_PER_BLOCK = 4
 #: feather with more near its root, one much larger than the vertex spacing, uses the grid).
 SHELLS = 32
 NEARBY = 1024
+#: A point with at most this many gathered vertices within its bound ranks them all against each
+#: other (branch-free; see _listed), with more it keeps a sorted best list as the grid search does.
+RANKED = 64
 #: Kernel modes: what ``field_kernel`` writes per point (its row width). numpy ints, which numba
 #: types as int64 rather than as literals (a literal would compile ``_point`` once more).
 EVALUATE, FRAMES, DIRECTIONS = np.int64(0), np.int64(1), np.int64(2)
@@ -540,7 +544,8 @@ class Nearby(NamedTuple):
     """The vertices within some distance R of a feather's root (one per work item, reused), bucketed
     by their distance r from the root into ``SHELLS`` shells of width R / SHELLS: shell b is slots
     ``ptr[b] : ptr[b + 1]``. ``V`` (coordinates), ``order`` (vertex indices) and ``pos`` (grid
-    positions) per slot; ``at`` and ``shell`` are the bucketing's scratch."""
+    positions) per slot; ``at`` and ``shell`` are the bucketing's scratch, then a point's hits in
+    _listed (their slots and vertex indices, ``dist`` their distances)."""
 
     V: np.ndarray
     order: np.ndarray
@@ -548,6 +553,7 @@ class Nearby(NamedTuple):
     at: np.ndarray
     shell: np.ndarray
     ptr: np.ndarray
+    dist: np.ndarray
 
 
 @njit(**_OPTS)
@@ -560,6 +566,7 @@ def _nearby():
         np.empty(NEARBY, dtype=np.int64),
         np.empty(NEARBY, dtype=np.int64),
         np.empty(SHELLS + 1, dtype=np.int64),
+        np.empty(NEARBY),
     )
 
 
@@ -612,12 +619,19 @@ def _gather(c0, c1, c2, R, grid, near):
 
 
 @njit(**_INLINE)
-def _listed(p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, slack, bd, bo, bq, radius):
+def _listed(p0, p1, p2, c0, c1, c2, R, near, K, slack, bd, bo, bq, radius):
     """The K nearest of p, known to lie within ``radius``, from the vertices within R of c (the
     arrays of a :class:`Nearby` filled by _gather) when those surely hold them: True if so, with grid
     positions in bq. p's K nearest lie within |p - c| + radius of c, so only the shells that reach
     that far are scanned, and all of them are listed when that is at most R. With no radius known
-    (the base vertex), the first shells holding K vertices bound c's K nearest, and so p's."""
+    (the base vertex), the first shells holding K vertices bound c's K nearest, and so p's.
+
+    The vertices within ``radius`` (the hits: slots ``hq``, distances ``hd``, indices ``ho``) are
+    few, about K + 2 in a feather: each one's rank in (distance, index) order is counted against
+    all of them without branches, which is cheaper than inserting them one by one into a sorted
+    list (mispredicted branches); the K of rank below K are the same K, in the same order."""
+    NV, Norder, Npos, ptr = near.V, near.order, near.pos, near.ptr
+    hq, hd, ho = near.at, near.dist, near.shell
     dx = p0 - c0
     dy = p1 - c1
     dz = p2 - c2
@@ -632,11 +646,33 @@ def _listed(p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, slack, bd, bo, 
     if not delta + radius <= R:  # also when fewer than K were gathered (radius still infinite)
         return False
     last = min(np.int64((delta + radius) * per), SHELLS - 1)
-    count, _ = _scan(p0, p1, p2, 0, ptr[last + 1], NV, Norder, 0, K, bd, bo, bq, _limit(radius))
-    if count < K:
+    limit, hits = _limit(radius), 0
+    for q in range(ptr[last + 1]):
+        dx = p0 - NV[q, 0]
+        dy = p1 - NV[q, 1]
+        dz = p2 - NV[q, 2]
+        d2 = (dx * dx + dy * dy) + dz * dz
+        # Written always, kept (the count moves on) only when within the limit: no branch.
+        hq[hits], hd[hits] = q, d2
+        hits += np.int64(d2 <= limit)
+    if hits < K:
         return False
-    for i in range(K):
-        bq[i] = Npos[bq[i]]
+    if hits > RANKED:
+        _scan(p0, p1, p2, 0, ptr[last + 1], NV, Norder, 0, K, bd, bo, bq, limit)
+        for i in range(K):
+            bq[i] = Npos[bq[i]]
+        return True
+    for i in range(hits):
+        hd[i] = np.sqrt(hd[i])
+        ho[i] = Norder[hq[i]]
+    for i in range(hits):
+        di, oi = hd[i], ho[i]
+        # Ranks are distinct: vertex indices are.
+        rank = 0
+        for k in range(hits):
+            rank += np.int64((hd[k] < di) | ((hd[k] == di) & (ho[k] < oi)))
+        if rank < K:
+            bd[rank], bo[rank], bq[rank] = di, oi, Npos[hq[i]]
     return True
 
 
@@ -652,7 +688,7 @@ def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known, near, R):
     V, NTU = grid.V, grid.NTU
     c0, c1, c2 = V[w, 0], V[w, 1], V[w, 2]
     listed = R > 0 and _gather(c0, c1, c2, R, grid, near)
-    NV, Norder, Npos, ptr, K = near.V, near.order, near.pos, near.ptr, grid.K
+    K = grid.K
     params, ik1, ik2 = grid.params, grid.ik1, grid.ik2
     # The root frame has rows U, T, N: the base vertex is v + s * t_base @ R.
     for d in range(3):
@@ -663,9 +699,7 @@ def _feather(out, w, sm, base, layers, grid, bd, bo, bq, B, known, near, R):
             j = parents[i]
             p0, p1, p2 = out[j, 0], out[j, 1], out[j, 2]
             radius = np.inf if source[j] < 0 or grid.K == V.shape[0] else _radius(p0, p1, p2, V, known, source[j])
-            if listed and _listed(
-                p0, p1, p2, c0, c1, c2, R, NV, Norder, Npos, ptr, K, _slack(grid, p0, p1, p2), bd, bo, bq, radius
-            ):
+            if listed and _listed(p0, p1, p2, c0, c1, c2, R, near, K, _slack(grid, p0, p1, p2), bd, bo, bq, radius):
                 _frame(p0, p1, p2, 0, bd, bq, V, NTU, params, K, ik1, ik2, grid.smooth, FRAMES, B, i - first)
             else:
                 _point(p0, p1, p2, grid, bd, bo, bq, radius, FRAMES, B, i - first)

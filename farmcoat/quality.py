@@ -74,8 +74,9 @@ def measure_job(
     """Measure frames of a job (default: the job's frames).
 
     ``overrides`` are ``--set`` values; ``deform`` (``field``, ``rigid``, ``levels``) sets every coat's
-    mode (and, for field or rigid, drops the levels-only ``max_stem``); ``full_coat`` drops the job's render section (no camera culling: every placed feather is
-    measured, and no renderer need be installed). ``options`` go to :func:`farmcoat.measure.measure_frame`.
+    mode (:func:`deform_overrides`); ``full_coat`` drops the job's render section (no camera
+    culling: every placed feather is measured, and no renderer need be installed). ``options`` go
+    to :func:`farmcoat.measure.measure_frame`.
     """
     from .job import load_job
 
