@@ -275,6 +275,19 @@ def dense_sphere():
     return V, N, T
 
 
+def clustered(blob):
+    """The blob with 200 vertices packed 1e-4 apart just outside one of its vertices: a point near
+    them has all 200 within its bound, far more than the kernel ranks (its sorted-list fallback)."""
+    V, N, T = blob[0], blob[2], blob[3]
+    rng = np.random.default_rng(5)
+    cluster = V[0] + 0.15 * N[0] + 1e-4 * rng.standard_normal((200, 3))
+    return (
+        np.concatenate([V, cluster]),
+        np.concatenate([N, np.tile(N[0], (200, 1))]),
+        np.concatenate([T, np.tile(T[0], (200, 1))]),
+    )
+
+
 @pytest.mark.parametrize(
     "body, name, params, size",
     [
@@ -286,13 +299,28 @@ def dense_sphere():
         ("grid", "contour", (0.5, 1.0, 8, 8, 0.01, 9), 1.5),  # exact ties between vertices
         ("sphere", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.05),  # small: the nearby lists
         ("sphere", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 3.0),  # too many nearby: the grid
+        ("cluster", "contour", (0.5, 1.0, 8, 8, 0.01, 10), 0.4),  # a point with 200 hits: ranked no more
     ],
 )
 def test_deform_is_bit_identical_to_the_layer_by_layer_loop(blob, body, name, params, size):
-    V, N, T = {"blob": lambda: (blob[0], blob[2], blob[3]), "grid": grid_body, "sphere": dense_sphere}[body]()
+    bodies = {"blob": lambda: (blob[0], blob[2], blob[3]), "grid": grid_body, "sphere": dense_sphere}
+    V, N, T = {**bodies, "cluster": lambda: clustered(blob)}[body]()
     field = fc.VectorField(V, N, T, *params[:5], neighbours=params[5])
     tpl = fc.Template.builtin(name)
     roots = np.arange(len(V))
     s = np.linspace(-0.75, 1.0, len(V)) * size
     np.testing.assert_array_equal(fc.deform(field, tpl, roots, s), layer_by_layer(field, tpl, roots, s))
     assert fc.deform(field, tpl, [], s).shape == (0, len(tpl.vertices), 3)
+
+
+def test_the_cluster_has_points_with_more_hits_than_the_kernel_ranks(blob):
+    """(The case above reaches the fallback: some evaluated point has more than RANKED vertices
+    within the bound the kernel searches, 1.08 times its K-th distance.)"""
+    from farmcoat._kernels import RANKED
+
+    V, N, T = clustered(blob)
+    field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 8, 0.01, neighbours=10)
+    P = fc.deform(field, fc.Template.builtin("contour"), np.arange(len(V)), np.linspace(-0.75, 1.0, len(V)) * 0.4)
+    d = np.linalg.norm(P.reshape(-1, 1, 3) - V[None], axis=2)
+    kth = np.sort(d, axis=1)[:, 9]
+    assert ((d <= 1.08 * kth[:, None]).sum(axis=1) > RANKED).any()
