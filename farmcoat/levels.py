@@ -39,6 +39,7 @@ The construction (see ``../shared/LAYERS.md`` for the reasoning and the measured
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -569,13 +570,19 @@ class LevelPlan:
         plan.rest_rho = plan.rho(V, rest.N)
         return plan
 
+    @functools.cached_property
+    def _rest_surface(self) -> _RestSurface:
+        """The rest pose with its adjacency, made once per plan (each frame between the plan's
+        states finds its feet on it)."""
+        return _RestSurface(self.rest_vertices, self.rest_normals, self.faces)
+
     def footprint(self, template, rows, tangents, scales, seed=0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Foot points (face (R,J), barycentrics (R,J,3)) and heights (R,J) of plan ``rows`` in a key
         state that the plan does not hold (rest-pose ``tangents`` (N,3) and ``scales``), with the
         plan's slots, the feet followed from those of its state ``seed`` (the one sampled before):
         what a frame between the plan's states uses. The guarantee holds where the footprints' overlaps are
         those of the plan's states."""
-        rest = _RestSurface(self.rest_vertices, self.rest_normals, self.faces)
+        rest = self._rest_surface
         T, s = _key_states(tangents, scales, len(self.row_of))
         T, s = T[0], s[0]
         t = template.vertices

@@ -74,6 +74,26 @@ def validate_material(material, where: str) -> None:
             raise FarmcoatError(f"{where}.{name}: {value!r} must be an integer in 0..{top}")
 
 
+def _feather_ids(feather_id, count: int, where: str) -> None:
+    """``count`` integer feather ids in [-1, MAX_FEATHER_ID] (one per face or curve), or None."""
+    if feather_id is None:
+        return
+    ids = np.asarray(feather_id)
+    if ids.shape != (count,) or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+        raise FarmcoatError(f"{where}.feather_id: shape {ids.shape} of {ids.dtype} is not integer ({count},)")
+    if ids.size and (ids.min() < -1 or ids.max() > MAX_FEATHER_ID):
+        raise FarmcoatError(f"{where}.feather_id: ids must be in [-1, {MAX_FEATHER_ID}] (-1: no feather)")
+
+
+def _motion(motion, shape: tuple, where: str) -> None:
+    """Finite screen motion of ``shape`` (per vertex or control point, then x and y), or None."""
+    if motion is None:
+        return
+    m = np.asarray(motion, dtype=np.float64)
+    if m.shape != shape or not np.isfinite(m).all():
+        raise FarmcoatError(f"{where}.motion: must be ({', '.join(str(n) for n in shape)}) finite values")
+
+
 def validate_mesh(item, where: str) -> None:
     """Shapes, finiteness, face indices in range, per-face arrays of the right length."""
     v = np.asarray(item.vertices)
@@ -86,12 +106,7 @@ def validate_mesh(item, where: str) -> None:
         raise FarmcoatError(f"{where}.faces: shape {f.shape} of {f.dtype} is not integer (F, 3)")
     if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
         raise FarmcoatError(f"{where}.faces: index out of range for {v.shape[0]} vertices")
-    if item.feather_id is not None:
-        ids = np.asarray(item.feather_id)
-        if ids.shape != (f.shape[0],) or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-            raise FarmcoatError(f"{where}.feather_id: shape {ids.shape} of {ids.dtype} is not integer ({f.shape[0]},)")
-        if ids.size and (ids.min() < -1 or ids.max() > MAX_FEATHER_ID):
-            raise FarmcoatError(f"{where}.feather_id: ids must be in [-1, {MAX_FEATHER_ID}] (-1: no feather)")
+    _feather_ids(item.feather_id, f.shape[0], where)
     if item.face_colours is not None:
         c = np.asarray(item.face_colours, dtype=np.float64)
         if c.shape != (f.shape[0], 3) or not np.isfinite(c).all() or (c < 0).any():
@@ -111,11 +126,7 @@ def validate_mesh(item, where: str) -> None:
             raise FarmcoatError(f"{where}.material.colour_map: must be an (H, W, 3) image of finite values")
         if item.uv is None:
             raise FarmcoatError(f"{where}.uv: a material with a colour_map needs the mesh's uv")
-    motion = getattr(item, "motion", None)
-    if motion is not None:
-        m = np.asarray(motion, dtype=np.float64)
-        if m.shape != (v.shape[0], 2) or not np.isfinite(m).all():
-            raise FarmcoatError(f"{where}.motion: must be ({v.shape[0]}, 2) finite values")
+    _motion(getattr(item, "motion", None), (v.shape[0], 2), where)
     validate_material(item.material, f"{where}.material")
 
 
@@ -133,22 +144,13 @@ def validate_curves(item, where: str) -> None:
         raise FarmcoatError(f"{where}.radii: shape {r.shape} is not {p.shape[:2]}, one per control point")
     if not (np.isfinite(p).all() and np.isfinite(r).all()) or (r < 0).any():
         raise FarmcoatError(f"{where}: control points must be finite and radii finite and >= 0")
-    if item.feather_id is not None:
-        ids = np.asarray(item.feather_id)
-        if ids.shape != (p.shape[0],) or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-            raise FarmcoatError(f"{where}.feather_id: shape {ids.shape} of {ids.dtype} is not integer ({p.shape[0]},)")
-        if ids.size and (ids.min() < -1 or ids.max() > MAX_FEATHER_ID):
-            raise FarmcoatError(f"{where}.feather_id: ids must be in [-1, {MAX_FEATHER_ID}] (-1: no feather)")
+    _feather_ids(item.feather_id, p.shape[0], where)
     if item.colours is not None:
         c = np.asarray(item.colours, dtype=np.float64)
         rows = (p.shape[0], p.shape[0] * item.segments)
         if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] not in rows or not np.isfinite(c).all() or (c < 0).any():
             raise FarmcoatError(f"{where}.colours: must be ({rows[0]} or {rows[1]}, 3) finite values >= 0")
-    motion = getattr(item, "motion", None)
-    if motion is not None:
-        m = np.asarray(motion, dtype=np.float64)
-        if m.shape != (*p.shape[:2], 2) or not np.isfinite(m).all():
-            raise FarmcoatError(f"{where}.motion: must be ({p.shape[0]}, {p.shape[1]}, 2) finite values")
+    _motion(getattr(item, "motion", None), (*p.shape[:2], 2), where)
     validate_material(item.material, f"{where}.material")
 
 
