@@ -22,12 +22,20 @@ from .errors import EnvironmentFailure, FarmcoatError
 
 
 class Group(click.Group):
-    """A click group whose commands turn FarmcoatError into one line and exit code 2, and
-    EnvironmentFailure (a renderer, broker or disk that failed) into one line and exit code 1."""
+    """A click group whose commands turn FarmcoatError and click's usage errors (a bad option value,
+    a missing argument) into one line and exit code 2, and EnvironmentFailure (a renderer, broker
+    or disk that failed) into one line and exit code 1."""
 
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
+        except click.exceptions.NoArgsIsHelpError:
+            raise  # a group called bare shows its help
+        except click.UsageError as exc:  # a bad option value or a missing argument: one line too
+            sub = exc.ctx is not None and exc.ctx.parent is not None
+            where = f"{exc.ctx.command_path.split(' ', 1)[1]}: " if sub else ""  # the command, as typed
+            click.echo(f"farmcoat: error: {where}{exc.format_message()}", err=True)
+            sys.exit(2)
         except FarmcoatError as exc:
             click.echo(f"farmcoat: error: {exc}", err=True)
             sys.exit(2)

@@ -312,3 +312,19 @@ def test_frame_computes_a_chunk_in_one_process_as_single_frames_would(tmp_path):
 def test_frame_needs_one_frame_or_one_range(tmp_path, args, needle):
     code, out = invoke("frame", ROOT / "jobs" / "scales.yaml", *args, "--out", tmp_path, *TINY)
     assert_bad(code, out, needle)
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["export", "jobs/demo.yaml", "--slurm", "--chunk", "0"], "error: export: Invalid value for '--chunk'"),
+        (["frame"], "error: frame: Missing argument 'JOB_FILE'"),
+        (["nosuch"], "error: No such command 'nosuch'"),
+        (["cache", "prune", "--bogus"], "error: cache prune: No such option '--bogus'"),
+    ],
+)
+def test_usage_errors_are_one_line(args, needle):
+    """click's own usage errors (option types, missing arguments) come out as one line, exit 2."""
+    code, out = invoke(*args)
+    assert_bad(code, out, needle)
+    assert "Usage:" not in out
