@@ -295,6 +295,27 @@ class _RestSurface:
         return self.tracked(roots, radius, before + (points - laid_before), face_before)
 
 
+def greedy_cover(pairs, n, ties=()) -> np.ndarray:
+    """A small vertex cover (n,) bool of the graph on n nodes with edges ``pairs`` (P,2): every edge
+    has an end in it. Greedy, in rounds: each round takes every node that is in more of the edges
+    not yet covered than each of its neighbours there (ties broken by ``ties``, a sequence of (n,)
+    keys, the last the most significant after the count, then by the higher node), so the node
+    in the most edges always goes first; vectorised, and deterministic."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    taken = np.zeros(n, np.bool_)
+    while len(pairs):
+        count = np.bincount(pairs.reshape(-1), minlength=n)
+        rank = np.empty(n, np.int64)
+        rank[np.lexsort((np.arange(n), *ties, count))] = np.arange(n)
+        a, b = pairs[:, 0], pairs[:, 1]
+        best = np.zeros(n, np.bool_)
+        best[pairs.reshape(-1)] = True
+        best[np.where(rank[a] < rank[b], a, b)] = False
+        taken |= best
+        pairs = pairs[~(best[a] | best[b])]
+    return taken
+
+
 def _check_roots(roots, nv) -> np.ndarray:
     roots = np.asarray(roots, np.int64).reshape(-1)
     if roots.size and (roots.min() < 0 or roots.max() >= nv):
@@ -407,7 +428,20 @@ class LevelPlan:
     beta: float = PHONG
 
     @classmethod
-    def build(cls, vertices, faces, normals, tangents, scales, roots, template, max_stem=None, **options) -> LevelPlan:
+    def build(
+        cls,
+        vertices,
+        faces,
+        normals,
+        tangents,
+        scales,
+        roots,
+        template,
+        max_stem=None,
+        untangle=False,
+        poses=None,
+        **options,
+    ) -> LevelPlan:
         """The plan for feathers of ``template`` at surface vertices ``roots`` of the rest pose
         (``vertices``, ``faces``, unit ``normals``), in one or more key states: unit ``tangents`` T
         (N,3), or (S,N,3) for S states, and ``scales`` (a number, per vertex, or (S,N); already
@@ -423,7 +457,15 @@ class LevelPlan:
         until none floats so high. Where many feathers overlap, the few that sink deepest stand far
         off the skin and meet the others there; leaving them out settles the rest (on the demo,
         ``max_stem`` 0.5 leaves out 16 % of the feathers and removes 96 % of the intersecting
-        pairs). The plan's ``roots`` are then the kept ones, in their order."""
+        pairs). The plan's ``roots`` are then the kept ones, in their order.
+
+        With ``untangle``, the plan's coat is then grown in each key state on the rest pose (or in
+        ``poses``: (state, vertices, normals) of the body at some of the shot's frames) and tested
+        with the exact tests ``farmcoat measure`` counts with; the feathers with a vertex inside the
+        body, then the fewest that leave no intersecting pair, are left out (:meth:`tangled_rows`).
+        The others keep their slots and heights bit for bit, so in those poses no feather enters
+        the body and no two meet. This search runs once per shot: frames still grow each feather
+        from its own root alone."""
         rest = _RestSurface(vertices, normals, faces)
         roots = _check_roots(roots, len(rest.V))
         Ts, ss = _key_states(tangents, scales, len(rest.V))
@@ -432,14 +474,17 @@ class LevelPlan:
         while True:
             plan = cls.build_once(vertices, faces, normals, tangents, scales, roots, template, feet=feet, **options)
             if max_stem is None or not len(roots):
-                return plan
+                break
             t = template.vertices
             extent = float(np.linalg.norm(t - t[template.base], axis=1).max())
             floating = (plan.height[:, :, template.base] > float(max_stem) * extent * ss[:, roots]).any(axis=0)
             if not floating.any():
-                return plan
+                break
             roots = roots[~floating]
             feet = [{k: v if k == "lam" else v[~floating] for k, v in state.items()} for state in feet]
+        if untangle:
+            plan = plan.without(plan.tangled_rows(template, poses))
+        return plan
 
     @classmethod
     def build_once(
@@ -570,6 +615,73 @@ class LevelPlan:
         plan.rest_rho = plan.rho(V, rest.N)
         return plan
 
+    def feathers_at(self, state=0, vertices=None, normals=None) -> np.ndarray:
+        """The plan's feathers (M,J,3), in row order, in key state ``state`` on the body at
+        ``vertices`` with unit vertex ``normals`` (the surface's; default: the rest pose), as
+        :func:`levels_deform` grows them on a frame of that pose."""
+        V = self.rest_vertices if vertices is None else np.ascontiguousarray(vertices, np.float64)
+        N = self.rest_normals if normals is None else np.ascontiguousarray(normals, np.float64)
+        M, J = self.face.shape[1:]
+        out = np.empty((M, J, 3))
+        _kernels().feathers_kernel(
+            out,
+            np.arange(M, dtype=np.int64),
+            V,
+            N,
+            self.faces,
+            self.face[state],
+            self.bary[state],
+            self.height[state],
+            self.rho(V, N),
+            self.beta,
+        )
+        return out
+
+    def tangled_rows(self, template, poses=None) -> np.ndarray:
+        """Rows (sorted) whose leaving out leaves none of the plan's feathers in the body and no two
+        meeting, in each of ``poses`` ((state, vertices, normals) triples, :meth:`feathers_at`;
+        default: every key state on the rest pose), as ``farmcoat measure`` counts them
+        (:func:`farmcoat.measure.inside` for the vertices but the base, and
+        :func:`farmcoat.measure.feather_pairs`). Every feather with a vertex inside goes, then a
+        greedy cover of the pairs (:func:`greedy_cover`; ties: the higher base, then the higher
+        root vertex)."""
+        from .measure import body_tree, feather_pairs, inside
+
+        M, J = self.face.shape[1:]
+        if poses is None:
+            poses = [(state, None, None) for state in range(len(self.face))]
+        others = np.arange(J) != template.base
+        dropped = np.zeros(M, np.bool_)
+        found = []
+        for state, vertices, normals in poses:
+            V = self.rest_vertices if vertices is None else np.asarray(vertices, np.float64)
+            X = self.feathers_at(state, V, normals)
+            ins = inside(V, self.faces, X[:, others].reshape(-1, 3), body_tree(V, self.faces))
+            dropped |= ins.reshape(M, -1).any(axis=1)
+            found.append(feather_pairs(X, template.faces, template.base))
+        pairs = np.unique(np.concatenate(found), axis=0) if found else np.zeros((0, 2), np.int64)
+        pairs = pairs[~(dropped[pairs[:, 0]] | dropped[pairs[:, 1]])]
+        base = self.height[:, :, template.base].max(axis=0) if M else np.zeros(0)
+        return np.flatnonzero(dropped | greedy_cover(pairs, M, (self.roots, base)))
+
+    def without(self, rows) -> LevelPlan:
+        """The plan less feathers ``rows``; the others keep every figure bit for bit. The clearance
+        (``hv``, ``rest_rho``) stays that of the whole plan, an upper bound on the kept heights, so
+        that no kept feather moves."""
+        keep = np.ones(len(self.roots), np.bool_)
+        keep[np.asarray(rows, np.int64)] = False
+        if keep.all():
+            return self
+        row_of = np.full(len(self.row_of), -1, np.int64)
+        row_of[self.roots[keep]] = np.arange(int(keep.sum()))
+        counts = np.diff(self.pv_ptr)
+        pv_ptr = np.concatenate([[0], np.cumsum(counts[keep])]).astype(np.int64)
+        pv_idx = self.pv_idx[np.repeat(keep, counts)]
+        per_row = {"roots": 0, "slot": 0, "hmax": 0, "degree": 0, "err": 0}
+        per_row.update({"face": 1, "bary": 1, "height": 1, "root_tangents": 1, "root_scales": 1})
+        fields = {name: np.compress(keep, getattr(self, name), axis=axis) for name, axis in per_row.items()}
+        return dataclasses.replace(self, row_of=row_of, pv_ptr=pv_ptr, pv_idx=pv_idx, **fields)
+
     @functools.cached_property
     def _rest_surface(self) -> _RestSurface:
         """The rest pose with its adjacency, made once per plan (each frame between the plan's
@@ -608,12 +720,15 @@ class LevelPlan:
     def cached(cls, vertices, faces, normals, tangents, scales, roots, template, **options) -> LevelPlan:
         """:meth:`build`, kept on disk by :mod:`farmcoat.diskcache` under a hash of every input, the
         options and this construction's code (so a changed body, key, template or farmcoat builds
-        anew): each process of a farm that renders the shot loads the plan instead of building it."""
+        anew): each process of a farm that renders the shot loads the plan instead of building it.
+        ``poses`` (see :meth:`build`) are hashed as inputs."""
         from . import _levels_kernels
         from .diskcache import cached_arrays
 
+        poses = options.pop("poses", None) or []
         inputs = [vertices, faces, normals, tangents, scales, roots, template.vertices, template.faces]
-        digest = hashlib.sha256(repr(sorted(options.items())).encode())
+        inputs += [np.asarray(a) for pose in poses for a in pose]
+        digest = hashlib.sha256(repr((sorted(options.items()), len(poses))).encode())
         for module in (__file__, _levels_kernels.__file__):
             digest.update(Path(module).read_bytes())
         for a in inputs:
@@ -623,7 +738,9 @@ class LevelPlan:
         names = [f.name for f in dataclasses.fields(cls)]
 
         def compute() -> dict[str, np.ndarray]:
-            plan = cls.build(vertices, faces, normals, tangents, scales, roots, template, **options)
+            plan = cls.build(
+                vertices, faces, normals, tangents, scales, roots, template, poses=poses or None, **options
+            )
             return {name: np.asarray(getattr(plan, name)) for name in names}
 
         arrays = cached_arrays("levels-" + digest.hexdigest(), compute)

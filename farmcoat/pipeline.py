@@ -169,6 +169,7 @@ class Shot:
         if coat_index not in self._plans:
             from .levels import LevelPlan
 
+            coat = self.job.coats[coat_index]
             fields = [self._rest_field(coat_index, frame) for _, frame in self._key_states(coat_index).values()]
             self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
@@ -178,13 +179,29 @@ class Shot:
                 np.stack([s * float(spec.scale) for spec, _, s in fields]),
                 self.root_indices[coat_index],
                 self.templates[coat_index],
-                max_stem=self.job.coats[coat_index].max_stem,
+                max_stem=coat.max_stem,
+                untangle=coat.untangle,
+                poses=self._untangle_poses(coat_index) if coat.untangle else None,
             )
         return self._plans[coat_index]
 
+    def _untangle_poses(self, coat_index: int) -> list | None:
+        """Where a coat's ``untangle`` tests the plan: on a moving body, the pose and key state of
+        each of the job's frames that the key states sample (:meth:`_key_states`); on a still one,
+        None (each key state on the rest pose)."""
+        if self.body.frame_range is None:
+            return None
+        states = self._key_states(coat_index)
+        poses = []
+        for frame in self.job.frame_set().sample(self.KEY_STATES):
+            surface = self.surface.moved(self.body.vertices_at(frame))
+            poses.append((states[self._key_state(coat_index, frame)][0], surface.vertices, surface.normals))
+        return poses
+
     def coat_roots(self, coat_index: int) -> np.ndarray:
         """The surface vertices that grow the coat's feathers: its placement, less those that a
-        ``deform: levels`` coat's ``max_stem`` leaves out (the same for every frame of the shot)."""
+        ``deform: levels`` coat's ``max_stem`` or ``untangle`` leaves out (the same for every frame
+        of the shot)."""
         plan = self.plan(coat_index)
         return self.root_indices[coat_index] if plan is None else plan.roots
 

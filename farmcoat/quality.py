@@ -56,10 +56,11 @@ def measure_frame_coats(shot: Shot, frame: int, coats: Any) -> dict[str, Any]:
 
 def deform_overrides(job, mode: str) -> dict[str, Any]:
     """``--set`` values putting every coat of ``job`` on deform ``mode``; for field or rigid they
-    also drop ``max_stem``, a levels setting (every placed feather is then grown)."""
+    also drop ``max_stem`` and ``untangle``, levels settings (every placed feather is then grown)."""
     out: dict[str, Any] = {f"coats.{i}.deform": mode for i in range(len(job.coats))}
     if mode != "levels":
         out.update({f"coats.{i}.max_stem": None for i, coat in enumerate(job.coats) if coat.max_stem is not None})
+        out.update({f"coats.{i}.untangle": False for i, coat in enumerate(job.coats) if coat.untangle})
     return out
 
 

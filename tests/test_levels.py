@@ -501,3 +501,93 @@ def test_a_job_with_moving_keys_plans_each_frames_state():
     assert np.linalg.norm(coats[2] - coats[1], axis=-1).max() < step
     still = Shot(load_job(scales, {"render": None, "frames": "1-3", "coats.0.deform": "levels"}))
     assert still.plan(0).face.shape[0] == 1 and still.level_state(0, 2) == 0
+
+
+def test_greedy_cover_of_known_graphs():
+    """The cover holds an end of every edge; on graphs with a known best it finds it."""
+    from farmcoat.levels import greedy_cover
+
+    def cover(pairs, n, ties=()):
+        return np.flatnonzero(greedy_cover(np.array(pairs, np.int64).reshape(-1, 2), n, ties)).tolist()
+
+    assert cover([[0, 1], [0, 2], [0, 3], [0, 4]], 5) == [0]  # a star: its centre
+    assert cover([[0, 1], [1, 2], [2, 3], [3, 4]], 5) == [1, 3]  # a path of five
+    assert len(cover([[0, 1], [1, 2], [0, 2]], 3)) == 2  # a triangle needs two
+    assert cover([], 4) == []
+    # one edge: the higher node, unless a tie key says otherwise
+    assert cover([[0, 1]], 2) == [1]
+    assert cover([[0, 1]], 2, (np.array([5, 1]),)) == [0]
+    rng = np.random.default_rng(3)
+    pairs = rng.integers(0, 60, (200, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    taken = greedy_cover(pairs, 60)
+    assert (taken[pairs[:, 0]] | taken[pairs[:, 1]]).all()
+    assert np.array_equal(taken, greedy_cover(pairs[::-1], 60))  # whatever the order of the pairs
+
+
+@pytest.fixture(scope="module")
+def wrinkled():
+    """A body wrinkled so sharply that the plan's coat meets itself and dips into the body at rest."""
+    m = trimesh.creation.icosphere(subdivisions=3)
+    V = m.vertices * (1 + 0.3 * np.sin(5 * m.vertices[:, :1]) * np.cos(5 * m.vertices[:, 1:2]))
+    return _coat(V, m.faces, count=600, scale=0.4)
+
+
+def test_untangle_leaves_out_the_tangled_feathers_and_keeps_the_rest_bit_for_bit(wrinkled):
+    """With ``untangle``, in each of two key states, the rest coat has no intersecting pair and no
+    vertex inside the body; the kept feathers are the plan's without it, bit for bit; every
+    feather left out was inside or in a pair, and fewer go than there were pairs."""
+    from farmcoat.measure import feather_pairs, inside
+
+    surface, spec = wrinkled
+    t = spec.template
+    g = grow(surface, spec)
+    states = [_turned(g, spec, a, k) for a, k in ((0.0, 1.0), (10.0, 0.9))]
+    args = (surface.vertices, surface.faces, surface.normals)
+    Ts, ss = np.stack([T for T, _ in states]), np.stack([s for _, s in states])
+    plain = LevelPlan.build(*args, Ts, ss, g.roots, t)
+    clean = LevelPlan.build(*args, Ts, ss, g.roots, t, untangle=True)
+    keep = np.isin(plain.roots, clean.roots)
+    assert np.array_equal(plain.roots[keep], clean.roots)
+    outer = np.delete(np.arange(len(t.vertices)), t.base)
+    tangled = np.zeros(len(plain.roots), bool)
+    total = 0
+    for state in (0, 1):
+        P, Q = plain.feathers_at(state), clean.feathers_at(state)
+        pairs = feather_pairs(P, t.faces, t.base)
+        ins = inside(surface.vertices, surface.faces, P[:, outer].reshape(-1, 3)).reshape(len(P), -1).any(axis=1)
+        assert len(pairs) and ins.any()  # the case is not trivial
+        tangled[pairs.reshape(-1)] = True
+        tangled |= ins
+        total += len(pairs) + int(ins.sum())
+        assert np.array_equal(P[keep], Q)
+        assert len(feather_pairs(Q, t.faces, t.base)) == 0
+        assert not inside(surface.vertices, surface.faces, Q[:, outer].reshape(-1, 3)).any()
+        # and grown on a frame at rest, the kept coat is the rest coat
+        R = levels_deform(g.field, t, clean.roots, 1.0, clean, *args[:2], state)
+        assert np.array_equal(R, Q)
+    assert (tangled[~keep]).all() and 0 < (~keep).sum() < total
+    # the plan's other fields follow the kept rows
+    assert np.array_equal(clean.row_of[clean.roots], np.arange(len(clean.roots)))
+    assert np.array_equal(clean.slot, plain.slot[keep]) and np.array_equal(clean.hmax, plain.hmax[keep])
+    assert np.array_equal(clean.radii(surface.vertices, clean.roots), plain.radii(surface.vertices, clean.roots))
+
+
+def test_untangle_in_a_job():
+    """A job's ``untangle`` needs deform: levels; with it the frame's coat grows the plan's roots."""
+    from pathlib import Path
+
+    from farmcoat.errors import FarmcoatError
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot, frame_coat
+    from farmcoat.quality import deform_overrides
+
+    scales = Path(__file__).resolve().parents[1] / "jobs" / "scales.yaml"
+    job = load_job(scales, {"render": None, "coats.0.deform": "levels", "coats.0.untangle": True})
+    shot = Shot(job, frames=[1])
+    assert np.array_equal(frame_coat(shot, 1).grown[0].roots, shot.coat_roots(0))
+    assert deform_overrides(job, "field")["coats.0.untangle"] is False
+    with pytest.raises(FarmcoatError, match=r"coats\[0\]\.untangle: untangle needs deform: levels"):
+        load_job(scales, {"coats.0.untangle": True})
+    with pytest.raises(FarmcoatError, match=r"coats\[0\]\.untangle"):
+        load_job(scales, {"coats.0.deform": "levels", "coats.0.untangle": "sometimes"})

@@ -18,7 +18,7 @@ LATER_FIELDS = {
     "Job": {"quality", "export"},
     "RenderSpec": {"channel_names", "exr_parts", "lod"},
     "FieldSpec": {"cutoff"},
-    "CoatSpec": {"max_stem"},
+    "CoatSpec": {"max_stem", "untangle"},
     "MaterialSpec": {
         "tip_colour",
         "tip_length",

@@ -192,12 +192,17 @@ class CoatSpec(Spec):
     #: ``deform: levels`` only: leave out the feathers whose level would float their base more than
     #: this many feather lengths above the root (see :meth:`farmcoat.levels.LevelPlan.build`)
     max_stem: Optional[Positive] = None
+    #: ``deform: levels`` only: leave out, once per shot, the fewest feathers that leave no two
+    #: meeting on the rest pose in any key state (see :meth:`farmcoat.levels.LevelPlan.build`)
+    untangle: bool = False
     keys: Annotated[list[KeySpec], Field(min_length=1)]
 
     @model_validator(mode="after")
     def _stem_needs_levels(self):
         if self.max_stem is not None and self.deform != "levels":
             raise invalid(f"max_stem needs deform: levels (this coat is deform: {self.deform})", "max_stem")
+        if self.untangle and self.deform != "levels":
+            raise invalid(f"untangle needs deform: levels (this coat is deform: {self.deform})", "untangle")
         return self
 
     def scale_at(self, frame) -> float:
