@@ -11,7 +11,7 @@ the pairs between them. The wing fold: pairs per frame (range over the frames), 
 motion in the root's skin frame, in feather lengths, frame to frame).
 
     .venv/bin/python benchmarks/bench_quality.py [--jobs demo,quills] [--frames 1-48] [--quick]
-    .venv/bin/python benchmarks/bench_quality.py --max-stem 0.5 [--jobs ...]   # levels with max_stem only
+    .venv/bin/python benchmarks/bench_quality.py --max-stem 0.5 [--untangle] [--jobs ...]   # levels with max_stem only
 
 Figures on this machine (2 cores shared with other work), 2026-12-15, in full in
 benchmarks/bench_quality.md (F: `deform: field`, R: `rigid`, L: `levels`). In short, pairs F / R / L:
@@ -195,14 +195,15 @@ def body_rows(count: int = 160) -> list[str]:
     return rows
 
 
-def stem_rows(path: Path, max_stem: float) -> list[str]:
-    """Rows for one job with every coat on ``deform: levels`` and ``max_stem``: feathers kept of
-    placed, pairs, inside, bald (its first frame)."""
+def stem_rows(path: Path, max_stem: float, untangle: bool = False) -> list[str]:
+    """Rows for one job with every coat on ``deform: levels`` and ``max_stem`` (and ``untangle``):
+    feathers kept of placed, pairs, inside, bald (its first frame)."""
     from farmcoat.job import load_job
     from farmcoat.pipeline import Shot
 
     n = len(load_job(path, {"render": None}).coats)
     ov = {**{f"coats.{i}.deform": "levels" for i in range(n)}, **{f"coats.{i}.max_stem": max_stem for i in range(n)}}
+    ov.update({f"coats.{i}.untangle": True for i in range(n) if untangle})
     frame = first_frame(path)
     q = quality.measure_job(path, frames=[frame], overrides=ov)[0]
     placed = Shot(load_job(path, {"render": None}), frames=[frame]).root_indices
@@ -236,13 +237,15 @@ def main():
     ap.add_argument("--frames", default="1-48", help="the wing fold's frames (default 1-48)")
     ap.add_argument("--quick", action="store_true", help="the wing fold every 8th frame only, demo timed once")
     ap.add_argument("--max-stem", type=float, help="only the table of every coat on levels with this max_stem")
+    ap.add_argument("--untangle", action="store_true", help="with --max-stem: and untangle: true")
     args = ap.parse_args()
     names = args.jobs.split(",") if args.jobs else sorted(p.stem for p in (ROOT / "jobs").glob("*.yaml"))
     if args.max_stem is not None:
-        print(f"| levels, max_stem {args.max_stem:g} | feathers kept | pairs | inside | bald |")
+        also = ", untangle" if args.untangle else ""
+        print(f"| levels, max_stem {args.max_stem:g}{also} | feathers kept | pairs | inside | bald |")
         print("| --- | --- | --- | --- | --- |")
         for name in names:
-            for row in stem_rows(ROOT / "jobs" / f"{name}.yaml", args.max_stem):
+            for row in stem_rows(ROOT / "jobs" / f"{name}.yaml", args.max_stem, args.untangle):
                 print(row, flush=True)
         return
     t0 = time.perf_counter()

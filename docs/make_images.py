@@ -24,6 +24,14 @@ colour-map`` makes it alone):
     .venv/bin/farmcoat run jobs/spot.yaml
     .venv/bin/farmcoat run jobs/spot.yaml --out out/spot-body --set 'coats.0.roots={indices: [0]}'
 
+docs/closeup-field-vs-levels.png is the demo's frame 1 seen close to Spot's flank, its coat on
+``deform: field`` and as the job has it (``levels``, ``max_stem`` 0.5, ``untangle``); ``python
+docs/make_images.py closeup`` makes it alone:
+    C="--frames 1 --set render.camera.origin=[1.25,0.35,0.2] --set render.camera.target=[0.3,0,0.35]"
+    C="$C --set render.camera.fov=22 --set render.width=400 --set render.height=320 --set render.spp=32"
+    .venv/bin/farmcoat run jobs/demo.yaml $C --out out/demo-closeup-field \
+        --set coats.0.deform=field --set coats.0.max_stem=null --set coats.0.untangle=false
+    .venv/bin/farmcoat run jobs/demo.yaml $C --out out/demo-closeup-levels
 docs/bird-flap.gif is the flap, every second frame, small and at 4 spp (about 10 s a frame on 2 cores):
 
     .venv/bin/farmcoat run jobs/bird.yaml --frames 1-48x2 -j 2 --out out/bird-flap \
@@ -81,11 +89,19 @@ def colour_map_sheet() -> None:
     write_png(ROOT / "docs" / "colour-map.png", contact_sheet(images, labels, columns=3))
 
 
+def closeup_sheet() -> None:
+    images = [frame_image(f"demo/demo-closeup-{mode}", 1) for mode in ("field", "levels")]
+    labels = ["deform: field (FIELD.md)", "deform: levels, max_stem 0.5, untangle (the demo)"]
+    write_png(ROOT / "docs" / "closeup-field-vs-levels.png", contact_sheet(images, labels, columns=2))
+
+
 def main() -> None:
-    if sys.argv[1:] == ["colour-map"]:
-        colour_map_sheet()
+    alone = {"colour-map": colour_map_sheet, "closeup": closeup_sheet}
+    if len(sys.argv) == 2 and sys.argv[1] in alone:
+        alone[sys.argv[1]]()
         return
     colour_map_sheet()
+    closeup_sheet()
     write_png(ROOT / "docs" / "demo.png", frame_image("demo", 1))
     images = [frame_image(job, frame) for job, frame in SHEET]
     labels = [label(job, frame) for job, frame in SHEET]

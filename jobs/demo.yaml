@@ -21,9 +21,12 @@ coats:
     field: {n1: 0.3, n2: 0.03, k1: 8, k2: 8, b: 0.01, neighbours: 10}
     # Each feather on its own level set (README: the deform modes), planned in the key state of
     # every frame as the back's keys turn; the few that would stand more than half a feather's
-    # length off the skin are left out: 94 intersecting pairs at frame 1 against field-line's 8007.
+    # length off the skin are left out, then the few that still meet another or dip into the body
+    # (untangle): no intersecting pair and no vertex inside in any frame, against field-line's
+    # 7566-8007 pairs and 1.3 % inside.
     deform: levels
     max_stem: 0.5
+    untangle: true
     keys:
       - near: [0.0, 0.30, -0.67]      # snout: small feathers pointing up the face
         curve: [{frame: 1, direction: [0, 1, 0], length: 0.06}]

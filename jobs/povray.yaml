@@ -15,6 +15,7 @@ coats:
     field: {n1: 0.3, n2: 0.03, k1: 8, k2: 8, b: 0.01, neighbours: 10}
     deform: levels    # as the demo's coat (jobs/demo.yaml)
     max_stem: 0.5
+    untangle: true
     keys:
       - near: [0.0, 0.30, -0.67]      # snout: small feathers pointing up the face
         curve: [{frame: 1, direction: [0, 1, 0], length: 0.06}]
