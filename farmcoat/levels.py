@@ -460,9 +460,10 @@ class LevelPlan:
         pairs). The plan's ``roots`` are then the kept ones, in their order.
 
         With ``untangle``, the plan's coat is then grown in each key state on the rest pose (or in
-        ``poses``: (state, vertices, normals) of the body at some of the shot's frames) and tested
-        with the exact tests ``farmcoat measure`` counts with; the feathers with a vertex inside the
-        body, then the fewest that leave no intersecting pair, are left out (:meth:`tangled_rows`).
+        ``poses``: (state, vertices, normals) of the body at some of the shot's frames, with the
+        other coats it must not meet there) and tested with the exact tests ``farmcoat measure``
+        counts with; the feathers with a vertex inside the body or meeting another coat, then the
+        fewest that leave no intersecting pair, are left out (:meth:`tangled_rows`).
         The others keep their slots and heights bit for bit, so in those poses no feather enters
         the body and no two meet. This search runs once per shot: frames still grow each feather
         from its own root alone."""
@@ -638,14 +639,15 @@ class LevelPlan:
         return out
 
     def tangled_rows(self, template, poses=None) -> np.ndarray:
-        """Rows (sorted) whose leaving out leaves none of the plan's feathers in the body and no two
-        meeting, in each of ``poses`` ((state, vertices, normals) triples, :meth:`feathers_at`;
-        default: every key state on the rest pose), as ``farmcoat measure`` counts them
-        (:func:`farmcoat.measure.inside` for the vertices but the base, and
-        :func:`farmcoat.measure.feather_pairs`). Every feather with a vertex inside goes, then a
-        greedy cover of the pairs (:func:`greedy_cover`; ties: the higher base, then the higher
-        root vertex)."""
-        from .measure import body_tree, feather_pairs, inside
+        """Rows (sorted) whose leaving out leaves none of the plan's feathers in the body, none
+        meeting another coat and no two meeting, in each of ``poses`` ((state, vertices, normals)
+        of :meth:`feathers_at`, and optionally a fourth item: the other coats there, a list of
+        (feathers (K,J',3), faces, base vertex); default: every key state on the rest pose), as
+        ``farmcoat measure`` counts them (:func:`farmcoat.measure.inside` for the vertices but the
+        base, :func:`~farmcoat.measure.cross_pairs`, :func:`~farmcoat.measure.feather_pairs`).
+        Every feather inside or meeting another coat goes, then a greedy cover of the pairs
+        (:func:`greedy_cover`; ties: the higher base, then the higher root vertex)."""
+        from .measure import body_tree, cross_pairs, feather_pairs, inside
 
         M, J = self.face.shape[1:]
         if poses is None:
@@ -653,11 +655,13 @@ class LevelPlan:
         others = np.arange(J) != template.base
         dropped = np.zeros(M, np.bool_)
         found = []
-        for state, vertices, normals in poses:
+        for state, vertices, normals, *coats in poses:
             V = self.rest_vertices if vertices is None else np.asarray(vertices, np.float64)
             X = self.feathers_at(state, V, normals)
             ins = inside(V, self.faces, X[:, others].reshape(-1, 3), body_tree(V, self.faces))
             dropped |= ins.reshape(M, -1).any(axis=1)
+            for feathers, faces, base in coats[0] if coats else []:
+                dropped[cross_pairs(X, template.faces, feathers, faces, template.base, base)[:, 0]] = True
             found.append(feather_pairs(X, template.faces, template.base))
         pairs = np.unique(np.concatenate(found), axis=0) if found else np.zeros((0, 2), np.int64)
         pairs = pairs[~(dropped[pairs[:, 0]] | dropped[pairs[:, 1]])]
@@ -727,7 +731,9 @@ class LevelPlan:
 
         poses = options.pop("poses", None) or []
         inputs = [vertices, faces, normals, tangents, scales, roots, template.vertices, template.faces]
-        inputs += [np.asarray(a) for pose in poses for a in pose]
+        for state, V, N, *coats in poses:
+            inputs += [np.asarray(state), V, N] + [np.asarray(a) for coat in (coats[0] if coats else []) for a in coat]
+            inputs.append(np.asarray(len(coats[0]) if coats else -1))
         digest = hashlib.sha256(repr((sorted(options.items()), len(poses))).encode())
         for module in (__file__, _levels_kernels.__file__):
             digest.update(Path(module).read_bytes())

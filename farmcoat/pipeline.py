@@ -18,7 +18,7 @@ import numpy as np
 from ._version import __version__
 from .animation import load_body, load_texcoords
 from .camera import Camera, spheres_casting_into_frustum
-from .coat import Coat, CoatInputs, Roots, Surface, grow
+from .coat import Coat, CoatInputs, GrownCoat, Roots, Surface, grow
 from .errors import FarmcoatError
 from .feather import Template
 from .frameranges import FrameSet, format_frames
@@ -185,17 +185,52 @@ class Shot:
             )
         return self._plans[coat_index]
 
+    def grow_coat(
+        self, coat_index: int, frame: int, body_vertices, surface: Surface, roots=None, cull=None
+    ) -> GrownCoat:
+        """Coat ``coat_index`` at ``frame``, the body's vertices there ``body_vertices`` and its welded
+        ``surface``: every feather of :meth:`coat_roots` (or those of ``roots``), less what ``cull``
+        drops."""
+        keys, vectors = key_vectors_at(
+            self.curves[coat_index],
+            frame,
+            self.body.rest_vertices,
+            body_vertices,
+            self.body.faces,
+            self.rest_normals,
+            surface.body_normals(),
+        )
+        spec = self.coat_inputs(coat_index, frame, keys, vectors)
+        chosen = self.coat_roots(coat_index) if roots is None else roots
+        plan = self.plan(coat_index)
+        state = 0 if plan is None else self.level_state(coat_index, frame)
+        return grow(surface, spec, roots=chosen, cull=cull, plan=plan, state=state)
+
+    def _yields_to(self, coat_index: int) -> list[int]:
+        """The coats an untangling coat must not meet: every coat before it, and every coat after
+        it that does not untangle itself (those that do yield to it)."""
+        coats = self.job.coats
+        return [j for j in range(len(coats)) if j < coat_index or (j > coat_index and not coats[j].untangle)]
+
     def _untangle_poses(self, coat_index: int) -> list | None:
-        """Where a coat's ``untangle`` tests the plan: on a moving body, the pose and key state of
-        each of the job's frames that the key states sample (:meth:`_key_states`); on a still one,
-        None (each key state on the rest pose)."""
-        if self.body.frame_range is None:
+        """Where a coat's ``untangle`` tests the plan: the pose and key state of each of the job's
+        frames that the key states sample (:meth:`_key_states`), with the coats it yields to
+        (:meth:`_yields_to`) grown in full there; None on a still body with no other coat (each key
+        state on the rest pose)."""
+        others = self._yields_to(coat_index)
+        if self.body.frame_range is None and not others:
             return None
         states = self._key_states(coat_index)
         poses = []
         for frame in self.job.frame_set().sample(self.KEY_STATES):
-            surface = self.surface.moved(self.body.vertices_at(frame))
-            poses.append((states[self._key_state(coat_index, frame)][0], surface.vertices, surface.normals))
+            V = self.body.vertices_at(frame)
+            surface = self.surface.moved(V)
+            coats = []
+            for j in others:
+                g = self.grow_coat(j, frame, V, surface)
+                coats.append((g.feathers, g.spec.template.faces, g.spec.template.base))
+            state = states[self._key_state(coat_index, frame)][0]
+            poses.append((state, surface.vertices, surface.normals, coats))
         return poses
 
     def coat_roots(self, coat_index: int) -> np.ndarray:
@@ -414,17 +449,12 @@ def frame_coat(shot: Shot | Job, frame: int, roots: list | None = None) -> Frame
     V = shot.body.vertices_at(frame)
     F = shot.body.faces
     surface = shot.surface.moved(V)
-    normals = surface.body_normals()
     cull = _cull_for(shot, frame) if roots is None else None
     out = FrameCoats(frame, V, F, texcoords=shot.texcoords)
     for i in range(len(job.coats)):
-        keys, vectors = key_vectors_at(shot.curves[i], frame, shot.body.rest_vertices, V, F, shot.rest_normals, normals)
-        spec = shot.coat_inputs(i, frame, keys, vectors)
         try:
-            chosen = shot.coat_roots(i) if roots is None else np.asarray(roots[i], dtype=np.int64)
-            plan = shot.plan(i)
-            state = 0 if plan is None else shot.level_state(i, frame)
-            out.grown.append(grow(surface, spec, roots=chosen, cull=cull, plan=plan, state=state))
+            chosen = None if roots is None else np.asarray(roots[i], dtype=np.int64)
+            out.grown.append(shot.grow_coat(i, frame, V, surface, roots=chosen, cull=cull))
             levels = shot.lod_levels(i)
             out.levels.append(None if levels is None else levels[out.grown[-1].roots])
         except FarmcoatError as exc:

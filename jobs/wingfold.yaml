@@ -23,11 +23,12 @@ coats:
     field: {n1: 0.3, n2: 0.03, k1: 8, k2: 8, b: 0.01, neighbours: 10}
     # Each feather on its own level set, planned in the key state of each of the job's frames,
     # those that would stand more than half a feather's length off the skin left out, then those
-    # that still meet another or dip into the wing in the pose of one of the job's frames
-    # (untangle; README: the deform modes): over frames 1-48, no intersecting pair, no vertex
-    # inside and no tip moving more than 0.1 feather lengths in a frame, against field-line's
-    # 8726-10551 pairs a frame and 188 such pops. The flight feathers reach past the wing's edge,
-    # which levels would squash onto it: they stay on field.
+    # that still meet another, a flight feather or dip into the wing in the pose of one of the
+    # job's frames (untangle; README: the deform modes): over frames 1-48, no intersecting pair,
+    # none with the flight feathers, no vertex inside and no tip moving more than 0.1 feather
+    # lengths in a frame, against field-line's 8726-10551 pairs a frame and 188 such pops. The
+    # flight feathers reach past the wing's edge, which levels would squash onto it: they stay on
+    # field.
     deform: levels
     max_stem: 0.5
     untangle: true

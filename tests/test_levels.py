@@ -591,3 +591,41 @@ def test_untangle_in_a_job():
         load_job(scales, {"coats.0.untangle": True})
     with pytest.raises(FarmcoatError, match=r"coats\[0\]\.untangle"):
         load_job(scales, {"coats.0.deform": "levels", "coats.0.untangle": "sometimes"})
+
+
+def test_untangle_yields_to_another_coat(wrinkled):
+    """Given another coat in a pose, ``untangle`` also leaves out the feathers that meet it: none of
+    the kept ones does, and those are the plan's without untangle, bit for bit."""
+    from farmcoat.measure import cross_pairs, feather_pairs
+
+    surface, spec = wrinkled
+    t = spec.template
+    g = grow(surface, spec)
+    other = grow(surface, CoatInputs(**{**spec.__dict__, "roots": Roots("count", 150), "scale": 0.5}))
+    coat = (other.feathers, other.spec.template.faces, other.spec.template.base)
+    args = (surface.vertices, surface.faces, surface.normals, g.tangents, g.scales * float(spec.scale), g.roots, t)
+    plain = LevelPlan.build(*args)
+    alone = LevelPlan.build(*args, untangle=True)
+    beside = LevelPlan.build(*args, untangle=True, poses=[(0, surface.vertices, surface.normals, [coat])])
+    assert len(cross_pairs(alone.feathers_at(0), t.faces, *coat[:2], t.base, coat[2]))  # not trivial
+    assert len(cross_pairs(beside.feathers_at(0), t.faces, *coat[:2], t.base, coat[2])) == 0
+    assert len(feather_pairs(beside.feathers_at(0), t.faces, t.base)) == 0
+    assert 0 < len(beside.roots) < len(alone.roots)
+    keep = np.isin(plain.roots, beside.roots)
+    assert np.array_equal(plain.feathers_at(0)[keep], beside.feathers_at(0))
+
+
+def test_an_untangling_coat_yields_to_the_coats_before_it_and_to_those_that_do_not_untangle():
+    from pathlib import Path
+
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot
+
+    quills = Path(__file__).resolve().parents[1] / "jobs" / "quills.yaml"
+    levels = {"render": None, "coats.0.deform": "levels", "coats.1.deform": "levels"}
+    shot = Shot(load_job(quills, {**levels, "coats.1.untangle": True}), frames=[1])
+    assert shot._yields_to(1) == [0]
+    shot = Shot(load_job(quills, {**levels, "coats.0.untangle": True}), frames=[1])
+    assert shot._yields_to(0) == [1]  # the fur does not untangle: the quills must not meet it
+    shot = Shot(load_job(quills, {**levels, "coats.0.untangle": True, "coats.1.untangle": True}), frames=[1])
+    assert shot._yields_to(0) == [] and shot._yields_to(1) == [0]
