@@ -659,7 +659,7 @@ class LevelPlan:
             V = self.rest_vertices if vertices is None else np.asarray(vertices, np.float64)
             X = self.feathers_at(state, V, normals)
             ins = inside(V, self.faces, X[:, others].reshape(-1, 3), body_tree(V, self.faces))
-            dropped |= ins.reshape(M, -1).any(axis=1)
+            dropped |= ins.reshape(M, J - 1).any(axis=1)
             for feathers, faces, base in coats[0] if coats else []:
                 dropped[cross_pairs(X, template.faces, feathers, faces, template.base, base)[:, 0]] = True
             found.append(feather_pairs(X, template.faces, template.base))

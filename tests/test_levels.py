@@ -571,6 +571,7 @@ def test_untangle_leaves_out_the_tangled_feathers_and_keeps_the_rest_bit_for_bit
     assert np.array_equal(clean.row_of[clean.roots], np.arange(len(clean.roots)))
     assert np.array_equal(clean.slot, plain.slot[keep]) and np.array_equal(clean.hmax, plain.hmax[keep])
     assert np.array_equal(clean.radii(surface.vertices, clean.roots), plain.radii(surface.vertices, clean.roots))
+    assert LevelPlan.build(*args, Ts, ss, g.roots[:0], t, untangle=True).roots.size == 0  # no feathers at all
 
 
 def test_untangle_in_a_job():
