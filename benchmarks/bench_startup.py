@@ -43,6 +43,14 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     frame, where eight processes pay 1.50 s each: after the chunk's first frame each further one
     costs about 0.18 s (the managers' chunked tasks, `farmcoat export --opencue/--deadline --chunk
     N`, now run one process a chunk)
+    later, 2026-12-15 afternoon (2-core machine, shared), the demo's coat now also untangled:
+    field warm 1.58 s, levels warm 1.59 s (cold 2.21 s), the chunk of eight 1.83 s (0.23 s a
+    frame). Where the warm field frame's 2.06 s under cProfile go: Mitsuba's set_variant 0.54 s,
+    of which 0.33 s is Mitsuba registering its Python AD integrators (prb and the others, each
+    rewritten by @dr.syntax through inspect.getsource and ast at import; the wheel's LLVM variants
+    are all AD variants, so farmcoat cannot skip it without patching Mitsuba), numba loading its
+    cached kernels and building its typing context 0.34 s, the job schema (pydantic) 0.39 s, the
+    runner's other imports 0.26 s, the coat and the render themselves under 0.1 s. Still not halved.
 """
 
 from __future__ import annotations
@@ -64,7 +72,7 @@ FARMCOAT = Path(sys.executable).with_name("farmcoat")
 #: plan of four key states the warm runs load from the cache).
 TINY_FRAME = ["--frame", "1", "--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
 TINY_FRAME += ["--set", "coats.0.roots.count=50"]
-FIELD = ["--set", "coats.0.deform=field", "--set", "coats.0.max_stem=null"]
+FIELD = ["--set", "coats.0.deform=field", "--set", "coats.0.max_stem=null", "--set", "coats.0.untangle=false"]
 
 
 def best_of(command: list[str], repeat: int, env: dict[str, str] | None = None) -> float:
