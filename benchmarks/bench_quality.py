@@ -13,6 +13,10 @@ motion in the root's skin frame, in feather lengths, frame to frame).
     .venv/bin/python benchmarks/bench_quality.py [--jobs demo,quills] [--frames 1-48] [--quick]
     .venv/bin/python benchmarks/bench_quality.py --max-stem 0.5 [--untangle] [--jobs ...]   # levels with max_stem only
 
+After `untangle` (2026-12-15, afternoon; bench_quality.md's last table): L for the jobs with their own
+levels settings (demo, spot, povray, wing fold contour) has 0 pairs and 0.00 % inside, bald 10.4-11.6 %
+against field's 6.2-8.4 %; the wing fold's contour coat 0 pairs and no pop over 0.1 L in all 48 frames.
+
 Figures on this machine (2 cores shared with other work), 2026-12-15, in full in
 benchmarks/bench_quality.md (F: `deform: field`, R: `rigid`, L: `levels`). In short, pairs F / R / L:
 demo 8007 / 9693 / 2693 (inside 1.34 / 21.3 / 0.20 %), bunny 15833 / 15611 / 2113, cow 10354 /
