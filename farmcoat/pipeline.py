@@ -475,9 +475,15 @@ def describe(shot: Shot) -> str:
         roots = shot.root_indices[i]
         tpl = shot.templates[i]
         where = " within a region" if shot.roots[i].region is not None or shot.roots[i].centre is not None else ""
+        # A levels coat's max_stem and untangle leave feathers out when the shot is planned (not here).
+        left_out = [f"max_stem {coat.max_stem:g}"] if coat.max_stem is not None else []
+        left_out += ["untangle"] if coat.untangle else []
+        verb = "leave" if len(left_out) > 1 else "leaves"
+        fewer = f", less those {' and '.join(left_out)} {verb} out" if left_out else ""
         lines.append(
             f"coat {coat.name}: {tpl.name} ({len(tpl.vertices)} vertices), roots {shot.roots[i].mode}{where}: "
-            f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys"
+            f"{len(roots)} feathers, {len(roots) * len(tpl.vertices)} vertices, {len(coat.keys)} keys, "
+            f"deform {coat.deform}{fewer}"
         )
     if job.render is not None:
         r = job.render

@@ -45,6 +45,8 @@ def test_example_validates_and_describes_its_coats(path):
         count = len(shot.roots[i].select(shot.surface))
         assert f"coat {coat.name}: " in text
         assert f"{count} feathers" in text
+        line = next(x for x in text.splitlines() if x.startswith(f"coat {coat.name}: "))
+        assert f"deform {coat.deform}" in line and ("untangle" in line) == coat.untangle
 
 
 @pytest.mark.parametrize("path", JOBS, ids=lambda p: p.stem)
