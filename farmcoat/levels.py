@@ -19,7 +19,12 @@ The construction (see ``../shared/LAYERS.md`` for the reasoning and the measured
   - all of this in each key state of the shot (the orientation field and scales at its frames,
     when its keys move): footprints that overlap in any state conflict, each slot lies below the
     feather's levels in every state, and each later state's feet follow the previous one's by the
-    laid template's motion (so none jumps across the body as the keys turn).
+    laid template's motion (so none jumps across the body as the keys turn);
+  - with ``max_stem``, the feathers whose base would float too high are left out and the rest
+    planned again; with ``untangle``, the coat is grown in each state (or in the poses of the
+    shot's sampled frames, beside the other coats) and tested exactly, and the feathers that are
+    inside the body, meet another coat or are needed to cover the intersecting pairs are left out,
+    the rest unchanged (the triangulation's error can outrun the level gap on sharply curved skin).
 
 * Every frame (:func:`levels_deform`): vertex j of feather i is its foot point ``q_j`` (in the
   frame's key state) on the moved surface, lifted along the interpolated vertex normal by
