@@ -56,6 +56,9 @@ coats:
         curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
       - near: [-0.2, -0.7, 0.79]
         curve: [{frame: 1, direction: [0, -1, 0], length: 0.09}]
+# Every frame's coat is measured with exact tests and recorded in the manifest; `farmcoat check`
+# fails a frame with an intersecting pair or a vertex inside the body, even if its image passes.
+quality: {max_pairs: 0, max_inside_percent: 0}
 render:
   renderer: mitsuba
   width: 320
