@@ -71,7 +71,7 @@ FARMCOAT = Path(sys.executable).with_name("farmcoat")
 #: figures before the demo moved to deform: levels measured) and as the job has it (levels, whose
 #: plan of four key states the warm runs load from the cache).
 TINY_FRAME = ["--frame", "1", "--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
-TINY_FRAME += ["--set", "coats.0.roots.count=50"]
+TINY_FRAME += ["--set", "coats.0.roots.count=50", "--set", "quality=null"]  # the demo measures its coat
 FIELD = ["--set", "coats.0.deform=field", "--set", "coats.0.max_stem=null", "--set", "coats.0.untangle=false"]
 
 
