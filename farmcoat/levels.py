@@ -730,16 +730,19 @@ class LevelPlan:
         """:meth:`build`, kept on disk by :mod:`farmcoat.diskcache` under a hash of every input, the
         options and this construction's code (so a changed body, key, template or farmcoat builds
         anew): each process of a farm that renders the shot loads the plan instead of building it.
-        ``poses`` (see :meth:`build`) are hashed as inputs."""
+        ``poses`` (see :meth:`build`) are hashed as inputs; or, costly to make, they are a function
+        returning them, called only when the plan is built, and ``poses_key`` (a string) stands
+        for them in the hash."""
         from . import _levels_kernels
         from .diskcache import cached_arrays
 
-        poses = options.pop("poses", None) or []
+        poses, poses_key = options.pop("poses", None), options.pop("poses_key", None)
         inputs = [vertices, faces, normals, tangents, scales, roots, template.vertices, template.faces]
-        for state, V, N, *coats in poses:
+        for state, V, N, *coats in [] if callable(poses) else poses or []:
             inputs += [np.asarray(state), V, N] + [np.asarray(a) for coat in (coats[0] if coats else []) for a in coat]
             inputs.append(np.asarray(len(coats[0]) if coats else -1))
-        digest = hashlib.sha256(repr((sorted(options.items()), len(poses))).encode())
+        told = poses_key if callable(poses) else len(poses or [])
+        digest = hashlib.sha256(repr((sorted(options.items()), told)).encode())
         for module in (__file__, _levels_kernels.__file__):
             digest.update(Path(module).read_bytes())
         for a in inputs:
@@ -749,9 +752,8 @@ class LevelPlan:
         names = [f.name for f in dataclasses.fields(cls)]
 
         def compute() -> dict[str, np.ndarray]:
-            plan = cls.build(
-                vertices, faces, normals, tangents, scales, roots, template, poses=poses or None, **options
-            )
+            made = poses() if callable(poses) else poses
+            plan = cls.build(vertices, faces, normals, tangents, scales, roots, template, poses=made, **options)
             return {name: np.asarray(getattr(plan, name)) for name in names}
 
         arrays = cached_arrays("levels-" + digest.hexdigest(), compute)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -171,6 +172,7 @@ class Shot:
 
             coat = self.job.coats[coat_index]
             fields = [self._rest_field(coat_index, frame) for _, frame in self._key_states(coat_index).values()]
+            poses_key, poses = self._untangle_poses(coat_index) if coat.untangle else (None, None)
             self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
                 self.surface.faces,
@@ -181,7 +183,8 @@ class Shot:
                 self.templates[coat_index],
                 max_stem=coat.max_stem,
                 untangle=coat.untangle,
-                poses=self._untangle_poses(coat_index) if coat.untangle else None,
+                poses=poses,
+                poses_key=poses_key,
             )
         return self._plans[coat_index]
 
@@ -212,26 +215,44 @@ class Shot:
         coats = self.job.coats
         return [j for j in range(len(coats)) if j < coat_index or (j > coat_index and not coats[j].untangle)]
 
-    def _untangle_poses(self, coat_index: int) -> list | None:
-        """Where a coat's ``untangle`` tests the plan: the pose and key state of each of the job's
-        frames that the key states sample (:meth:`_key_states`), with the coats it yields to
-        (:meth:`_yields_to`) grown in full there; None on a still body with no other coat (each key
-        state on the rest pose)."""
+    def _untangle_poses(self, coat_index: int):
+        """Where a coat's ``untangle`` tests the plan: ``(key, poses)``, ``poses()`` the pose and key
+        state of each of the job's frames that the key states sample (:meth:`_key_states`), with
+        the coats it yields to (:meth:`_yields_to`) grown in full there, and ``key`` a digest of
+        what those depend on (the job's coats, the body at those frames, the other coats' templates
+        and placements, farmcoat's code), so that a process that finds the plan in the disk cache
+        grows none of them; ``(None, None)`` on a still body with no other coat (each key state on
+        the rest pose)."""
         others = self._yields_to(coat_index)
         if self.body.frame_range is None and not others:
-            return None
+            return None, None
         states = self._key_states(coat_index)
-        poses = []
-        for frame in self.job.frame_set().sample(self.KEY_STATES):
-            V = self.body.vertices_at(frame)
-            surface = self.surface.moved(V)
-            coats = []
-            for j in others:
-                g = self.grow_coat(j, frame, V, surface)
-                coats.append((g.feathers, g.spec.template.faces, g.spec.template.base))
-            state = states[self._key_state(coat_index, frame)][0]
-            poses.append((state, surface.vertices, surface.normals, coats))
-        return poses
+        frames = self.job.frame_set().sample(self.KEY_STATES)
+        digest = hashlib.sha256(self.job.model_dump_json(include={"coats"}).encode())
+        for path in sorted(Path(__file__).parent.rglob("*.py")):
+            digest.update(path.read_bytes())
+        for frame in frames:
+            digest.update(np.float64(frame).tobytes())
+            digest.update(np.int64(states[self._key_state(coat_index, frame)][0]).tobytes())
+            digest.update(np.ascontiguousarray(self.body.vertices_at(frame)).tobytes())
+        for j in others:
+            for a in (self.templates[j].vertices, self.templates[j].faces, self.root_indices[j]):
+                digest.update(np.ascontiguousarray(a).tobytes())
+
+        def poses() -> list:
+            out = []
+            for frame in frames:
+                V = self.body.vertices_at(frame)
+                surface = self.surface.moved(V)
+                coats = []
+                for j in others:
+                    g = self.grow_coat(j, frame, V, surface)
+                    coats.append((g.feathers, g.spec.template.faces, g.spec.template.base))
+                state = states[self._key_state(coat_index, frame)][0]
+                out.append((state, surface.vertices, surface.normals, coats))
+            return out
+
+        return digest.hexdigest(), poses
 
     def coat_roots(self, coat_index: int) -> np.ndarray:
         """The surface vertices that grow the coat's feathers: its placement, less those that a

@@ -630,3 +630,28 @@ def test_an_untangling_coat_yields_to_the_coats_before_it_and_to_those_that_do_n
     assert shot._yields_to(0) == [1]  # the fur does not untangle: the quills must not meet it
     shot = Shot(load_job(quills, {**levels, "coats.0.untangle": True, "coats.1.untangle": True}), frames=[1])
     assert shot._yields_to(0) == [] and shot._yields_to(1) == [0]
+
+
+def test_an_untangled_plan_beside_other_coats_is_found_in_the_cache_without_growing_them(tmp_path, monkeypatch):
+    """A process that finds an untangling coat's plan in the disk cache grows none of the coats it
+    yields to; a change to one of those coats builds the plan anew."""
+    from pathlib import Path
+
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot
+
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    wing = Path(__file__).resolve().parents[1] / "jobs" / "wingfold.yaml"
+    small = {"render": None, "frames": "1,48", "coats.0.roots": {"count": 120}}
+    built = Shot(load_job(wing, small)).plan(0)
+    grown = []
+    monkeypatch.setattr(Shot, "grow_coat", lambda self, *a, **k: grown.append(a) or pytest.fail("grew a coat"))
+    again = Shot(load_job(wing, small)).plan(0)
+    assert not grown and np.array_equal(again.roots, built.roots) and np.array_equal(again.height, built.height)
+    monkeypatch.undo()
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    calls = []
+    original = Shot.grow_coat
+    monkeypatch.setattr(Shot, "grow_coat", lambda self, *a, **k: calls.append(a[0]) or original(self, *a, **k))
+    Shot(load_job(wing, {**small, "coats.1.field.n1": 2.5})).plan(0)
+    assert calls and set(calls) == {1}  # the flight coat, grown in each pose
