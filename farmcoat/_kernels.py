@@ -494,7 +494,9 @@ def _point(p0, p1, p2, grid, bd, bo, bq, radius, mode, out, row):
 # -- parallel drivers ------------------------------------------------------------------------------
 @njit(**_INLINE)
 def _scratch(K):
-    return np.empty(K), np.empty(K, dtype=np.int64), np.empty(K, dtype=np.int64)
+    """A point's K nearest (distances, vertex indices, grid positions), and one spare slot where
+    _listed drops the vertices ranked K and beyond."""
+    return np.empty(K + 1), np.empty(K + 1, dtype=np.int64), np.empty(K + 1, dtype=np.int64)
 
 
 @njit(parallel=True, **_OPTS)
@@ -512,8 +514,8 @@ def field_kernel(P, mode, out, grid):
 def _nearest(p0, p1, p2, grid, bd, bo, bq, index, dist):
     """The K nearest of one point into its rows of ``index`` and ``dist`` (_knn inlined once)."""
     _knn(p0, p1, p2, grid, bd, bo, bq, np.inf)
-    index[:] = bo
-    dist[:] = bd
+    index[:] = bo[: grid.K]
+    dist[:] = bd[: grid.K]
 
 
 @njit(parallel=True, **_OPTS)
@@ -671,8 +673,9 @@ def _listed(p0, p1, p2, c0, c1, c2, R, near, K, slack, bd, bo, bq, radius):
         rank = 0
         for k in range(hits):
             rank += np.int64((hd[k] < di) | ((hd[k] == di) & (ho[k] < oi)))
-        if rank < K:
-            bd[rank], bo[rank], bq[rank] = di, oi, Npos[hq[i]]
+        # Ranks K and above land in the scratch's spare slot: no branch.
+        rank = min(rank, K)
+        bd[rank], bo[rank], bq[rank] = di, oi, Npos[hq[i]]
     return True
 
 
