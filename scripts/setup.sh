@@ -42,3 +42,7 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; th
   .venv/bin/python -m pip install -q -e ".[all,test]"
   echo "$want" > "$stamp"
 fi
+# farmcoat's own bytecode, written now: an editable install gets none from pip, and a process that
+# may not write it (PYTHONDONTWRITEBYTECODE, read-only checkouts on a farm) would compile every
+# module at each start (about 0.07 s of a frame process's fixed cost).
+.venv/bin/python -m compileall -q farmcoat >/dev/null
