@@ -42,6 +42,21 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
         1M 13.1 s (CPU 23.6 s) against 16.2 s (CPU 30.6 s), one run each;
         this script alone, under the same load: owl 35.5 ms (CPU 72.4 ms), 100k 1.10 s (CPU 2.34 s).
     Still not reached on this shared machine: the owl at 30 ms every run and 1M under 10 s.
+    2026-12-15 evening, 2-core machine, another job on about one core (load average 0.6-1.8). What
+    each part of a feather costs, measured by running it twice (the same feathers, one thread, CPU
+    time, best of 6-15 by turns): on the owl the ranking of a point's gathered vertices 27 %, the
+    sums of equations (1)-(3) 23 %, the gathering around the root 16 %, the scan of the gathered
+    shells 8 %; on 50k random roots 24, 23, 16 and 14 %. The ranking's inner loop is already AVX2
+    code; its cost was the branch that kept ranks below K: now every gathered vertex is written, those
+    ranked K and beyond into a spare slot of the scratch. The same feathers bit for bit; by turns,
+    one thread: owl 56.8 ms CPU against 60.7 ms (median 58.8 against 63.2), 50k random roots 0.72 s
+    against 0.81 s. Tried and not kept (within 1 % or slower): padding the ranking loop to whole
+    vectors, ranking with the loops swapped, shells of equal squared width (no square root per
+    gathered vertex), gathering without a branch, scanning only the annulus of shells again.
+    This script today: owl 52.9 ms (CPU 86 ms), 1M 16.8 s (CPU 32.1 s); 1M by turns with the kernels
+    before, twice: 13.7 s against 17.5 s, then 15.5 s against 15.0 s: the other job decides. The
+    single-thread CPU above puts the owl at about 28.5 ms and 1M at about 21 s of CPU (10.5 s) on
+    two free cores; neither was seen on this machine today.
 """
 
 from __future__ import annotations

@@ -51,6 +51,19 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     are all AD variants, so farmcoat cannot skip it without patching Mitsuba), numba loading its
     cached kernels and building its typing context 0.34 s, the job schema (pydantic) 0.39 s, the
     runner's other imports 0.26 s, the coat and the render themselves under 0.1 s. Still not halved.
+    later, 2026-12-15 evening (2-core machine, another job on about one core): this machine's shell
+    sets PYTHONDONTWRITEBYTECODE, and an editable install gets no bytecode from pip, so every frame
+    process compiled farmcoat's 49 modules from source. scripts/setup.sh (and this script) now write
+    it: by turns, ten each, 1.54 s against 1.64 s (best), CPU 1.80 s against 1.92 s. Then, two
+    series of this script: field warm 1.34 s (2.10 s in a series under heavier load), levels warm
+    1.46 s, the chunk of eight 1.88 s (0.24 s a frame). Sampled with pyinstrument (wall), the field
+    frame's parts: numba 0.58 s (its import 0.18 s, and 0.40 s on the first compiled call even from
+    the cache: numba builds its typing and target contexts, importing its numpy support and, to see
+    whether BLAS is there, scipy.linalg), Mitsuba 0.35 s (import 0.15 s, variant 0.20 s), the job
+    schema 0.22 s (of which numpy 0.09 s), potpourri3d with scipy.sparse 0.17 s, YAML and the shot
+    0.08 s, the coat and render themselves under 0.1 s. numba, Mitsuba, scipy, numpy and pydantic
+    starting take over 1.1 s of the 1.34 s, so halving it means not starting one of them in a frame
+    process; chunks (``--frames``, the managers' ``--chunk N``) pay it once for many frames.
 """
 
 from __future__ import annotations
@@ -101,6 +114,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
+    # As scripts/setup.sh leaves it: farmcoat's bytecode written, whether or not this process may write.
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "farmcoat"], cwd=ROOT, check=True, capture_output=True)
     for name, command in [
         ("farmcoat --help", [str(FARMCOAT), "--help"]),
         ("farmcoat --version", [str(FARMCOAT), "--version"]),
