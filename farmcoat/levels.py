@@ -465,13 +465,13 @@ class LevelPlan:
         pairs). The plan's ``roots`` are then the kept ones, in their order.
 
         With ``untangle``, the plan's coat is then grown in each key state on the rest pose (or in
-        ``poses``: (state, vertices, normals) of the body at some of the shot's frames, with the
-        other coats it must not meet there) and tested with the exact tests ``farmcoat measure``
-        counts with; the feathers with a vertex inside the body or meeting another coat, then the
-        fewest that leave no intersecting pair, are left out (:meth:`tangled_rows`).
-        The others keep their slots and heights bit for bit, so in those poses no feather enters
-        the body and no two meet. This search runs once per shot: frames still grow each feather
-        from its own root alone."""
+        ``poses``, an iterable read once: (state, vertices, normals) of the body at some of the
+        shot's frames, with the other coats it must not meet there) and tested with the exact
+        tests ``farmcoat measure`` counts with; the feathers with a vertex inside the body or
+        meeting another coat, then the fewest that leave no intersecting pair, are left out
+        (:meth:`tangled_rows`). The others keep their slots and heights bit for bit, so in those
+        poses no feather enters the body and no two meet. This search runs once per shot: frames
+        still grow each feather from its own root alone."""
         rest = _RestSurface(vertices, normals, faces)
         roots = _check_roots(roots, len(rest.V))
         Ts, ss = _key_states(tangents, scales, len(rest.V))
@@ -731,8 +731,8 @@ class LevelPlan:
         options and this construction's code (so a changed body, key, template or farmcoat builds
         anew): each process of a farm that renders the shot loads the plan instead of building it.
         ``poses`` (see :meth:`build`) are hashed as inputs; or, costly to make, they are a function
-        returning them, called only when the plan is built, and ``poses_key`` (a string) stands
-        for them in the hash."""
+        returning them (a generator may grow each pose as it is tested), called only when the plan
+        is built, and ``poses_key`` (a string) stands for them in the hash."""
         from . import _levels_kernels
         from .diskcache import cached_arrays
 

@@ -11,6 +11,7 @@ process computes which frame, and where the results go, is the launchers' busine
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -216,9 +217,10 @@ class Shot:
         return [j for j in range(len(coats)) if j < coat_index or (j > coat_index and not coats[j].untangle)]
 
     def _untangle_poses(self, coat_index: int):
-        """Where a coat's ``untangle`` tests the plan: ``(key, poses)``, ``poses()`` the pose and key
-        state of each of the job's frames that the key states sample (:meth:`_key_states`), with
-        the coats it yields to (:meth:`_yields_to`) grown in full there, and ``key`` a digest of
+        """Where a coat's ``untangle`` tests the plan: ``(key, poses)``, ``poses()`` yielding the pose
+        and key state of each of the job's frames that the key states sample (:meth:`_key_states`),
+        with the coats it yields to (:meth:`_yields_to`) grown in full there, one pose at a time
+        (so the other coats of only one pose are held), and ``key`` a digest of
         what those depend on (the job's coats, the body at those frames, the other coats' templates
         and placements, farmcoat's code), so that a process that finds the plan in the disk cache
         grows none of them; ``(None, None)`` on a still body with no other coat (each key state on
@@ -239,8 +241,8 @@ class Shot:
             for a in (self.templates[j].vertices, self.templates[j].faces, self.root_indices[j]):
                 digest.update(np.ascontiguousarray(a).tobytes())
 
-        def poses() -> list:
-            out = []
+        def poses() -> Iterator[tuple]:
+            # One pose at a time: its other coats are grown only while the plan is tested there.
             for frame in frames:
                 V = self.body.vertices_at(frame)
                 surface = self.surface.moved(V)
@@ -249,8 +251,7 @@ class Shot:
                     g = self.grow_coat(j, frame, V, surface)
                     coats.append((g.feathers, g.spec.template.faces, g.spec.template.base))
                 state = states[self._key_state(coat_index, frame)][0]
-                out.append((state, surface.vertices, surface.normals, coats))
-            return out
+                yield state, surface.vertices, surface.normals, coats
 
         return digest.hexdigest(), poses
 
