@@ -38,6 +38,7 @@ contour coat 8726-10551 pairs a frame and 188 pops over 0.1 L (max 1.70) for F, 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -64,7 +65,9 @@ def first_frame(path: Path) -> int:
 
 
 def coat_seconds(path: Path, frame: int, mode: str) -> tuple[float, float]:
-    """(best of 3 frame_coat seconds, the shot's per-shot preparation: the levels plans) at ``frame``."""
+    """(best of 3 frame_coat seconds, the shot's per-shot preparation: the levels plans, built
+    anew with the disk cache off, since measuring the job has stored them) at ``frame``."""
+    from farmcoat.diskcache import ENV
     from farmcoat.job import load_job
     from farmcoat.pipeline import Shot, frame_coat
     from farmcoat.quality import deform_overrides
@@ -72,10 +75,18 @@ def coat_seconds(path: Path, frame: int, mode: str) -> tuple[float, float]:
     job = load_job(path, {"render": None})
     job = load_job(path, {"render": None, **deform_overrides(job, mode)})
     shot = Shot(job, frames=[frame])
-    t = time.perf_counter()
-    for i in range(len(job.coats)):
-        shot.plan(i)
-    plan = time.perf_counter() - t
+    before = os.environ.get(ENV)
+    os.environ[ENV] = "off"
+    try:
+        t = time.perf_counter()
+        for i in range(len(job.coats)):
+            shot.plan(i)
+        plan = time.perf_counter() - t
+    finally:
+        if before is None:
+            del os.environ[ENV]
+        else:
+            os.environ[ENV] = before
     best = float("inf")
     for _ in range(3):
         t = time.perf_counter()
