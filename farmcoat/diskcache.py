@@ -7,7 +7,9 @@ the cache off), each named by a hash of the file's bytes and of what was compute
 reader and its library's version), so an edited file or a new reader is a new entry and an entry
 is never stale. Entries are written atomically. One that cannot be read is computed anew, and a
 cache that cannot be written is passed over: it only saves time, and the arrays are the same
-either way.
+either way. Processes that miss the same entry at once (the workers of a shot starting together)
+compute it once: the first holds a lock on it while it computes and stores, the others wait for
+the lock, then read what it stored.
 
 Housekeeping: a hit sets the entry's modification time, so that it is the entry's last use.
 :func:`entries` lists the cache, :func:`prune` removes entries by age or least recently used first
@@ -16,14 +18,16 @@ down to a size, and every store prunes the cache down to ``FARMCOAT_CACHE_MAX`` 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import hashlib
 import os
 import re
 import stat
 import time
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +48,8 @@ _KEY = r"(?:levels-)?[0-9a-f]{64}"
 _ENTRY_NAME = re.compile(rf"{_KEY}\.npz")
 #: fileio.atomic_path's temporaries: ``.NAME.`` + mkstemp's random letters + ``.tmp`` + the extension.
 _TEMPORARY_NAME = re.compile(rf"\.{_KEY}\.npz\.[A-Za-z0-9_]+\.tmp\.npz")
+#: The lock held while an entry is computed (see _computing); one left by a killed process is a temporary.
+_LOCK_NAME = re.compile(rf"\.{_KEY}\.lock")
 _SIZE = re.compile(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:([kmgt])(?:i?b)?|b)?\s*", re.IGNORECASE)
 _SIZE_HELP = "a size in bytes, or with K, M, G or T (powers of 1024), e.g. 500M, 8G, 1.5GiB"
 
@@ -115,31 +121,78 @@ def cached_arrays(key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dic
     pruned to ``FARMCOAT_CACHE_MAX``, least recently used first, sparing this entry). An error that
     ``compute`` raises is raised, and nothing is stored."""
     folder = cache_dir()
-    limit = None if folder is None else cache_limit()  # a bad bound is refused before any work
-    entry = None if folder is None else folder / f"{key}.npz"
-    if entry is not None and entry.is_file():
-        try:
-            with np.load(entry, allow_pickle=False) as stored:
-                arrays = {name: stored[name] for name in stored.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-            pass  # unreadable (truncated by a full disk, say): computed and written again below
-        else:
-            try:
-                os.utime(entry)  # the last use, for pruning least recently used first
-            except OSError:
-                pass  # a read-only cache is still a cache
+    if folder is None:
+        return compute()
+    limit = cache_limit()  # a bad bound is refused before any work
+    entry = folder / f"{key}.npz"
+    arrays = _read(entry)
+    if arrays is not None:
+        return arrays
+    with _computing(folder, key):
+        arrays = _read(entry)  # stored meanwhile by the process this one waited for
+        if arrays is not None:
             return arrays
-    arrays = compute()
-    if entry is not None:
+        arrays = compute()
         named: dict[str, Any] = arrays  # (numpy's stubs would take a name for one of savez's options)
         try:
             with atomic_path(entry) as tmp, open(tmp, "wb") as f:
                 np.savez(f, **named)
         except EnvironmentFailure:
             return arrays  # no room or no permission: the next process computes them too
-        if limit is not None:
-            _remove(entries(), max_bytes=limit, keep=entry)
+    if limit is not None:
+        _remove(entries(), max_bytes=limit, keep=entry)
     return arrays
+
+
+def _read(entry: Path) -> dict[str, np.ndarray] | None:
+    """The arrays of ``entry``, marked as just used; None when there is none or it cannot be read
+    (truncated by a full disk, say: it is computed and written again)."""
+    if not entry.is_file():
+        return None
+    try:
+        with np.load(entry, allow_pickle=False) as stored:
+            arrays = {name: stored[name] for name in stored.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+    try:
+        os.utime(entry)  # the last use, for pruning least recently used first
+    except OSError:
+        pass  # a read-only cache is still a cache
+    return arrays
+
+
+@contextlib.contextmanager
+def _computing(folder: Path, key: str) -> Iterator[None]:
+    """Hold ``key``'s lock (an exclusive ``flock`` on ``.KEY.lock``) while its entry is computed and
+    stored; the lock file is removed before the lock is let go, once the entry is there. A process
+    that opened it before then gets the lock next and reads the entry; one that comes after finds
+    the entry first. Where no lock can be had (a read-only folder, a file system without locks),
+    nothing is held and each process computes for itself, as it would without the cache."""
+    path = folder / f".{key}.lock"
+    fd = _locked(path)
+    try:
+        yield
+    finally:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+            os.close(fd)
+
+
+def _locked(path: Path) -> int | None:
+    """A descriptor of ``path`` (made if need be) holding an exclusive lock, which the kernel lets
+    go if this process dies; None when none can be had."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 def entries() -> list[Entry]:
@@ -220,7 +273,7 @@ def _kind(name: str) -> str | None:
     """What the file called ``name`` in the cache folder is, or None when it is not farmcoat's."""
     if _ENTRY_NAME.fullmatch(name):
         return LEVELS if name.startswith("levels-") else MESH
-    return TEMPORARY if _TEMPORARY_NAME.fullmatch(name) else None
+    return TEMPORARY if _TEMPORARY_NAME.fullmatch(name) or _LOCK_NAME.fullmatch(name) else None
 
 
 def _remove(

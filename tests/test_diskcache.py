@@ -387,3 +387,64 @@ def test_cache_prune_refuses_bad_arguments(cache, args, needles):
 def test_cache_commands_refuse_a_bad_bound(cache, monkeypatch):
     monkeypatch.setenv("FARMCOAT_CACHE_MAX", "8 gigs")
     assert_bad(*invoke("cache", "info"), "FARMCOAT_CACHE_MAX='8 gigs'")
+
+
+# -- processes that miss the same entry at once ------------------------------------------------------
+def counted_compute(log, seconds, fail=False):
+    """A compute that notes each call in ``log`` (one line a call) and takes ``seconds``."""
+    with open(log, "a") as f:
+        f.write(f"{os.getpid()}\n")
+    time.sleep(seconds)
+    if fail:
+        raise FarmcoatError("compute failed")
+    return {"x": np.arange(5.0)}
+
+
+def _miss_at_once(folder, name, log, barrier, out):
+    os.environ["FARMCOAT_CACHE"] = str(folder)
+    barrier.wait()
+    arrays = diskcache.cached_arrays(name, lambda: counted_compute(log, 1.0))
+    np.save(out, arrays["x"])
+
+
+def test_processes_missing_the_same_entry_compute_it_once(tmp_path, cache):
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    barrier, log, name = ctx.Barrier(3), tmp_path / "computed.txt", key(11)
+    outs = [tmp_path / f"out{i}.npy" for i in range(3)]
+    procs = [ctx.Process(target=_miss_at_once, args=(cache, name, log, barrier, out)) for out in outs]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    assert [p.exitcode for p in procs] == [0, 0, 0]
+    assert len(log.read_text().split()) == 1  # one computed; the two others waited, then read it
+    for out in outs:
+        np.testing.assert_array_equal(np.load(out), np.arange(5.0))
+    assert sorted(p.name for p in cache.iterdir()) == [f"{name}.npz"]  # no lock file left
+
+
+def test_a_failed_compute_lets_the_next_one_compute(tmp_path, cache):
+    log, name = tmp_path / "computed.txt", key(12)
+    with pytest.raises(FarmcoatError, match="compute failed"):
+        diskcache.cached_arrays(name, lambda: counted_compute(log, 0, fail=True))
+    assert not cache.exists() or list(cache.iterdir()) == []  # nothing stored, no lock left
+    arrays = diskcache.cached_arrays(name, lambda: counted_compute(log, 0))
+    np.testing.assert_array_equal(arrays["x"], np.arange(5.0))
+    assert len(log.read_text().split()) == 2
+
+
+def test_a_lock_left_by_a_killed_process_neither_blocks_nor_stays(tmp_path, cache):
+    log, name = tmp_path / "computed.txt", key(13)
+    cache.mkdir()
+    stale = cache / f".{name}.lock"
+    stale.write_bytes(b"")  # its process died, so nobody holds the lock
+    os.utime(stale, (NOW - 3601, NOW - 3601))
+    assert [(e.path, e.kind) for e in diskcache.entries()] == [(stale, "temporary")]
+    removed, _ = diskcache.prune(older_than=30 * DAY, now=NOW)
+    assert names(removed) == [stale.name]
+    stale.write_bytes(b"")
+    arrays = diskcache.cached_arrays(name, lambda: counted_compute(log, 0))
+    np.testing.assert_array_equal(arrays["x"], np.arange(5.0))
+    assert sorted(p.name for p in cache.iterdir()) == [f"{name}.npz"]
