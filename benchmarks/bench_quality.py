@@ -23,7 +23,8 @@ demo 8007 / 9693 / 2693 (inside 1.34 / 21.3 / 0.20 %), bunny 15833 / 15611 / 211
 11717 / 7354, elephant 6905 / 11001 / 391, scales 533 / 1394 / 3, the bird's contour coat 243497 /
 243974 / 38112, sphere, bumpy sphere, torus and random blob 3-14 / 10-25 / 0; the wing fold's
 contour coat 8726-10551 pairs a frame and 188 pops over 0.1 L (max 1.70) for F, 415-810 and 26
-(max 0.385) for L. Levels' frame_coat is 0.5-0.9x field's; its plans take 0.4-77 s once per shot.
+(max 0.385) for L. Levels' frame_coat is 0.5-0.9x field's; its plans take 0.4-77 s once per shot
+(timed as built later: 0.6-36 s, the bird's six 155 s).
 
     Before this session's changes to levels (same machine, 2026-12-15 morning): demo L 3786 pairs,
     0.15 % inside; the wing fold's contour coat in levels 466-1093 pairs a frame and 1.1-1.5 s a frame
