@@ -52,7 +52,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
 
 from .errors import FarmcoatError
 
@@ -114,6 +113,10 @@ def level_function(V, F, T) -> tuple[np.ndarray, np.ndarray]:
     eps = 1e-9 * float(L.diagonal().max() or 1.0)
     A = (L + sp.diags(eps * mass / max(mass.max(), 1e-300))).tocsc()
     rhs = G.T @ (np.repeat(area, 3) * Tf.reshape(-1))
+    # Only here: a frame whose plan is cached (and held its key state) never solves, and
+    # scipy.sparse.linalg takes 0.1 s to import.
+    from scipy.sparse.linalg import spsolve
+
     lam = np.asarray(spsolve(A, rhs), dtype=np.float64)
     # Vertex gradients (area-weighted face gradients, in the tangent plane) for the smooth
     # interpolant of lambda (see foot_levels).
