@@ -735,17 +735,24 @@ class LevelPlan:
         anew): each process of a farm that renders the shot loads the plan instead of building it.
         ``poses`` (see :meth:`build`) are hashed as inputs; or, costly to make, they are a function
         returning them (a generator may grow each pose as it is tested), called only when the plan
-        is built, and ``poses_key`` (a string) stands for them in the hash."""
+        is built, and ``poses_key`` (a string) stands for them in the hash. Likewise ``fields``, a
+        function returning ``(tangents, scales)`` (the key states' orientation fields, a vector heat
+        solve each), with ``fields_key`` standing for them, in place of ``tangents`` and ``scales``
+        (then None): a process that finds the plan solves none of them."""
         from . import _levels_kernels
         from .diskcache import cached_arrays
 
         poses, poses_key = options.pop("poses", None), options.pop("poses_key", None)
-        inputs = [vertices, faces, normals, tangents, scales, roots, template.vertices, template.faces]
+        fields, fields_key = options.pop("fields", None), options.pop("fields_key", None)
+        if (fields is not None) != (tangents is None and scales is None):
+            raise ValueError("LevelPlan.cached: give tangents and scales, or fields and fields_key")
+        inputs = [vertices, faces, normals, roots, template.vertices, template.faces]
+        inputs += [] if fields is not None else [tangents, scales]
         for state, V, N, *coats in [] if callable(poses) else poses or []:
             inputs += [np.asarray(state), V, N] + [np.asarray(a) for coat in (coats[0] if coats else []) for a in coat]
             inputs.append(np.asarray(len(coats[0]) if coats else -1))
         told = poses_key if callable(poses) else len(poses or [])
-        digest = hashlib.sha256(repr((sorted(options.items()), told)).encode())
+        digest = hashlib.sha256(repr((sorted(options.items()), told, fields_key)).encode())
         for module in (__file__, _levels_kernels.__file__):
             digest.update(Path(module).read_bytes())
         for a in inputs:
@@ -755,8 +762,9 @@ class LevelPlan:
         names = [f.name for f in dataclasses.fields(cls)]
 
         def compute() -> dict[str, np.ndarray]:
+            T, S = fields() if fields is not None else (tangents, scales)
             made = poses() if callable(poses) else poses
-            plan = cls.build(vertices, faces, normals, tangents, scales, roots, template, poses=made, **options)
+            plan = cls.build(vertices, faces, normals, T, S, roots, template, poses=made, **options)
             return {name: np.asarray(getattr(plan, name)) for name in names}
 
         arrays = cached_arrays("levels-" + digest.hexdigest(), compute)

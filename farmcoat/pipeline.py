@@ -10,6 +10,7 @@ process computes which frame, and where the results go, is the launchers' busine
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -29,6 +30,18 @@ from .job import Job, job_hash, read_mask
 from .keys import key_vectors_at, resolve_key_vertices
 
 __all__ = ["FrameCoats", "Shot", "describe", "frame_coat"]
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """A digest of farmcoat's source and the orientation solver's version: what a plan's key
+    states and poses are computed by (part of the keys that stand for them in its hash)."""
+    from importlib import metadata
+
+    digest = hashlib.sha256(metadata.version("potpourri3d").encode())
+    for path in sorted(Path(__file__).parent.rglob("*.py")):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
 
 
 class Shot:
@@ -172,22 +185,42 @@ class Shot:
             from .levels import LevelPlan
 
             coat = self.job.coats[coat_index]
-            fields = [self._rest_field(coat_index, frame) for _, frame in self._key_states(coat_index).values()]
+            frames = [frame for _, frame in self._key_states(coat_index).values()]
+
+            def fields() -> tuple[np.ndarray, np.ndarray]:
+                made = [self._rest_field(coat_index, frame) for frame in frames]
+                return np.stack([T for _, T, _ in made]), np.stack([s * float(spec.scale) for spec, _, s in made])
+
             poses_key, poses = self._untangle_poses(coat_index) if coat.untangle else (None, None)
             self._plans[coat_index] = LevelPlan.cached(
                 self.surface.vertices,
                 self.surface.faces,
                 self.surface.normals,
-                np.stack([T for _, T, _ in fields]),
-                np.stack([s * float(spec.scale) for spec, _, s in fields]),
+                None,
+                None,
                 self.root_indices[coat_index],
                 self.templates[coat_index],
                 max_stem=coat.max_stem,
                 untangle=coat.untangle,
                 poses=poses,
                 poses_key=poses_key,
+                fields=fields,
+                fields_key=self._fields_key(coat_index, frames),
             )
         return self._plans[coat_index]
+
+    def _fields_key(self, coat_index: int, frames: list) -> str:
+        """A digest of what a coat's orientation fields on the rest pose at ``frames`` depend on
+        (beside the surface, which the plan hashes): the key vertices and vectors there, the
+        coat's scale, its orientation method, farmcoat's code and potpourri3d's version."""
+        digest = hashlib.sha256(_code_digest().encode())
+        digest.update(self.job.coats[coat_index].orientation.encode())
+        for frame in frames:
+            keys, vectors = self._rest_keys(coat_index, frame)
+            for a in (np.asarray(keys, np.int64), np.asarray(vectors, np.float64)):
+                digest.update(np.ascontiguousarray(a).tobytes())
+            digest.update(np.float64(self.job.coats[coat_index].scale_at(frame)).tobytes())
+        return digest.hexdigest()
 
     def grow_coat(
         self, coat_index: int, frame: int, body_vertices, surface: Surface, roots=None, cull=None
@@ -231,8 +264,7 @@ class Shot:
         states = self._key_states(coat_index)
         frames = self.job.frame_set().sample(self.KEY_STATES)
         digest = hashlib.sha256(self.job.model_dump_json(include={"coats"}).encode())
-        for path in sorted(Path(__file__).parent.rglob("*.py")):
-            digest.update(path.read_bytes())
+        digest.update(_code_digest().encode())
         for frame in frames:
             digest.update(np.float64(frame).tobytes())
             digest.update(np.int64(states[self._key_state(coat_index, frame)][0]).tobytes())

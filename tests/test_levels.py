@@ -655,3 +655,30 @@ def test_an_untangled_plan_beside_other_coats_is_found_in_the_cache_without_grow
     monkeypatch.setattr(Shot, "grow_coat", lambda self, *a, **k: calls.append(a[0]) or original(self, *a, **k))
     Shot(load_job(wing, {**small, "coats.1.field.n1": 2.5})).plan(0)
     assert calls and set(calls) == {1}  # the flight coat, grown in each pose
+
+
+def test_a_plan_found_in_the_cache_solves_no_orientation_field(tmp_path, monkeypatch):
+    """The key states' orientation fields (a vector heat solve each) are computed only when the
+    plan is built: a process that finds it in the disk cache hashes the keys instead; a changed
+    key state builds it anew."""
+    from pathlib import Path
+
+    from farmcoat.job import load_job
+    from farmcoat.pipeline import Shot
+
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    demo = Path(__file__).resolve().parents[1] / "jobs" / "demo.yaml"
+    small = {"render": None, "coats.0.roots": {"count": 120}, "coats.0.untangle": False}
+    built = Shot(load_job(demo, small)).plan(0)
+    monkeypatch.setattr(Shot, "_rest_field", lambda *a, **k: pytest.fail("solved an orientation field"))
+    again = Shot(load_job(demo, small)).plan(0)
+    assert np.array_equal(again.roots, built.roots) and np.array_equal(again.height, built.height)
+    assert np.array_equal(again.root_scales, built.root_scales)
+    monkeypatch.undo()
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    calls = []
+    original = Shot._rest_field
+    monkeypatch.setattr(Shot, "_rest_field", lambda self, *a: calls.append(a) or original(self, *a))
+    larger = Shot(load_job(demo, {**small, "coats.0.scale": 1.25})).plan(0)
+    assert len(calls) == len(built.face)  # one field a key state, for the new plan
+    assert larger.root_scales.max() > built.root_scales.max()
