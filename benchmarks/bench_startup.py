@@ -64,6 +64,11 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     0.08 s, the coat and render themselves under 0.1 s. numba, Mitsuba, scipy, numpy and pydantic
     starting take over 1.1 s of the 1.34 s, so halving it means not starting one of them in a frame
     process; chunks (``--frames``, the managers' ``--chunk N``) pay it once for many frames.
+    Then a levels frame whose plan is in the disk cache stopped solving its key states' orientation
+    fields (four vector heat solves on the demo; a digest of the keys stands for them in the plan's
+    hash) and importing scipy.sparse.linalg (0.04 s alone): the tiny levels frame, warm, by turns
+    with the code before, sixteen each: 1.21 s against 1.30 s (best), 1.37 s against 1.43 s
+    (median), CPU 1.47 s against 1.56 s.
 """
 
 from __future__ import annotations
