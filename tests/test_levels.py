@@ -346,6 +346,22 @@ def test_cached_plan_equals_the_built_one_and_follows_its_inputs(bumpy, tmp_path
     LevelPlan.cached(*args[:5], g.roots[1:], spec.template)
     LevelPlan.cached(*args, delta=0.03)
     assert len(list(tmp_path.glob("levels-*.npz"))) == 3
+    # The key states' fields made only on a miss, a key standing for them: the same plan.
+    made = []
+    lazy = (*args[:3], None, None, *args[5:])
+
+    def fields():
+        made.append(1)
+        return args[3], args[4]
+
+    by_key = LevelPlan.cached(*lazy, fields=fields, fields_key="k1")
+    assert made == [1] and np.array_equal(by_key.height, built.height) and np.array_equal(by_key.roots, built.roots)
+    LevelPlan.cached(*lazy, fields=fields, fields_key="k1")
+    assert made == [1]  # found: not made again
+    with pytest.raises(ValueError, match="tangents and scales, or fields"):
+        LevelPlan.cached(*args, fields=fields, fields_key="k2")
+    with pytest.raises(ValueError, match="tangents and scales, or fields"):
+        LevelPlan.cached(*lazy)
 
 
 def test_max_stem_leaves_out_the_feathers_that_float_and_settles_the_rest(bumpy):
