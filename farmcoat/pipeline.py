@@ -185,7 +185,8 @@ class Shot:
             from .levels import LevelPlan
 
             coat = self.job.coats[coat_index]
-            frames = [frame for _, frame in self._key_states(coat_index).values()]
+            states = self._key_states(coat_index)
+            frames = [frame for _, frame in states.values()]
 
             def fields() -> tuple[np.ndarray, np.ndarray]:
                 made = [self._rest_field(coat_index, frame) for frame in frames]
@@ -205,21 +206,21 @@ class Shot:
                 poses=poses,
                 poses_key=poses_key,
                 fields=fields,
-                fields_key=self._fields_key(coat_index, frames),
+                fields_key=self._fields_key(coat_index, states),
             )
         return self._plans[coat_index]
 
-    def _fields_key(self, coat_index: int, frames: list) -> str:
-        """A digest of what a coat's orientation fields on the rest pose at ``frames`` depend on
-        (beside the surface, which the plan hashes): the key vertices and vectors there, the
-        coat's scale, its orientation method, farmcoat's code and potpourri3d's version."""
+    def _fields_key(self, coat_index: int, states: dict) -> str:
+        """A digest of what a coat's orientation fields on the rest pose in its key ``states``
+        (:meth:`_key_states`) depend on, beside the surface, which the plan hashes: the key
+        vertices, each state's bytes (its key vectors and scale), the orientation method,
+        farmcoat's code and potpourri3d's version."""
         digest = hashlib.sha256(_code_digest().encode())
         digest.update(self.job.coats[coat_index].orientation.encode())
-        for frame in frames:
-            keys, vectors = self._rest_keys(coat_index, frame)
-            for a in (np.asarray(keys, np.int64), np.asarray(vectors, np.float64)):
-                digest.update(np.ascontiguousarray(a).tobytes())
-            digest.update(np.float64(self.job.coats[coat_index].scale_at(frame)).tobytes())
+        keys = resolve_key_vertices(self.curves[coat_index], self.body.rest_vertices)
+        digest.update(np.ascontiguousarray(keys, np.int64).tobytes())
+        for state in states:
+            digest.update(state)
         return digest.hexdigest()
 
     def grow_coat(
