@@ -57,6 +57,20 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
     before, twice: 13.7 s against 17.5 s, then 15.5 s against 15.0 s: the other job decides. The
     single-thread CPU above puts the owl at about 28.5 ms and 1M at about 21 s of CPU (10.5 s) on
     two free cores; neither was seen on this machine today.
+    2026-12-15, later, the machine quieter (load average 0.3-1.4). A fresh page of this virtual
+    machine's memory costs 30-48 us on its first touch (its memory is backed lazily: 12.6-13.1 s to
+    touch a fresh 1.1 GiB array page by page, 0.29 s to map it with MAP_POPULATE), and the big
+    cases wrote their output into fresh pages: 10k to 1M took 12.4-14.6 us a feather where an
+    output already touched took 6.9-7.1 us. The output of farmcoat.feather.deform (and of the
+    levels plan's feathers) now comes from farmcoat.buffers, which maps arrays of 64 MiB and up
+    with MAP_POPULATE; the same feathers bit for bit. By turns in one process, a pause of 3-4 s
+    before each (the machine hands freed memory back in that time):
+        1M 7.2-7.3 s (CPU 13.9 s) against 13.2-13.9 s (CPU 24.9-26.9 s), twice each;
+        100k 0.73-0.78 s (CPU 1.41-1.48 s) against 1.45-1.51 s (CPU 2.26-2.79 s), three times each.
+    This script, three runs: owl 26.0 / 28.6 / 30.4 ms (CPU 49.9-57.0 ms); 1M 12.8 s (CPU 22.2 s)
+    before, then 7.76 s (CPU 14.1 s) and 7.28 s (CPU 13.8 s), 7.3 us a feather from 1k to 1M (linear);
+    100k 0.73-0.75 s. Resident memory now rises by 0.11 / 1.13 GiB for 100k / 1M (the outputs are
+    0.11 / 1.10 GiB; tracemalloc, used before, does not see mapped arrays).
 """
 
 from __future__ import annotations
@@ -95,6 +109,20 @@ def best_of(fn, repeat=3, cpu=False):
     return min(times), out
 
 
+def _status_kib(field: str) -> int:
+    return int(Path("/proc/self/status").read_text().split(field + ":")[1].split()[0])
+
+
+def peak_rise(fn):
+    """How far the process's resident memory rose above its level before ``fn`` ran (bytes; Linux:
+    the peak is reset through /proc/self/clear_refs), and fn's result. Resident memory, not
+    tracemalloc: large outputs are mapped by farmcoat.buffers, which tracemalloc does not see."""
+    before = _status_kib("VmRSS")
+    Path("/proc/self/clear_refs").write_text("5")
+    out = fn()
+    return (_status_kib("VmHWM") - before) * 1024, out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--max-feathers", type=int, default=100_000)
@@ -119,6 +147,8 @@ def main():
     print(
         f"owl coat, 4234 feathers:         {t_owl * 1e3:8.1f} ms   (CPU {t_cpu * 1e3:.1f} ms; paper's prototype: 625 s)"
     )
+    # Small enough to come from numpy's own allocations (which tracemalloc sees), often memory
+    # the process already holds, which resident memory would not show.
     tracemalloc.start()
     fc.deform(field, template, roots, s)
     peak = tracemalloc.get_traced_memory()[1]
@@ -137,13 +167,8 @@ def main():
     for count in (100_000, 1_000_000):
         if count > args.max_feathers:
             break
-        tracemalloc.start()
-        out = fc.deform(field, template, rng.integers(0, len(V), count), s)
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        print(
-            f"peak memory for {count // 1000}k feathers: {peak / 2**30:8.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)"
-        )
+        peak, out = peak_rise(lambda count=count: fc.deform(field, template, rng.integers(0, len(V), count), s))
+        print(f"resident memory for {count // 1000}k:  +{peak / 2**30:7.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)")
         del out
 
 

@@ -16,6 +16,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import buffers
 from .errors import FarmcoatError
 from .field import VectorField
 
@@ -323,6 +324,6 @@ def deform(field: VectorField, template: Template, roots: ArrayLike, scale: Arra
     """Feathers (M,J,3) deformed layer by layer along the field's frames (Algorithm 2); each
     feather runs start to finish in compiled code (``VectorField.deform_into``)."""
     roots, s = _roots_and_scales(field, roots, scale)
-    P = np.empty((len(roots), len(template.vertices), 3))
+    P = buffers.empty((len(roots), len(template.vertices), 3))
     field.deform_into(P, roots, s, template.base, _layer_tables(template))
     return P

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from . import buffers
 from .errors import FarmcoatError
 
 #: Defaults, in units of the coat's median feather scale where they are lengths.
@@ -631,7 +632,7 @@ class LevelPlan:
         V = self.rest_vertices if vertices is None else np.ascontiguousarray(vertices, np.float64)
         N = self.rest_normals if normals is None else np.ascontiguousarray(normals, np.float64)
         M, J = self.face.shape[1:]
-        out = np.empty((M, J, 3))
+        out = buffers.empty((M, J, 3))
         _kernels().feathers_kernel(
             out,
             np.arange(M, dtype=np.int64),

@@ -14,7 +14,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "farmcoat"
 
 LAYERS = [
-    ("base", ["errors", "_version", "_extras", "threads", "fileio", "diskcache"]),
+    ("base", ["errors", "_version", "_extras", "threads", "buffers", "fileio", "diskcache"]),
     (
         "math",
         [
