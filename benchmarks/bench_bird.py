@@ -25,6 +25,22 @@ about four times the render times on 2 cores, so the default is 4):
     strands   1,000,000 curves (11,000,000 control points)  curves made in 14.7 s
               render 73.9 s = 74 us a curve  peak 2.5 GiB
 
+Later the same day, the machine quieter (load average 0.5-1.3), after two changes: numpy without
+transparent huge pages in the children, as `farmcoat frame` now runs it (farmcoat.buffers: on these
+virtual machines a huge page is faulted back in from the host at about 11 s a GiB), and the strands'
+clumps laid in place into one output (numpy's fresh temporaries of this script had taken 27-31 s;
+``lay_clumps_s``, ``make_curves_s`` is farmcoat.barbs.feather_curves alone):
+
+    bird-off  coat 1.56 s   render 11.14 s  peak 0.86 GiB
+    bird-on   coat 5.77 s   render 14.99 s  peak 1.12 GiB (the same levels)
+    strands   clumps laid in 1.11 s, curves made in 5.04 s, render 25.16 s = 25 us a curve, peak 2.13 GiB
+
+By turns, NUMPY_MADVISE_HUGEPAGE=1 (numpy's default) against 0: bird-off render 13.59-15.68 s
+against 10.40-10.51 s (coat 1.63-2.41 s against 1.64-1.75 s), bird-on render 16.68 s against
+13.97 s (coat 6.34 s against 5.87 s), strands render 28.83 s against 25.11 s. The curves' 3-6 s
+vary with how much of the machine's memory is still warm: past about a GiB of fresh memory every
+page costs about the same, small or huge.
+
 ``bird-on``'s coat time holds the shot's one-off work, paid by the first frame a process computes:
 the level choice (the rest-pose field of each coat and six frames' sizes, about 1.4 s) and the barb
 layouts of the five vaned templates (about 1-2 s); the rest is the barb curves and their colours.
@@ -43,6 +59,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from farmcoat import buffers
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAME = 12
@@ -100,7 +118,12 @@ def strands(count: int, spp: int, png: str | None = None) -> dict:
     # the clump leans along the surface: length (+y) mostly along it, a little out
     frame = np.stack([side, 0.6 * along + 0.8 * normal, -0.6 * normal + 0.8 * along], axis=1)
     length = 0.04
-    feathers = normal[:, None] + length * np.einsum("jc,mcd->mjd", template.vertices, frame)
+    # (J,3) @ (M,3,3): each clump's template vertices in its frame, in place in one output whose
+    # pages are faulted in at once (numpy's fresh temporaries took 27-31 s for this on 2 cores)
+    feathers = np.matmul(template.vertices, frame, out=buffers.empty((count, len(template.vertices), 3)))
+    feathers *= length
+    feathers += normal[:, None]
+    t_laid = time.perf_counter()
     curves = feather_curves(template, feathers, length, basis="bspline")["strands"]
     del feathers
     t1 = time.perf_counter()
@@ -124,7 +147,8 @@ def strands(count: int, spp: int, png: str | None = None) -> dict:
     return {
         "curves": len(curves),
         "control_points": int(curves.points.shape[0] * curves.points.shape[1]),
-        "make_curves_s": round(t1 - t0, 2),
+        "lay_clumps_s": round(t_laid - t0, 2),
+        "make_curves_s": round(t1 - t_laid, 2),
         "render_s": round(t3 - t2, 2),
         "render_us_per_curve": round(1e6 * (t3 - t2) / len(curves), 3),
     }
@@ -165,6 +189,7 @@ def main() -> None:
     if args.child:
         print(json.dumps(run_case(cases[0], args.spp, args.strands, args.png)))
         return
+    buffers.small_pages_by_default()  # as `farmcoat frame` runs: the children's numpy in small pages
     for case in cases:
         command = [sys.executable, __file__, "--child", "--case", case, "--spp", str(args.spp)]
         if args.png:

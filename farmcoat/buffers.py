@@ -1,28 +1,49 @@
-"""Large output arrays whose memory is faulted in by one call, not page by page as it is written.
+"""Memory for large arrays, in small pages faulted in by one call.
 
-A coat of a million feathers is a 1.1 GiB array. Written page by page from numba's threads, each new
-4 KiB page costs a page fault; on a virtual machine that backs its memory lazily (this project's
-2-core machines are such: 30-48 us a page, 12.6 s for 1.1 GiB) that costs more than the deformation
-itself. ``mmap`` with ``MAP_POPULATE`` maps and faults the whole array in the kernel at once (0.29 s
-for the same 1.1 GiB there); on other Linux machines it costs what the faults would have.
+numpy asks the kernel for transparent huge pages (``madvise``) for every array of 4 MiB and up. On
+a virtual machine that hands freed memory back to its host (free page reporting, as this project's
+2-core machines do), each huge page comes from memory so handed back, and faulting it in costs
+about 11 s a GiB (7.7-11.6 s measured), where small pages come first from memory the machine
+still holds (0.34-0.36 s for the first GiB). A coat of a million feathers is a 1.1 GiB array.
+
+:func:`empty` maps large arrays itself, without huge pages and with ``MAP_POPULATE`` (the pages
+faulted in by the kernel in one call), whatever numpy's setting; :func:`small_pages_by_default`
+turns numpy's huge pages off for the command line's processes (numpy's own
+``NUMPY_MADVISE_HUGEPAGE``, read once, when numpy is imported), so its temporaries gain too.
 """
 
 from __future__ import annotations
 
 import mmap
+import os
+from collections.abc import MutableMapping
+from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import DTypeLike, NDArray
+if TYPE_CHECKING:
+    from numpy.typing import DTypeLike, NDArray
 
-#: Arrays from this size up are mapped with MAP_POPULATE. glibc's malloc serves every block above
-#: 32 MiB from a fresh mapping anyway (its largest dynamic mmap threshold), so nothing it could have
-#: reused warm is given up.
+#: numpy's switch for its transparent huge pages ("0" off, "1" on).
+HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+#: Arrays from this size up are mapped here. glibc's malloc serves every block above 32 MiB from a
+#: fresh mapping anyway (its largest dynamic mmap threshold), so nothing it could have reused warm
+#: is given up.
 POPULATE_BYTES = 64 * 2**20
 
 
-def empty(shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> NDArray:
-    """An uninitialised C-ordered array, like ``np.empty``, faulted in at once when it is large and
-    the platform has ``MAP_POPULATE`` (Linux); where the mapping fails (no room), ``np.empty``."""
+def small_pages_by_default(environ: MutableMapping[str, str] = os.environ) -> None:
+    """numpy without transparent huge pages in this process (if numpy is not imported yet) and the
+    processes it starts, unless ``NUMPY_MADVISE_HUGEPAGE`` is set already. On these machines the
+    bird at 1280x720 renders in 10.4-10.5 s with small pages against 13.6-15.7 s with huge ones."""
+    environ.setdefault(HUGEPAGE_ENV, "0")
+
+
+def empty(shape: int | tuple[int, ...], dtype: DTypeLike = float) -> NDArray:
+    """An uninitialised C-ordered array, like ``np.empty``; from :data:`POPULATE_BYTES` up (where
+    the platform has ``MAP_POPULATE``: Linux) mapped in small pages faulted in at once. Where the
+    mapping fails (no room), ``np.empty``."""
+    import numpy as np  # not at import: the command line sets numpy's pages before numpy loads
+
     dtype = np.dtype(dtype)
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize

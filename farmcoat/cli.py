@@ -18,6 +18,7 @@ except ImportError:  # the core library installs without the command line's extr
     )
 
 from ._version import __version__
+from .buffers import small_pages_by_default
 from .errors import EnvironmentFailure, FarmcoatError
 
 
@@ -55,6 +56,7 @@ def main():
     Grow a coat on a mesh (coat), run a job's frames locally (run) or on a farm (submit, worker),
     and check renders against golden images (check, bless). `farmcoat COMMAND --help` for more.
     """
+    small_pages_by_default()  # before a command imports numpy
 
 
 # -- the coat core ---------------------------------------------------------------------------------

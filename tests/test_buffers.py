@@ -1,13 +1,18 @@
 """Large output arrays faulted in at once (farmcoat.buffers)."""
 
 import mmap
+import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 import farmcoat as fc
 from farmcoat import buffers
+from farmcoat.cli import main
 
 linux_only = pytest.mark.skipif(not hasattr(mmap, "MAP_POPULATE"), reason="MAP_POPULATE is Linux's")
 
@@ -75,3 +80,26 @@ def test_feathers_into_a_mapped_array_are_the_same_bit_for_bit(blob, monkeypatch
     if hasattr(mmap, "MAP_POPULATE"):
         assert isinstance(_mapping(mapped), mmap.mmap)
     assert np.array_equal(plain, mapped)
+
+
+@pytest.mark.parametrize(("given", "pages"), [(None, "0 False"), ("1", "1 True")])
+def test_small_pages_unless_numpy_is_told_otherwise(given, pages):
+    env = {k: v for k, v in os.environ.items() if k != buffers.HUGEPAGE_ENV}
+    if given is not None:
+        env[buffers.HUGEPAGE_ENV] = given
+    code = (
+        "import os; from farmcoat import buffers; buffers.small_pages_by_default(); import numpy; "
+        "print(os.environ['NUMPY_MADVISE_HUGEPAGE'], numpy._core.multiarray._get_madvise_hugepage())"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert done.stdout.split("\n")[0] == pages
+
+
+def test_every_command_sets_small_pages_before_it_runs(monkeypatch, tmp_path):
+    monkeypatch.delenv(buffers.HUGEPAGE_ENV, raising=False)
+    result = CliRunner().invoke(main, ["validate", str(tmp_path / "missing.yaml")])
+    assert result.exit_code == 2
+    assert os.environ[buffers.HUGEPAGE_ENV] == "0"
+    monkeypatch.setenv(buffers.HUGEPAGE_ENV, "1")
+    CliRunner().invoke(main, ["validate", str(tmp_path / "missing.yaml")])
+    assert os.environ[buffers.HUGEPAGE_ENV] == "1"
