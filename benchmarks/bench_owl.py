@@ -57,14 +57,15 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
     before, twice: 13.7 s against 17.5 s, then 15.5 s against 15.0 s: the other job decides. The
     single-thread CPU above puts the owl at about 28.5 ms and 1M at about 21 s of CPU (10.5 s) on
     two free cores; neither was seen on this machine today.
-    2026-12-15, later, the machine quieter (load average 0.3-1.4). A fresh page of this virtual
-    machine's memory costs 30-48 us on its first touch (its memory is backed lazily: 12.6-13.1 s to
-    touch a fresh 1.1 GiB array page by page, 0.29 s to map it with MAP_POPULATE), and the big
-    cases wrote their output into fresh pages: 10k to 1M took 12.4-14.6 us a feather where an
-    output already touched took 6.9-7.1 us. The output of farmcoat.feather.deform (and of the
-    levels plan's feathers) now comes from farmcoat.buffers, which maps arrays of 64 MiB and up
-    with MAP_POPULATE; the same feathers bit for bit. By turns in one process, a pause of 3-4 s
-    before each (the machine hands freed memory back in that time):
+    2026-12-15, later, the machine quieter (load average 0.3-1.4). numpy asks for transparent huge
+    pages for arrays of 4 MiB and up, and on this virtual machine (it hands freed memory back to its
+    host) a huge page is faulted back in at about 11 s a GiB (12.6-13.1 s to write a fresh 1.1 GiB
+    array), where small pages come first from memory the machine still holds (0.29-0.36 s): the big
+    cases wrote their output into huge pages, 12.4-14.6 us a feather where an output already touched
+    took 6.9-7.1 us. The output of farmcoat.feather.deform (and of the levels plan's feathers) now
+    comes from farmcoat.buffers, which maps arrays of 64 MiB and up in small pages with MAP_POPULATE;
+    the same feathers bit for bit (with NUMPY_MADVISE_HUGEPAGE=0, np.empty does as well: 7.19-7.20 s).
+    By turns in one process, a pause of 3-4 s before each:
         1M 7.2-7.3 s (CPU 13.9 s) against 13.2-13.9 s (CPU 24.9-26.9 s), twice each;
         100k 0.73-0.78 s (CPU 1.41-1.48 s) against 1.45-1.51 s (CPU 2.26-2.79 s), three times each.
     This script, three runs: owl 26.0 / 28.6 / 30.4 ms (CPU 49.9-57.0 ms); 1M 12.8 s (CPU 22.2 s)
