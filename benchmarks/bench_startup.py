@@ -69,6 +69,17 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     hash) and importing scipy.sparse.linalg (0.04 s alone): the tiny levels frame, warm, by turns
     with the code before, sixteen each: 1.21 s against 1.30 s (best), 1.37 s against 1.43 s
     (median), CPU 1.47 s against 1.56 s.
+    Later, 2026-12-15, the machine quieter (load average 0.3-0.9): f83e17c's tree run again beside
+    this one, by turns, ten each (its tiny frame as its options then allowed: field, no stem limit or
+    untangling to turn off): 1.00 s against 1.27 s (best), 1.02 s against 1.30 s (median), CPU 1.26 s
+    against 1.52 s. This script: field warm 1.07 s (cold 1.40 s), levels warm 1.12 s (cold 1.51 s),
+    the chunk of eight 1.45 s (0.18 s a frame). Where the warm field frame's time goes, stamped in
+    the process: Python's start 0.1 s; importing farmcoat.runner 0.26 s (the job schema with numpy
+    and pydantic 0.175 s, potpourri3d with scipy.sparse 0.09 s); numba's import 0.1 s and its first
+    call 0.19 s; the shot 0.05 s; Mitsuba's import and variant 0.17 s; the coat, the render and the
+    writes 0.1 s. 0.79 of the f83e17c process, not half: what is left is those libraries starting.
+    numpy's huge pages (NUMPY_MADVISE_HUGEPAGE, now off in farmcoat's commands) make no difference
+    here: 1.049 s against 1.052 s by turns.
 """
 
 from __future__ import annotations
