@@ -80,6 +80,11 @@ Measured on the 2-core development machine, 2026-12-15 (helpers running beside i
     writes 0.1 s. 0.79 of the f83e17c process, not half: what is left is those libraries starting.
     numpy's huge pages (NUMPY_MADVISE_HUGEPAGE, now off in farmcoat's commands) make no difference
     here: 1.049 s against 1.052 s by turns.
+    The floor, now printed as "the libraries a frame starts, alone" (a process that starts only
+    numpy, pydantic, potpourri3d with scipy.sparse, numba with one cached kernel call, and Mitsuba's
+    variant): 0.87 s, best of 7, beside 1.10 s for the warm field frame in the same series. Half of
+    f83e17c's 1.27 s would be 0.64 s, below that floor: a frame process that starts these libraries
+    cannot be halved; only leaving one of them out of it (numba, most of all) could.
 """
 
 from __future__ import annotations
@@ -102,6 +107,19 @@ FARMCOAT = Path(sys.executable).with_name("farmcoat")
 TINY_FRAME = ["--frame", "1", "--set", "render.width=8", "--set", "render.height=6", "--set", "render.spp=1"]
 TINY_FRAME += ["--set", "coats.0.roots.count=50", "--set", "quality=null"]  # the demo measures its coat
 FIELD = ["--set", "coats.0.deform=field", "--set", "coats.0.max_stem=null", "--set", "coats.0.untangle=false"]
+
+
+#: What every field frame process starts, and nothing of farmcoat's own work: numpy, pydantic,
+#: potpourri3d with scipy.sparse, numba with one of farmcoat's kernels loaded from its cache (the
+#: first call builds numba's typing and target contexts), Mitsuba's variant. The floor under the
+#: frame's fixed cost while those libraries are in the process.
+LIBRARIES = (
+    "import numpy, pydantic, potpourri3d, scipy.sparse; "
+    "from farmcoat import _kernels; from farmcoat.render.variant import set_variant; "
+    "V = numpy.random.default_rng(0).normal(size=(64, 3)); N = V / numpy.linalg.norm(V, axis=1)[:, None]; "
+    "T = numpy.cross(N, [0.0, 0.0, 1.0]); _kernels.build_grid(V, N, T, T, 10, 1, 1, 1, 1, 0.5, 1e-6); "
+    "set_variant('auto')"
+)
 
 
 def best_of(command: list[str], repeat: int, env: dict[str, str] | None = None) -> float:
@@ -140,6 +158,8 @@ def main() -> None:
         print(f"{name:36s} {best_of(command, args.repeat):6.3f} s")
     for module in ("farmcoat.cli", "farmcoat.runner"):
         print(f"{'import ' + module + ' (importtime)':36s} {import_cost(module):6.3f} s")
+    seconds = best_of([sys.executable, "-c", LIBRARIES], args.repeat)
+    print(f"{'the libraries a frame starts, alone':36s} {seconds:6.3f} s")
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "FARMCOAT_CACHE": str(Path(tmp) / "cache")}
         for mode, extra in (("field", FIELD), ("levels", [])):
