@@ -19,6 +19,11 @@ feathers bit for bit in every case:
     two threads, 31 by turns, three series: owl CPU best 53.9-67.2 ms against 57.4-63.6 ms (lower
                  in two of three), wall best 30.4-38.8 ms against 33.4-35.8 ms: the other job
                  decides the wall time
+
+Later the same day, the machine quieter, against the kernels before x ** 8 became three squares
+(the same feathers bit for bit): one thread, owl CPU best 49.1 / 49.9 ms against 52.7 / 53.1 ms,
+50k at random roots 0.658 / 0.666 s against 0.683 / 0.704 s (two series); two threads, 31 by
+turns: owl wall best 26.0 ms against 28.3 ms, 50k 0.352 s against 0.364 s.
 """
 
 from __future__ import annotations

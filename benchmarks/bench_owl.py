@@ -72,6 +72,13 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
     before, then 7.76 s (CPU 14.1 s) and 7.28 s (CPU 13.8 s), 7.3 us a feather from 1k to 1M (linear);
     100k 0.73-0.75 s. Resident memory now rises by 0.11 / 1.13 GiB for 100k / 1M (the outputs are
     0.11 / 1.10 GiB; tracemalloc, used before, does not see mapped arrays).
+    Then the weights' x ** 8 (the paper's k, every shipped job's) by three straight-line squares
+    instead of the squaring loop with its branches (farmcoat._kernels._power, for k = 1, 2, 4, 8;
+    the same products, the same feathers bit for bit). bench_kernels_ab.py against the kernels
+    before: one thread, owl CPU 49.1-49.9 ms against 52.7-53.1 ms, 50k random roots 0.658-0.666 s
+    against 0.683-0.704 s; two threads, 31 by turns, owl wall best 26.0 ms against 28.3 ms. This
+    script, three runs: owl 25.3 / 25.6 / 25.9 ms (CPU 47.3-49.8 ms), 1M 6.92-7.84 s (CPU
+    13.4-13.9 s).
 """
 
 from __future__ import annotations

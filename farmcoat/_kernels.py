@@ -357,6 +357,12 @@ def _power(x, k, ik):
     """x ** k for 0 <= x <= 1: by squaring when k is the whole number ``ik`` (>= 0), else by pow."""
     if ik < 0:
         return x**k
+    if ik in (1, 2, 4, 8):
+        # The loop's own squares (its product is 1.0 times the last), without its branches: the
+        # paper's k = 8 is every shipped job's, and in the sums the loop had cost 7 % of a feather.
+        x2 = x * x
+        x4 = x2 * x2
+        return x4 * x4 if ik == 8 else x4 if ik == 4 else x2 if ik == 2 else x
     out = 1.0
     while ik:
         if ik & 1:
