@@ -363,6 +363,12 @@ def _power(x, k, ik):
         x2 = x * x
         x4 = x2 * x2
         return x4 * x4 if ik == 8 else x4 if ik == 4 else x2 if ik == 2 else x
+    return _squaring(x, ik)
+
+
+@njit(**_INLINE)
+def _squaring(x, ik):
+    """x ** ik (ik >= 0) by squaring, the lowest bit first."""
     out = 1.0
     while ik:
         if ik & 1:

@@ -328,21 +328,17 @@ def test_the_cluster_has_points_with_more_hits_than_the_kernel_ranks(blob):
 
 def test_power_is_the_squaring_loop_bit_for_bit():
     """The straight-line squares for k in (1, 2, 4, 8) give the loop's products exactly."""
-
-    def loop(x, ik):
-        out = 1.0
-        while ik:
-            if ik & 1:
-                out *= x
-            ik >>= 1
-            if ik:
-                x *= x
-        return out
-
     xs = np.concatenate([np.random.default_rng(5).random(2000), [0.0, 1.0, 1e-300, 5e-324, 1 - 2**-53]])
     for ik in range(0, 20):
         got = np.array([_kernels._power(x, float(ik), ik) for x in xs])
-        want = np.array([loop(x, ik) for x in xs])
+        want = np.array([_kernels._squaring(x, ik) for x in xs])
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), ik
+    # Against plain Python too, for the powers of two (the loop's squares, the same rounding).
+    for ik, squares in ((1, 0), (2, 1), (4, 2), (8, 3)):
+        want = xs.copy()
+        for _ in range(squares):
+            want = want * want
+        got = np.array([_kernels._power(x, float(ik), ik) for x in xs])
         assert np.array_equal(got.view(np.int64), want.view(np.int64)), ik
     # A k that is no whole number goes to pow.
     assert _kernels._power(0.5, 2.5, -1) == 0.5**2.5
