@@ -19,6 +19,8 @@ import os
 from collections.abc import MutableMapping
 from typing import TYPE_CHECKING
 
+from .errors import FarmcoatError
+
 if TYPE_CHECKING:
     from numpy.typing import DTypeLike, NDArray
 
@@ -34,8 +36,13 @@ POPULATE_BYTES = 64 * 2**20
 def small_pages_by_default(environ: MutableMapping[str, str] = os.environ) -> None:
     """numpy without transparent huge pages in this process (if numpy is not imported yet) and the
     processes it starts, unless ``NUMPY_MADVISE_HUGEPAGE`` is set already. On these machines the
-    bird at 1280x720 renders in 10.4-10.5 s with small pages against 13.6-15.7 s with huge ones."""
-    environ.setdefault(HUGEPAGE_ENV, "0")
+    bird at 1280x720 renders in 10.4-10.5 s with small pages against 13.6-15.7 s with huge ones.
+    A value numpy cannot read (it takes an integer, and fails on its import otherwise) is an error."""
+    value = environ.setdefault(HUGEPAGE_ENV, "0")
+    try:
+        int(value)
+    except ValueError:
+        raise FarmcoatError(f"{HUGEPAGE_ENV}={value!r}: must be 0 (small pages) or 1 (numpy's huge pages)") from None
 
 
 def empty(shape: int | tuple[int, ...], dtype: DTypeLike = float) -> NDArray:

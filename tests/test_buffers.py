@@ -103,3 +103,15 @@ def test_every_command_sets_small_pages_before_it_runs(monkeypatch, tmp_path):
     monkeypatch.setenv(buffers.HUGEPAGE_ENV, "1")
     CliRunner().invoke(main, ["validate", str(tmp_path / "missing.yaml")])
     assert os.environ[buffers.HUGEPAGE_ENV] == "1"
+
+
+@pytest.mark.parametrize("value", ["maybe", "", "1.5"])
+def test_a_value_numpy_cannot_read_is_one_line(monkeypatch, tmp_path, value):
+    monkeypatch.setenv(buffers.HUGEPAGE_ENV, value)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["frame", "jobs/demo.yaml", "--frame", "1", "--out", str(out)])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    want = f"farmcoat: error: NUMPY_MADVISE_HUGEPAGE={value!r}: must be 0 (small pages) or 1 (numpy's huge pages)"
+    assert lines == [want]
+    assert "Traceback" not in result.output and not out.exists()
