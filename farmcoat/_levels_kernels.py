@@ -15,6 +15,13 @@ _INLINE = {**_OPTS, "inline": "always"}
 FEATHERS_PER_BLOCK = 16
 
 
+@njit(**_INLINE)
+def _dot3(a, b):
+    """a . b of two 3-vectors in a fixed order: numba's ``@`` on arrays calls BLAS (ddot), whose
+    kernels, picked by CPU, round differently, and foot points' ties hang on these bits."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 # -- closest point on a triangle (Ericson, Real-Time Collision Detection 5.1.5) -------------------
 @njit(**_INLINE)
 def _closest_bary(p, a, b, c):
@@ -22,13 +29,13 @@ def _closest_bary(p, a, b, c):
     ab = b - a
     ac = c - a
     ap = p - a
-    d1 = ab @ ap
-    d2 = ac @ ap
+    d1 = _dot3(ab, ap)
+    d2 = _dot3(ac, ap)
     if d1 <= 0.0 and d2 <= 0.0:
         return 1.0, 0.0, 0.0
     bp = p - b
-    d3 = ab @ bp
-    d4 = ac @ bp
+    d3 = _dot3(ab, bp)
+    d4 = _dot3(ac, bp)
     if d3 >= 0.0 and d4 <= d3:
         return 0.0, 1.0, 0.0
     vc = d1 * d4 - d3 * d2
@@ -36,8 +43,8 @@ def _closest_bary(p, a, b, c):
         v = d1 / (d1 - d3)
         return 1.0 - v, v, 0.0
     cp = p - c
-    d5 = ab @ cp
-    d6 = ac @ cp
+    d5 = _dot3(ab, cp)
+    d6 = _dot3(ac, cp)
     if d6 >= 0.0 and d5 <= d6:
         return 0.0, 0.0, 1.0
     vb = d5 * d2 - d1 * d6
@@ -132,7 +139,7 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                     inside = True
                     for k in range(3):
                         d = V[F[g, k]] - V[w]
-                        if d @ d > r2:
+                        if _dot3(d, d) > r2:
                             inside = False
                     if inside:
                         stamp[g] = m
@@ -148,7 +155,7 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                 r2 = 0.0
                 for corner in range(3):
                     d = V[F[f, corner]] - centre[qi]
-                    r2 = max(r2, d @ d)
+                    r2 = max(r2, _dot3(d, d))
                 reach[qi] = np.sqrt(r2)
             # Faces sorted by their centres' x: a target need only visit the slab of faces whose
             # centres lie within its bound plus the largest sphere of x.
@@ -163,7 +170,7 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                 a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
                 u, v, t = _closest_bary(p, a, b, c)
                 x = u * a + v * b + t * c - p
-                bound = np.sqrt(x @ x)
+                bound = np.sqrt(_dot3(x, x))
                 slab = (bound + rmax) * (1.0 + 1e-9)
                 lo = np.searchsorted(xs, p[0] - slab, side="left")
                 hi = np.searchsorted(xs, p[0] + slab, side="right")
@@ -173,13 +180,13 @@ def foot_points(V, F, vf_ptr, vf_idx, fv_ptr, fv_idx, roots, radius, targets, fa
                     qi = by_x[k]
                     dc = p - centre[qi]
                     lim = (bound + reach[qi]) * (1.0 + 1e-9)  # slack for rounding: ties are kept
-                    if dc @ dc > lim * lim:
+                    if _dot3(dc, dc) > lim * lim:
                         continue
                     f = queue[qi]
                     a, b, c = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
                     u, v, t = _closest_bary(p, a, b, c)
                     x = u * a + v * b + t * c - p
-                    d = x @ x
+                    d = _dot3(x, x)
                     if d < best or (d == best and qi < best_qi):
                         best = d
                         best_qi = qi
@@ -418,20 +425,20 @@ def footprints_overlap(X, Nr, cand_a, cand_b, bedges, tri, margin, out):
     for e in prange(cand_a.shape[0]):
         a, b = cand_a[e], cand_b[e]
         n = Nr[a] + Nr[b]
-        ln = np.sqrt(n @ n)
+        ln = np.sqrt(_dot3(n, n))
         if ln < 1e-12:  # opposite normals: keep the conflict, it costs only a level
             out[e] = True
             continue
         n = n / ln
         u = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = u - (u @ n) * n
-        u = u / np.sqrt(u @ u)
+        u = u - _dot3(u, n) * n
+        u = u / np.sqrt(_dot3(u, u))
         w = np.cross(n, u)
         P = np.empty((J, 2))
         Q = np.empty((J, 2))
         for j in range(J):
-            P[j, 0], P[j, 1] = X[a, j] @ u, X[a, j] @ w
-            Q[j, 0], Q[j, 1] = X[b, j] @ u, X[b, j] @ w
+            P[j, 0], P[j, 1] = _dot3(X[a, j], u), _dot3(X[a, j], w)
+            Q[j, 0], Q[j, 1] = _dot3(X[b, j], u), _dot3(X[b, j], w)
         hit = _inside_any(P[0], Q, tri) or _inside_any(Q[0], P, tri)
         if not hit:
             for i in range(bedges.shape[0]):
@@ -445,3 +452,77 @@ def footprints_overlap(X, Nr, cand_a, cand_b, bedges, tri, margin, out):
                 if hit:
                     break
         out[e] = hit
+
+
+# -- the level function's Poisson solve ------------------------------------------------------------
+@njit(**_INLINE)
+def _remove_means(x, comp, count):
+    """Subtract from ``x`` its plain mean over each connected component (labels ``comp``, sizes
+    ``count``), in index order: what the Laplacian cannot see."""
+    sums = np.zeros(count.shape[0])
+    for i in range(x.shape[0]):
+        sums[comp[i]] += x[i]
+    for i in range(x.shape[0]):
+        x[i] -= sums[comp[i]] / count[comp[i]]
+
+
+@njit(**_INLINE)
+def _dot(a, b):
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i]
+    return total
+
+
+@njit(**_INLINE)
+def _matvec(ptr, idx, val, x, out):
+    # One thread: a few hundred short products, where starting threads would cost more.
+    for i in range(out.shape[0]):
+        total = 0.0
+        for e in range(ptr[i], ptr[i + 1]):
+            total += val[e] * x[idx[e]]
+        out[i] = total
+
+
+@njit(**_OPTS)
+def laplacian_solve(ptr, idx, val, b, comp, count, tol, max_iter, x):
+    """Solve L x = b for a symmetric positive semidefinite Laplacian L (CSR ``ptr, idx, val``) whose
+    null space is the constants on each connected component (labels ``comp``, sizes ``count``), by
+    conjugate gradients preconditioned with L's diagonal, from x = 0, the part of ``b`` that L cannot
+    reach removed and the residual kept free of it. Every sum is taken in index order in plain IEEE
+    arithmetic (no BLAS, no fast-math), so the result is the same bit for bit on any CPU and thread
+    count. Stops when |r| <= tol |b|; returns the iterations used (max_iter + 1 when it did not)."""
+    n = b.shape[0]
+    inv_diag = np.ones(n)
+    for i in range(n):
+        for e in range(ptr[i], ptr[i + 1]):
+            if idx[e] == i and val[e] > 0.0:
+                inv_diag[i] = 1.0 / val[e]
+    r = b.copy()
+    _remove_means(r, comp, count)
+    goal = tol * np.sqrt(_dot(r, r))
+    z = r * inv_diag
+    p = z.copy()
+    q = np.zeros(n)
+    rz = _dot(r, z)
+    x[:] = 0.0
+    for it in range(max_iter + 1):
+        if np.sqrt(_dot(r, r)) <= goal:
+            return it
+        _matvec(ptr, idx, val, p, q)
+        pq = _dot(p, q)
+        if pq <= 0.0:
+            return it
+        step = rz / pq
+        for i in range(n):
+            x[i] += step * p[i]
+            r[i] -= step * q[i]
+        _remove_means(r, comp, count)
+        for i in range(n):
+            z[i] = r[i] * inv_diag[i]
+        rz_next = _dot(r, z)
+        beta = rz_next / rz
+        rz = rz_next
+        for i in range(n):
+            p[i] = z[i] + beta * p[i]
+    return max_iter + 1

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from farmcoat.errors import FarmcoatError
+from farmcoat.geometry import times_columns
 
 
 @dataclass
@@ -72,7 +73,7 @@ def _camera_space(camera: Camera, points: ArrayLike) -> NDArray[np.float64]:
     """(M,3) world points -> (M,3) camera coordinates (right, up, forward)."""
     right, up, forward = camera_basis(camera)
     d = np.asarray(points, dtype=np.float64).reshape(-1, 3) - np.asarray(camera.origin, dtype=np.float64)
-    return d @ np.stack([right, up, forward], axis=1)
+    return times_columns(d, np.stack([right, up, forward], axis=1))
 
 
 def _tangents(camera: Camera, width: int, height: int) -> tuple[float, float]:

@@ -76,6 +76,16 @@ def weld(vertices: ArrayLike, faces: ArrayLike) -> Weld:
     return Weld(vertices=V[first], faces=index[F], index=index, first=first)
 
 
+def times_columns(points: ArrayLike, matrix: ArrayLike) -> NDArray[np.float64]:
+    """``points @ matrix`` for (M,3) points (or one 3-vector) and a (3,K) matrix (or a 3-vector), as
+    three products and two sums in a fixed order: the same bits on any CPU. numpy's ``@`` goes to
+    BLAS, whose kernels (and their use of fused multiply-adds) OpenBLAS picks by CPU, and per-shot
+    choices (key states, levels of detail) compare these values."""
+    p = np.asarray(points, dtype=np.float64)
+    m = np.asarray(matrix, dtype=np.float64)
+    return (p[..., 0:1] * m[0] + p[..., 1:2] * m[1] + p[..., 2:3] * m[2]).reshape(p.shape[:-1] + m.shape[1:])
+
+
 def face_normals_unnormalised(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     """``(b - a) x (c - a)`` for every triangle: twice the area times the unit normal."""
     V = np.asarray(vertices, dtype=np.float64)
@@ -169,7 +179,8 @@ def check_mesh(
 def bounding_diagonal(vertices: ArrayLike) -> float:
     """Length of the diagonal of the axis-aligned bounding box."""
     V = np.asarray(vertices, dtype=np.float64)
-    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    d = V.max(axis=0) - V.min(axis=0)
+    return float(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))  # not BLAS's ddot (CPU-dependent bits)
 
 
 def winding_number(vertices: ArrayLike, faces: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:

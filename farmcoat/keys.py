@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FarmcoatError
-from .geometry import MAX_COORDINATE, coordinate_problem
+from .geometry import MAX_COORDINATE, coordinate_problem, times_columns
 
 MODES = ("step", "linear", "smooth")
 SPACES = ("surface", "world")
@@ -254,7 +254,7 @@ class SurfaceFrames:
 def _surface_angles(curve: KeyCurve, rest_frame: np.ndarray) -> np.ndarray:
     """Keyframe directions as angles in the rest tangent frame, unwrapped along shortest arcs."""
     d = curve.directions
-    x, y = d @ rest_frame[0], d @ rest_frame[1]
+    x, y = times_columns(d, rest_frame[0]), times_columns(d, rest_frame[1])
     flat = np.flatnonzero(np.hypot(x, y) <= _PARALLEL * np.linalg.norm(d, axis=1))
     if len(flat):
         k = flat[0]
@@ -312,7 +312,7 @@ def key_vectors_at(curves, frame, rest_vertices, vertices, faces, normals_rest, 
             direction = np.cos(angle) * t + np.sin(angle) * b
         else:
             world = _world_direction(curve, frame)
-            tangential = world - (world @ n) * n
+            tangential = world - times_columns(world, n) * n
             if np.linalg.norm(tangential) <= _PARALLEL:
                 raise FarmcoatError(
                     f"{curve.label}: at frame {frame:g} the world direction {np.round(world, 6).tolist()} "

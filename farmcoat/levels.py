@@ -84,8 +84,10 @@ def _csr(rows, cols, n):
 
 
 def level_function(V, F, T) -> tuple[np.ndarray, np.ndarray]:
-    """lambda (N,) with grad lambda ~ T in least squares (area-weighted, per face), mean zero on
-    each connected component up to a tiny mass regulariser that pins it."""
+    """lambda (N,) with grad lambda ~ T in least squares (area-weighted, per face), its area-weighted
+    mean zero on each connected component; and its vertex gradients (N,3). Solved by
+    :func:`_poisson_solve`, so the same bit for bit on any CPU: a plan's discrete choices (slots,
+    ``max_stem``, ``untangle``) hang on these values' last bits."""
     V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
@@ -108,17 +110,12 @@ def level_function(V, F, T) -> tuple[np.ndarray, np.ndarray]:
     Tf -= np.einsum("ij,ij->i", Tf, nu)[:, None] * nu
     length = np.linalg.norm(Tf, axis=1, keepdims=True)
     Tf = np.divide(Tf, length, out=np.zeros_like(Tf), where=length > 0)
-    W = sp.diags(np.repeat(area, 3))
-    L = (G.T @ W @ G).tocsc()
-    mass = np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=nv)
-    eps = 1e-9 * float(L.diagonal().max() or 1.0)
-    A = (L + sp.diags(eps * mass / max(mass.max(), 1e-300))).tocsc()
+    L = (G.T @ sp.diags(np.repeat(area, 3)) @ G).tocsr()
+    L.eliminate_zeros()
+    L.sort_indices()
     rhs = G.T @ (np.repeat(area, 3) * Tf.reshape(-1))
-    # Only here: a frame whose plan is cached (and held its key state) never solves, and
-    # scipy.sparse.linalg takes 0.1 s to import.
-    from scipy.sparse.linalg import spsolve
-
-    lam = np.asarray(spsolve(A, rhs), dtype=np.float64)
+    mass = np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=nv)
+    lam = _poisson_solve(L, rhs, mass)
     # Vertex gradients (area-weighted face gradients, in the tangent plane) for the smooth
     # interpolant of lambda (see foot_levels).
     gf = (G @ lam).reshape(nf, 3)
@@ -129,6 +126,40 @@ def level_function(V, F, T) -> tuple[np.ndarray, np.ndarray]:
     wsum = np.bincount(F.reshape(-1), weights=np.repeat(area, 3), minlength=nv)
     grad = np.divide(grad, wsum[:, None], out=np.zeros_like(grad), where=wsum[:, None] > 0)
     return lam, grad
+
+
+def _poisson_solve(L, rhs, mass, tol=1e-12) -> np.ndarray:
+    """The solution x of ``L x = rhs`` (L a cotangent-like Laplacian, CSR with sorted indices) whose
+    ``mass``-weighted mean is zero on each connected component of L's graph.
+
+    Conjugate gradients in plain, ordered IEEE arithmetic (:func:`_levels_kernels.laplacian_solve`)
+    rather than a sparse LU: SuperLU's BLAS kernels differ between CPUs in the last bits, and
+    OpenBLAS picks them by CPU (``OPENBLAS_CORETYPE``), so two farm nodes would plan different coats.
+    Raises FarmcoatError if it does not converge (a mesh far too ill-shaped to solve on)."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = L.shape[0]
+    _, comp = connected_components(L, directed=False)
+    comp = comp.astype(np.int64)
+    count = np.bincount(comp).astype(np.float64)
+    x = np.zeros(n)
+    max_iter = 20 * n + 1000
+    used = _kernels().laplacian_solve(
+        L.indptr.astype(np.int64),
+        L.indices.astype(np.int64),
+        L.data,
+        np.asarray(rhs, np.float64),
+        comp,
+        count,
+        tol,
+        max_iter,
+        x,
+    )
+    if used > max_iter:
+        raise FarmcoatError(f"levels: the level function's solve did not converge in {max_iter} iterations")
+    weight = np.bincount(comp, weights=mass)
+    mean = np.divide(np.bincount(comp, weights=mass * x), weight, out=np.zeros_like(weight), where=weight > 0)
+    return x - mean[comp]
 
 
 def foot_levels(V, F, lam, grad, face, bary, smooth=True) -> np.ndarray:
