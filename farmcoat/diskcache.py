@@ -28,6 +28,7 @@ import stat
 import time
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,8 @@ _TEMPORARY_NAME = re.compile(rf"\.{_KEY}\.npz\.[A-Za-z0-9_]+\.tmp\.npz")
 _LOCK_NAME = re.compile(rf"\.{_KEY}\.lock")
 _SIZE = re.compile(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:([kmgt])(?:i?b)?|b)?\s*", re.IGNORECASE)
 _SIZE_HELP = "a size in bytes, or with K, M, G or T (powers of 1024), e.g. 500M, 8G, 1.5GiB"
+#: A size no file (so no cache) reaches: the largest offset of a POSIX file.
+_MAX_SIZE = 2**63
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,8 +86,15 @@ def parse_size(text: str) -> int:
     if match is None:
         raise FarmcoatError(f"{text[:40]!r}: not {_SIZE_HELP}")
     number, unit = match.groups()
-    power = "kmgt".index(unit.lower()) + 1 if unit else 0
-    return int(float(number) * 1024**power)
+    size = Fraction(number) * 1024 ** ("kmgt".index(unit.lower()) + 1 if unit else 0)  # exact: no float rounding
+    # A fraction of a byte is a slip (0.5 meant as GiB), not 0: that would be no bound, or prune all.
+    if size.denominator != 1 and (not unit or size < 1):
+        raise FarmcoatError(
+            f"{text[:40]!r}: not a size: a fraction of a byte (a number alone counts bytes: 0.5G is half a GiB)"
+        )
+    if size >= _MAX_SIZE:
+        raise FarmcoatError(f"{text[:40]!r}: not a size: more than 8 EiB")
+    return int(size)
 
 
 def format_size(n: float) -> str:
@@ -106,8 +116,8 @@ def cache_limit() -> int | None:
         return None
     try:
         limit = parse_size(given)
-    except FarmcoatError:
-        raise FarmcoatError(f"{MAX_ENV}={given[:40]!r}: must be {_SIZE_HELP}, or 0 or off for no bound") from None
+    except FarmcoatError as exc:
+        raise FarmcoatError(f"{MAX_ENV}={exc}; 0 or off for no bound") from None
     return limit or None
 
 

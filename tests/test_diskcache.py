@@ -12,7 +12,7 @@ import pytest
 from farmcoat import diskcache
 from farmcoat.animation import static
 from farmcoat.errors import FarmcoatError
-from tests.test_cli import assert_bad, invoke
+from tests.test_cli import KEYS, assert_bad, coat_args, invoke
 
 QUAD = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n"
 
@@ -264,7 +264,17 @@ def test_the_default_bound(monkeypatch):
     assert diskcache.cache_limit() == 3 * 2**29
 
 
-@pytest.mark.parametrize("value", ["lots", "-1G", "nan", "8X"])
+@pytest.mark.parametrize("value, size", [("0.5G", 2**29), (".5GiB", 2**29), ("0.25t", 2**38), ("0.001K", 1)])
+def test_a_fractional_bound_is_honoured(cache, monkeypatch, value, size):
+    monkeypatch.setenv("FARMCOAT_CACHE_MAX", value)
+    assert diskcache.cache_limit() == size
+    assert invoke("cache", "info")[1].splitlines()[1] == f"bound: {diskcache.format_size(size)} (FARMCOAT_CACHE_MAX)"
+
+
+BAD_BOUNDS = ["lots", "-1G", "nan", "8X", "0.5", "1.5", "0.5B", "0.0001K", "9" * 30 + "T"]
+
+
+@pytest.mark.parametrize("value", BAD_BOUNDS)
 def test_a_bad_bound_is_refused_before_any_work(cache, monkeypatch, value):
     monkeypatch.setenv("FARMCOAT_CACHE_MAX", value)
 
@@ -274,7 +284,8 @@ def test_a_bad_bound_is_refused_before_any_work(cache, monkeypatch, value):
     with pytest.raises(FarmcoatError) as info:
         diskcache.cached_arrays(key(0), compute)
     message = str(info.value)
-    assert message.startswith(f"FARMCOAT_CACHE_MAX={value!r}: must be a size") and "\n" not in message
+    assert message.startswith(f"FARMCOAT_CACHE_MAX={value[:40]!r}: not a size") and "\n" not in message
+    assert message.endswith("; 0 or off for no bound")
     assert not cache.exists()
 
 
@@ -304,6 +315,22 @@ def test_parse_size_refuses_what_is_not_a_size(text):
     with pytest.raises(FarmcoatError, match="not a size") as info:
         diskcache.parse_size(text)
     assert str(info.value).startswith(repr(text)) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("text", ["0.5", "1.5", "0.5B", "3.25b", "0.0001K"])
+def test_parse_size_refuses_a_fraction_of_a_byte(text):
+    """A number alone counts bytes: ``0.5`` is not half a GiB, nor 0 (no bound, or prune all)."""
+    with pytest.raises(FarmcoatError) as info:
+        diskcache.parse_size(text)
+    why = "a fraction of a byte (a number alone counts bytes: 0.5G is half a GiB)"
+    assert str(info.value) == f"{text!r}: not a size: {why}"
+
+
+@pytest.mark.parametrize("text", ["8" * 400, "9" * 30 + "T", "8388608T"])
+def test_parse_size_refuses_a_size_no_file_system_holds(text):
+    with pytest.raises(FarmcoatError) as info:
+        diskcache.parse_size(text)
+    assert str(info.value) == f"{text[:40]!r}: not a size: more than 8 EiB"
 
 
 def test_format_size():
@@ -372,6 +399,7 @@ def test_cache_prune(cache):
         ((), ["give --max-size SIZE, --older-than DAYS or --all"]),
         (("--max-size", "lots"), ["--max-size: 'lots': not a size"]),
         (("--max-size", "-5M"), ["--max-size: '-5M': not a size"]),
+        (("--max-size", "0.5"), ["--max-size: '0.5': not a size: a fraction of a byte"]),
         (("--older-than", "-1"), ["--older-than: '-1': must be a number of days >= 0"]),
         (("--older-than", "nan"), ["--older-than", "'nan'"]),
         (("--older-than", "inf"), ["--older-than", "'inf'"]),
@@ -384,9 +412,17 @@ def test_cache_prune_refuses_bad_arguments(cache, args, needles):
     assert kept.exists()
 
 
-def test_cache_commands_refuse_a_bad_bound(cache, monkeypatch):
-    monkeypatch.setenv("FARMCOAT_CACHE_MAX", "8 gigs")
-    assert_bad(*invoke("cache", "info"), "FARMCOAT_CACHE_MAX='8 gigs'")
+@pytest.mark.parametrize("value", ["8 gigs", *BAD_BOUNDS])
+def test_cache_commands_refuse_a_bad_bound(cache, monkeypatch, value):
+    monkeypatch.setenv("FARMCOAT_CACHE_MAX", value)
+    assert_bad(*invoke("cache", "info"), f"FARMCOAT_CACHE_MAX={value[:40]!r}: not a size")
+
+
+def test_a_command_that_reads_a_mesh_refuses_a_bad_bound(tmp_path, cache, monkeypatch):
+    monkeypatch.setenv("FARMCOAT_CACHE_MAX", "0.5")
+    args = coat_args(tmp_path, obj(tmp_path), KEYS.replace("[0, 0, -1]", "[1, 0, 0]"))  # (along the quad)
+    assert_bad(*invoke(*args), "FARMCOAT_CACHE_MAX='0.5': not a size: a fraction of a byte")
+    assert not (tmp_path / "coat.ply").exists() and not cache.exists()
 
 
 # -- processes that miss the same entry at once ------------------------------------------------------
