@@ -5,11 +5,14 @@ anew, importing the library that reads it. The parsed arrays are kept as ``.npz`
 ``FARMCOAT_CACHE`` (default ``$XDG_CACHE_HOME/farmcoat``, else ``~/.cache/farmcoat``; ``off`` turns
 the cache off), each named by a hash of the file's bytes and of what was computed from them (the
 reader and its library's version), so an edited file or a new reader is a new entry and an entry
-is never stale. Entries are written atomically. One that cannot be read is computed anew, and a
-cache that cannot be written is passed over: it only saves time, and the arrays are the same
-either way. Processes that miss the same entry at once (the workers of a shot starting together)
-compute it once: the first holds a lock on it while it computes and stores, the others wait for
-the lock, then read what it stored.
+is never stale. Entries are written atomically, each with a SHA-256 of its key and arrays (names,
+dtypes, shapes and bytes) in the zip's comment. One that is not what was stored (cannot be read,
+is cut short, lacks the digest, has arrays edited, left out or declared larger than the file) is
+a miss: computed anew and written again, never used and never an error. A cache that cannot be
+written is passed over: it only saves time, and the arrays are the same either way. Processes
+that miss the same entry at once (the workers of a shot starting together) compute it once: the
+first holds a lock on it while it computes and stores, the others wait for the lock, then read
+what it stored.
 
 Housekeeping: a hit sets the entry's modification time, so that it is the entry's last use.
 :func:`entries` lists the cache, :func:`prune` removes entries by age or least recently used first
@@ -22,12 +25,13 @@ import contextlib
 import dataclasses
 import fcntl
 import hashlib
+import math
 import os
 import re
 import stat
 import time
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -55,6 +59,10 @@ _SIZE = re.compile(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:([kmgt])(?:i?b)?|b)?\s*", re.
 _SIZE_HELP = "a size in bytes, or with K, M, G or T (powers of 1024), e.g. 500M, 8G, 1.5GiB"
 #: A size no file (so no cache) reaches: the largest offset of a POSIX file.
 _MAX_SIZE = 2**63
+#: The start of an entry's zip comment; the digest's hex digits follow.
+_DIGEST_TAG = b"farmcoat cache entry, sha256 "
+#: Bytes of an array read (and hashed, while they are in the processor's cache) at a time.
+_CHUNK = 2**22
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,27 +134,28 @@ def file_key(path: str | os.PathLike[str], *what: str) -> str:
     return hashlib.sha256("\0".join((*what, file_sha256(path))).encode()).hexdigest()
 
 
-def cached_arrays(key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def cached_arrays(
+    key: str, compute: Callable[[], dict[str, np.ndarray]], names: Collection[str] | None = None
+) -> dict[str, np.ndarray]:
     """The arrays stored under ``key``, or ``compute()``'s, stored for next time (then the cache is
-    pruned to ``FARMCOAT_CACHE_MAX``, least recently used first, sparing this entry). An error that
-    ``compute`` raises is raised, and nothing is stored."""
+    pruned to ``FARMCOAT_CACHE_MAX``, least recently used first, sparing this entry). ``names``,
+    where given, are the names ``compute`` returns: an entry holding others is a miss. An error
+    that ``compute`` raises is raised, and nothing is stored."""
     folder = cache_dir()
     if folder is None:
         return compute()
     limit = cache_limit()  # a bad bound is refused before any work
     entry = folder / f"{key}.npz"
-    arrays = _read(entry)
+    arrays = _read(entry, key, names)
     if arrays is not None:
         return arrays
     with _computing(folder, key):
-        arrays = _read(entry)  # stored meanwhile by the process this one waited for
+        arrays = _read(entry, key, names)  # stored meanwhile by the process this one waited for
         if arrays is not None:
             return arrays
         arrays = compute()
-        named: dict[str, Any] = arrays  # (numpy's stubs would take a name for one of savez's options)
         try:
-            with atomic_path(entry) as tmp, open(tmp, "wb") as f:
-                np.savez(f, **named)
+            _write(entry, key, arrays)
         except EnvironmentFailure:
             return arrays  # no room or no permission: the next process computes them too
     if limit is not None:
@@ -154,21 +163,110 @@ def cached_arrays(key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dic
     return arrays
 
 
-def _read(entry: Path) -> dict[str, np.ndarray] | None:
-    """The arrays of ``entry``, marked as just used; None when there is none or it cannot be read
-    (truncated by a full disk, say: it is computed and written again)."""
+def _write(entry: Path, key: str, arrays: Mapping[str, np.ndarray]) -> None:
+    """Store ``arrays`` under ``key`` at ``entry``, atomically: an ``.npz`` (a ``NAME.npy`` for each
+    array, in C order, not compressed) with, in the zip's comment, the SHA-256 of ``key`` and of
+    each array's :func:`_describe` and bytes, in the order stored."""
+    digest = hashlib.sha256(key.encode())
+    with atomic_path(entry) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+        for name, given in arrays.items():
+            a = np.asarray(given, order="C")  # the bytes hashed are the bytes written
+            digest.update(_describe(name, a.dtype, a.shape))
+            digest.update(_bytes(a))
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, a, allow_pickle=False)
+        zf.comment = _DIGEST_TAG + digest.hexdigest().encode()
+
+
+def _read(entry: Path, key: str, names: Collection[str] | None) -> dict[str, np.ndarray] | None:
+    """The arrays of ``entry``, marked as just used; None when there is none or it is not what
+    :func:`_write` stored under ``key`` with ``names`` (see :func:`_load`): it is computed and
+    written again."""
     if not entry.is_file():
         return None
     try:
-        with np.load(entry, allow_pickle=False) as stored:
-            arrays = {name: stored[name] for name in stored.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        with open(entry, "rb") as f:
+            arrays = _load(f, key, names)
+    except Exception:  # noqa: BLE001 (zipfile and numpy raise many types for bytes they cannot parse)
+        return None  # a miss, whatever is wrong: the cache only saves time
+    if arrays is None:
         return None
     try:
         os.utime(entry)  # the last use, for pruning least recently used first
     except OSError:
         pass  # a read-only cache is still a cache
     return arrays
+
+
+def _load(f: Any, key: str, names: Collection[str] | None) -> dict[str, np.ndarray] | None:
+    """The arrays in the open entry ``f``, or None unless it is as :func:`_write` made it: ``.npy``
+    members, stored, none declaring more bytes than it holds (so nothing is allocated for a size
+    the file cannot back), the names ``names`` (where given), and the digest matching ``key`` and
+    what was read. Each array is read into its own memory and hashed as it is read."""
+    size = os.fstat(f.fileno()).st_size
+    with zipfile.ZipFile(f) as zf:
+        if not zf.comment.startswith(_DIGEST_TAG):
+            return None  # not farmcoat's, or written before entries had a digest
+        infos = zf.infolist()
+        stored = [info.filename.removesuffix(".npy") for info in infos]
+        if (
+            any(not _written(info) for info in infos)
+            or sum(info.file_size for info in infos) > size
+            or len(set(stored)) != len(infos)
+            or (names is not None and set(stored) != set(names))
+        ):
+            return None
+        digest = hashlib.sha256(key.encode())
+        arrays = {}
+        for name, info in zip(stored, infos, strict=True):
+            with zf.open(info) as member:
+                a = _load_array(member, info.file_size, name, digest)
+            if a is None:
+                return None
+            arrays[name] = a
+        if zf.comment != _DIGEST_TAG + digest.hexdigest().encode():
+            return None
+    return arrays
+
+
+def _written(info: zipfile.ZipInfo) -> bool:
+    """Whether the zip member ``info`` is one that :func:`_write` makes: ``NAME.npy``, stored."""
+    stored = info.compress_type == zipfile.ZIP_STORED and info.file_size == info.compress_size
+    return stored and info.filename.endswith(".npy")
+
+
+def _load_array(member: Any, length: int, name: str, digest: Any) -> np.ndarray | None:
+    """The array in the ``.npy`` file ``member`` (of ``length`` bytes), fed to ``digest`` as
+    :func:`_write` fed it; None for one :func:`_write` would not have written, or whose header
+    declares other than the bytes there are."""
+    version = np.lib.format.read_magic(member)
+    if version == (1, 0):
+        shape, fortran_order, dtype = np.lib.format.read_array_header_1_0(member)
+    elif version == (2, 0):
+        shape, fortran_order, dtype = np.lib.format.read_array_header_2_0(member)
+    else:
+        return None
+    if fortran_order or dtype.hasobject or member.tell() + math.prod(shape) * dtype.itemsize != length:
+        return None
+    digest.update(_describe(name, dtype, shape))
+    a = np.empty(shape, dtype)
+    flat = _bytes(a)
+    for start in range(0, len(flat), _CHUNK):
+        chunk = flat[start : start + _CHUNK]
+        if member.readinto(chunk) != len(chunk):
+            return None
+        digest.update(chunk)
+    return a
+
+
+def _describe(name: str, dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    """What the digest takes of an array besides its bytes."""
+    return repr((name, np.lib.format.dtype_to_descr(dtype), tuple(shape))).encode()
+
+
+def _bytes(a: np.ndarray) -> memoryview:
+    """The bytes of the C-contiguous array ``a``, a view (no copy)."""
+    return a.reshape(-1).view(np.uint8).data
 
 
 @contextlib.contextmanager

@@ -768,7 +768,7 @@ class LevelPlan:
             plan = cls.build(vertices, faces, normals, T, S, roots, template, poses=made, **options)
             return {name: np.asarray(getattr(plan, name)) for name in names}
 
-        arrays = cached_arrays("levels-" + digest.hexdigest(), compute)
+        arrays = cached_arrays("levels-" + digest.hexdigest(), compute, names)
         fields: dict[str, Any] = {name: arrays[name] for name in names}
         for name in ("alpha", "delta", "h0", "theta", "clearance", "beta"):
             fields[name] = float(fields[name])

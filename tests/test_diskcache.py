@@ -1,10 +1,12 @@
 """The disk cache of parsed meshes and levels plans (farmcoat.diskcache, used by farmcoat.animation.static
 and farmcoat.levels), its housekeeping and `farmcoat cache`."""
 
+import io
 import os
 import subprocess
 import sys
 import time
+import zipfile
 
 import numpy as np
 import pytest
@@ -63,6 +65,129 @@ def test_a_corrupt_entry_is_computed_and_written_again(tmp_path, cache):
     np.testing.assert_array_equal(got, want)
     with np.load(entry) as stored:
         np.testing.assert_array_equal(stored["vertices"], want)
+
+
+# -- entries that are not what was stored: a miss, computed and written again -----------------------------
+def npy(a):
+    """The bytes of ``a`` as an ``.npy`` file."""
+    buf = io.BytesIO()
+    np.save(buf, a, allow_pickle=False)
+    return buf.getvalue()
+
+
+def declaring(shape, a):
+    """An ``.npy`` file whose header declares ``shape`` (of ``a``'s dtype) but that holds ``a``'s bytes."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": a.dtype.str, "fortran_order": False, "shape": shape})
+    return buf.getvalue() + a.tobytes()
+
+
+def stored(entry):
+    """The arrays in the entry ``entry``."""
+    with np.load(entry, allow_pickle=False) as found:
+        return {name: found[name] for name in found.files}
+
+
+def edit(entry, **members):
+    """Rewrite ``entry`` with the members named replaced by the ``.npy`` bytes given (None: left
+    out), keeping the others and the zip's comment: an edit of the arrays that leaves all else."""
+    with zipfile.ZipFile(entry) as zf:
+        comment = zf.comment
+        kept = {info.filename.removesuffix(".npy"): zf.read(info) for info in zf.infolist()}
+    kept.update(members)
+    with zipfile.ZipFile(entry, "w") as zf:
+        for name, data in kept.items():
+            if data is not None:
+                zf.writestr(f"{name}.npy", data)
+        zf.comment = comment
+
+
+def scaled(entry):
+    edit(entry, vertices=npy(stored(entry)["vertices"] * 2))
+
+
+def without_vertices(entry):
+    edit(entry, vertices=None)
+
+
+def declaring_8_tib(entry):
+    edit(entry, vertices=declaring((2**40,), stored(entry)["vertices"]))
+
+
+def flattened(entry):
+    edit(entry, vertices=npy(stored(entry)["vertices"].ravel()))
+
+
+def truncated(entry):
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+
+
+def unreadable(entry):
+    entry.chmod(0)
+
+
+def without_digest(entry):
+    np.savez(entry, **stored(entry))  # as np.savez writes it (and farmcoat did before the digest)
+
+
+@pytest.mark.parametrize(
+    "tamper", [scaled, without_vertices, declaring_8_tib, flattened, truncated, unreadable, without_digest]
+)
+def test_a_mesh_entry_that_is_not_what_was_stored_is_parsed_and_written_again(tmp_path, cache, monkeypatch, tamper):
+    if tamper is unreadable and os.geteuid() == 0:
+        pytest.skip("root reads a file without read permission")
+    path = obj(tmp_path)
+    want = static.read_mesh(path)
+    (entry,) = cache.glob("*.npz")
+    tamper(entry)
+    parsed = []
+    parse = static._parse_mesh
+    monkeypatch.setattr(static, "_parse_mesh", lambda p: parsed.append(p) or parse(p))
+    for _ in range(2):  # a miss, then a hit on the entry written again
+        got = static.read_mesh(path)
+        assert parsed == [path]
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+            assert a.dtype == b.dtype
+    assert [e.path for e in diskcache.entries()] == [entry]
+    for name, a in zip(("vertices", "faces"), want, strict=True):
+        np.testing.assert_array_equal(stored(entry)[name], a)
+
+
+def test_an_entry_under_another_key_is_a_miss(cache):
+    diskcache.cached_arrays(key(1), lambda: {"x": np.arange(3.0)})
+    (cache / f"{key(1)}.npz").rename(cache / f"{key(2)}.npz")  # the right arrays, but another key's
+    got = diskcache.cached_arrays(key(2), lambda: {"x": np.arange(4.0)})
+    np.testing.assert_array_equal(got["x"], np.arange(4.0))
+    np.testing.assert_array_equal(stored(cache / f"{key(2)}.npz")["x"], np.arange(4.0))
+
+
+def test_an_entry_without_a_name_asked_for_is_a_miss(cache):
+    diskcache.cached_arrays(key(1), lambda: {"x": np.arange(3.0)})
+    got = diskcache.cached_arrays(key(1), lambda: {"x": np.arange(3.0), "y": np.ones(2)}, names=("x", "y"))
+    assert sorted(got) == ["x", "y"]
+    assert sorted(stored(cache / f"{key(1)}.npz")) == ["x", "y"]
+
+
+def test_every_dtype_and_shape_comes_back_as_stored(cache):
+    made = {
+        "scalar": np.float64(2.5),
+        "flag": np.asarray(True),
+        "empty": np.zeros((0, 3), np.int64),
+        "fortran": np.asfortranarray(np.arange(12.0).reshape(3, 4)),
+        "strided": np.arange(20, dtype=np.int32)[::3],
+        "big-endian": np.arange(4, dtype=">u2"),
+    }
+    diskcache.cached_arrays(key(1), lambda: made)
+
+    def compute():
+        raise AssertionError("computed again")
+
+    got = diskcache.cached_arrays(key(1), compute, names=made)
+    assert list(got) == list(made)
+    for name, a in made.items():
+        assert got[name].dtype == np.asarray(a).dtype and got[name].shape == np.shape(a), name
+        np.testing.assert_array_equal(got[name], a)
 
 
 def test_off_writes_nothing(tmp_path, monkeypatch):

@@ -648,6 +648,33 @@ def test_an_untangling_coat_yields_to_the_coats_before_it_and_to_those_that_do_n
     assert shot._yields_to(0) == [] and shot._yields_to(1) == [0]
 
 
+def test_a_plan_edited_in_the_cache_is_built_anew(bumpy, tmp_path, monkeypatch):
+    """A plan entry whose roots were cut to 3 (its digest left as it was) is a miss: the plan is
+    built again, equal to the first, and stored again; so is one stored before the digest."""
+    import dataclasses
+
+    from tests.test_diskcache import edit, npy, stored
+
+    monkeypatch.setenv("FARMCOAT_CACHE", str(tmp_path))
+    surface, spec = bumpy
+    g = grow(surface, spec)
+    args = (surface.vertices, surface.faces, surface.normals, g.tangents, g.scales * 0.3, g.roots, spec.template)
+    first = LevelPlan.cached(*args)
+    (entry,) = tmp_path.glob("levels-*.npz")
+    builds = []
+    build = LevelPlan.build
+    monkeypatch.setattr(LevelPlan, "build", classmethod(lambda cls, *a, **k: builds.append(1) or build(*a, **k)))
+    for tamper in (lambda: edit(entry, roots=npy(first.roots[:3])), lambda: np.savez(entry, **stored(entry))):
+        tamper()
+        again = LevelPlan.cached(*args)
+        for f in dataclasses.fields(LevelPlan):
+            assert np.array_equal(getattr(again, f.name), getattr(first, f.name)), f.name
+        np.testing.assert_array_equal(stored(entry)["roots"], first.roots)
+    assert len(builds) == 2
+    LevelPlan.cached(*args)
+    assert len(builds) == 2  # stored again: found
+
+
 def test_an_untangled_plan_beside_other_coats_is_found_in_the_cache_without_growing_them(tmp_path, monkeypatch):
     """A process that finds an untangling coat's plan in the disk cache grows none of the coats it
     yields to; a change to one of those coats builds the plan anew."""

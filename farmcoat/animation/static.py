@@ -38,7 +38,7 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
         key = file_key(path, _READER, f"trimesh {metadata.version('trimesh')}")
     except OSError as exc:
         raise FarmcoatError(f"{path}: mesh: cannot read ({exc.strerror or type(exc).__name__})") from None
-    arrays = cached_arrays(key, lambda: _parse_mesh(path))
+    arrays = cached_arrays(key, lambda: _parse_mesh(path), ("vertices", "faces"))
     vertices, faces = arrays["vertices"], arrays["faces"]
     if len(faces) == 0:
         raise FarmcoatError(f"{path}: mesh: has no faces")
