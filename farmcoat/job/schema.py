@@ -571,11 +571,26 @@ class Job(Spec):
         return [key.curve_of(self.where("coats", coat_index, "keys", i)) for i, key in enumerate(keys)]
 
     def input_files(self) -> list[Path]:
-        """Every file the job reads (mesh, templates, masks, environment maps, and the sequence files of
-        its frames that exist), sorted."""
+        """Every file the job reads, sorted: the files its fields name (mesh, templates, masks,
+        environment and colour maps), a glTF body's external buffers, and every file of its mesh
+        sequence, those outside the job's frames too (which exist sets the sequence's frame range,
+        and a frame's motion reads the next). A glTF that cannot be read is one line naming
+        ``body.mesh``."""
         files = {p for p in model_paths(self) if p not in (self.output, self.body.sequence)}
+        mesh = self.body.mesh
+        if mesh.suffix.lower() in (".gltf", ".glb"):
+            from ..animation.gltf import gltf_input_files
+
+            try:
+                buffers = gltf_input_files(mesh)
+            except FarmcoatError as exc:
+                raise self.error(str(exc), "body", "mesh") from None
+            # Under the mesh's folder as the job names it, not as symbolic links resolve: the hash
+            # keys files by their path from the job file, the same on every machine.
+            files.update(mesh.parent / buffer.relative_to(mesh.parent.resolve()) for buffer in buffers)
         if self.body.sequence is not None:
-            frames = [*self.frame_set(), *([self.body.rest_frame] if self.body.rest_frame is not None else [])]
+            from ..animation.sequence import sequence_frames
+
             pattern = str(self.body.sequence)
-            files |= {p for p in (Path(pattern.format(frame=f)) for f in frames) if p.is_file()}
+            files.update(Path(pattern.format(frame=f)) for f in sequence_frames(pattern))
         return sorted(files)

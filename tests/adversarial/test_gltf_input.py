@@ -176,3 +176,124 @@ def test_buffer_is_a_directory(tmp_path):
     path, _ = _external(tmp_path, "tetra.bin", write_bin=False)
     (tmp_path / "tetra.bin").mkdir()
     raises_one_line(_load(path), "t.gltf", "buffers[0]")
+
+
+# -- a job's input hash covers its glTF's buffers -------------------------------------------------------
+# Before the fix Job.input_files listed the .gltf alone: scaling the vertices in its .bin left the job
+# hash as it was, so a re-run said "0 frames done, 1 up to date" and a worker's shot cache kept the
+# old body.
+GLTF_JOB = """\
+name: g
+frames: 1
+output: out
+body:
+  mesh: body.gltf
+coats:
+  - name: c
+    template: builtin:contour
+    roots: {count: 20}
+    field: {n1: 0.5, n2: 0.04, k1: 8, k2: 8, b: 0.01, neighbours: 10}
+    keys:
+      - near: [0.0, 0.55, 0.0]
+        curve: [{frame: 1, direction: [0, 0, -1], length: 0.12}]
+"""
+
+
+def _sphere_gltf_job(folder):
+    """A coat-only job on an icosphere glTF whose vertices and triangles are in ``buf.bin``."""
+    import numpy as np
+
+    from .helpers import sphere
+
+    V, F = sphere(2)
+    positions, indices = V.astype("<f4"), F.astype("<u4").ravel()
+    blob = positions.tobytes() + indices.tobytes()
+    (folder / "buf.bin").write_bytes(blob)
+    doc, _ = tetra_gltf("buf.bin")
+    doc["buffers"][0]["byteLength"] = len(blob)
+    doc["bufferViews"] = [
+        {"buffer": 0, "byteOffset": 0, "byteLength": positions.nbytes},
+        {"buffer": 0, "byteOffset": positions.nbytes, "byteLength": indices.nbytes},
+    ]
+    low, high = positions.min(axis=0).tolist(), positions.max(axis=0).tolist()
+    doc["accessors"][0].update(count=len(positions), min=low, max=high)
+    doc["accessors"][1].update(count=len(indices), componentType=5125)
+    write_gltf(folder / "body.gltf", doc)
+    (folder / "job.yaml").write_text(GLTF_JOB)
+    return folder / "job.yaml", np.frombuffer(blob[: positions.nbytes], "<f4").reshape(-1, 3)
+
+
+def _scale_buffer(folder, positions, factor: float = 2.0):
+    """Scale the vertices in ``buf.bin`` in place (same size), its time stamp a second later."""
+    path = folder / "buf.bin"
+    data = path.read_bytes()
+    path.write_bytes((positions * factor).astype("<f4").tobytes() + data[positions.nbytes :])
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+
+
+def test_a_jobs_input_files_hold_its_gltf_buffers(tmp_path):
+    from farmcoat.job import load_job
+
+    job_path, _ = _sphere_gltf_job(tmp_path)
+    assert load_job(job_path).input_files() == [tmp_path / "body.gltf", tmp_path / "buf.bin"]
+
+
+def test_a_gltf_buffer_listed_through_a_folder_link_keeps_the_jobs_path(tmp_path):
+    """The buffer is listed under the mesh's folder as the job names it (not its resolved target),
+    so the job hash, which keys files by their path from the job file, is the same on every machine."""
+    from farmcoat.job import load_job
+
+    (tmp_path / "real").mkdir()
+    job_path, _ = _sphere_gltf_job(tmp_path / "real")
+    os.symlink(tmp_path / "real", tmp_path / "link")
+    assert load_job(tmp_path / "link" / job_path.name).input_files()[-1] == tmp_path / "link" / "buf.bin"
+
+
+def test_a_changed_gltf_buffer_changes_the_job_hash(tmp_path):
+    from farmcoat.job import job_hash, load_job
+
+    job_path, positions = _sphere_gltf_job(tmp_path)
+    before = job_hash(load_job(job_path))
+    _scale_buffer(tmp_path, positions)
+    assert job_hash(load_job(job_path)) != before
+
+
+def test_a_broken_gltf_buffer_uri_is_one_line_naming_the_job_field(tmp_path):
+    import json
+
+    from farmcoat.job import load_job
+
+    job_path, _ = _sphere_gltf_job(tmp_path)
+    doc = json.loads((tmp_path / "body.gltf").read_text())
+    doc["buffers"][0]["uri"] = "../buf.bin"
+    write_gltf(tmp_path / "body.gltf", doc)
+    raises_one_line(load_job(job_path).input_files, "job.yaml:5: body.mesh", "buffers[0].uri")
+
+
+def test_the_shot_cache_loads_a_changed_gltf_buffer(tmp_path):
+    import numpy as np
+
+    from farmcoat.runner import shot_for
+
+    job_path, positions = _sphere_gltf_job(tmp_path)
+    first = shot_for(job_path)
+    np.testing.assert_allclose(first.body.rest_vertices, positions)
+    _scale_buffer(tmp_path, positions)
+    second = shot_for(job_path)
+    assert second is not first and second.hash != first.hash
+    np.testing.assert_allclose(second.body.rest_vertices, 2 * positions)
+
+
+@pytest.mark.slow
+def test_a_rerun_after_a_gltf_buffer_changed_computes_the_frame_again(tmp_path):
+    from .helpers import invoke
+
+    job_path, positions = _sphere_gltf_job(tmp_path)
+    code, out, err = invoke("run", job_path)
+    assert code == 0 and "1 frames done, 0 up to date" in out, (out, err)
+    _scale_buffer(tmp_path, positions)
+    code, out, err = invoke("run", job_path)
+    assert code == 0 and "1 frames done, 0 up to date" in out, (out, err)
+    code, out, err = invoke("run", job_path)
+    assert code == 0 and "0 frames done, 1 up to date" in out, (out, err)
