@@ -165,13 +165,12 @@ def _template(value, info: ValidationInfo):
 
 
 def _sequence(value, info: ValidationInfo) -> Path:
+    from ..animation.sequence import pattern_problem
+
     path = _resolve(value, info)
-    try:
-        first, second = str(path).format(frame=1), str(path).format(frame=2)
-    except (KeyError, IndexError, ValueError) as exc:
-        raise invalid(f"bad file pattern ({exc}): use {{frame}} or {{frame:04d}} for the frame number") from None
-    if first == second:
-        raise invalid("the pattern must contain {frame} (e.g. frames/body_{frame:04d}.ply)")
+    problem = pattern_problem(str(path))
+    if problem:
+        raise invalid(problem)
     return path
 
 
