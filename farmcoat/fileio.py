@@ -23,6 +23,38 @@ from .errors import EnvironmentFailure, FarmcoatError
 #: Flags for opening a lock file: create it if missing, never follow a symbolic link in its
 #: place, never block (a FIFO put there would otherwise hang the open), no inheritance.
 _LOCK_FLAGS = os.O_CREAT | os.O_WRONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+#: The most bytes of one file name (ext4, XFS, btrfs, ZFS) and of a whole path (Linux's PATH_MAX,
+#: less its terminating NUL).
+NAME_MAX, PATH_MAX = 255, 4095
+#: The random letters mkstemp puts in a temporary's name (tempfile's names are 8 letters long).
+_RANDOM = "x" * 8
+
+
+def path_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why no file can be made at ``path`` whatever the disk holds (a name longer than
+    :data:`NAME_MAX` bytes, a path longer than :data:`PATH_MAX`), or None."""
+    whole = os.fsencode(path)
+    longest = max(whole.split(b"/"), key=len)
+    if len(longest) > NAME_MAX:
+        shown = longest[:40].decode(errors="replace")
+        return f"a file name is {len(longest)} bytes ({shown}...), more than the {NAME_MAX} a file system holds"
+    if len(whole) > PATH_MAX:
+        return f"the path is {len(whole)} bytes, more than the {PATH_MAX} a path may have"
+    return None
+
+
+def _temporary_affixes(path: Path, suffix: str | None) -> tuple[str, str]:
+    """The prefix and suffix of :func:`atomic_path`'s temporary for ``path`` (mkstemp puts random
+    letters between them)."""
+    ext = suffix if suffix is not None else "".join(path.suffixes[-1:])
+    return f".{path.name}.", f".tmp{ext}"
+
+
+def temporary_name(path: str | os.PathLike[str]) -> str:
+    """The name of :func:`atomic_path`'s temporary for ``path`` (its random letters as ``x``): the
+    longest name a write of ``path`` makes."""
+    prefix, suffix = _temporary_affixes(Path(path), None)
+    return prefix + _RANDOM + suffix
 
 
 def write_failure(path: str | os.PathLike[str], exc: OSError) -> EnvironmentFailure:
@@ -41,13 +73,13 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     disk, a read-only directory) becomes a one-line :class:`EnvironmentFailure` naming ``path``.
     """
     path = Path(path)
-    ext = suffix if suffix is not None else "".join(path.suffixes[-1:])
+    prefix, end = _temporary_affixes(path, suffix)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         # mkstemp creates a new file (O_CREAT | O_EXCL, and O_NOFOLLOW): never one a symbolic link
         # points at. It makes the file private (0600); outputs get the usual permissions of the
         # umask, set on the descriptor so that nothing put in the temporary's place is changed.
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{ext}", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=end, dir=path.parent)
     except OSError as exc:
         raise write_failure(path, exc) from None
     try:

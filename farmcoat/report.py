@@ -26,6 +26,7 @@ from PIL import Image
 from farmcoat.fileio import atomic_write_text
 from farmcoat.render.preview import tonemap, write_png
 from farmcoat.results import CheckReport, FrameResult
+from farmcoat.rundir import HEATMAP
 
 THUMB_WIDTH = 480  # embedded images are at most this wide, so many-frame reports stay small
 NONFINITE_RGB = (255, 0, 255)  # NaN/Inf pixels are painted magenta in the new image
@@ -93,7 +94,7 @@ def attach_images(result: FrameResult, new: dict | None, golden: dict | None, re
             images[role] = png_bytes(shown, THUMB_WIDTH)
     if result.error_map is not None:
         heat = magma(result.error_map)
-        heatmap_path = Path(report_dir) / f"{Path(result.name).stem}.diff.png"
+        heatmap_path = Path(report_dir) / f"{Path(result.name).stem}{HEATMAP}"
         write_png(heatmap_path, heat)
         images["diff"] = png_bytes(heat, THUMB_WIDTH)
     return dataclasses.replace(result, error_map=None, images=images, heatmap=heatmap_path)

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any, cast
 
 from .errors import FarmcoatError
-from .fileio import atomic_write_text, file_lock
+from .fileio import atomic_write_text, file_lock, temporary_name
+from .frameranges import MIN_FRAME
 
 MANIFEST = "manifest.json"
 LOCK = ".manifest.lock"
@@ -36,6 +37,17 @@ LAYOUT = {
     "log": ("logs", ".log"),
     "usd": ("usd", ".usd"),
 }
+#: What the golden check's heatmap of a frame adds to the frame's name (in a report's folder, farmcoat.report).
+HEATMAP = ".diff.png"
+
+
+def longest_files(name: str) -> list[Path]:
+    """The longest paths, relative to a run directory, of the files farmcoat writes for a job named
+    ``name``: the temporaries of the atomic writes (:func:`farmcoat.fileio.temporary_name`) of each
+    output of the widest frame number, and of the golden check's heatmap of it."""
+    outputs = RunDir("").frame_paths(name, MIN_FRAME)
+    files = [*outputs.values(), Path(outputs["exr"].stem + HEATMAP)]
+    return [file.parent / temporary_name(file) for file in files]
 
 
 def exr_files(folder: Path) -> dict[str, Path]:

@@ -13,8 +13,10 @@ import numpy as np
 from pydantic import AfterValidator, BeforeValidator, Field, PrivateAttr, model_validator
 
 from ..errors import FarmcoatError
+from ..fileio import path_problem
 from ..frameranges import FrameSet
 from ..keys import KeyCurve
+from ..rundir import longest_files
 from .lines import where_in_file
 from .tracks import KeyVec3, keyframable, value_at
 from .vocabulary import (
@@ -25,6 +27,7 @@ from .vocabulary import (
     Index,
     InputFile,
     Int,
+    JobName,
     Mode,
     Name,
     NonNegative,
@@ -461,7 +464,7 @@ class QualitySpec(Spec):
 class Job(Spec):
     """A validated job. Load one with :func:`load_job`."""
 
-    name: Name
+    name: JobName
     frames: Annotated[str, BeforeValidator(frame_range_text)] = "1"
     fps: Positive = 24.0
     output: OutputDir
@@ -478,6 +481,15 @@ class Job(Spec):
     _lines: dict = PrivateAttr(default_factory=dict)
     _source: str = PrivateAttr("")
     _overrides: dict = PrivateAttr(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _paths_fit(self):
+        # As the name's: a path too long for the files a frame writes would fail at the first write.
+        for file in longest_files(self.name):
+            problem = path_problem(self.output / file)
+            if problem:
+                raise invalid(f"too long for the files written under it ({file.as_posix()}): {problem}", "output")
+        return self
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -23,7 +23,9 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from ..errors import FarmcoatError
+from ..fileio import NAME_MAX, path_problem
 from ..frameranges import FrameSet
+from ..rundir import longest_files
 
 
 def invalid(message: str, *at) -> PydanticCustomError:
@@ -128,11 +130,32 @@ def _name(value: str) -> str:
 Name = Annotated[str, AfterValidator(_name)]
 
 
+def _job_name(value: str) -> str:
+    # The job's name starts the name of every file a frame writes: one too long for them would fail
+    # at the first write, as if the disk had failed (and a farm would retry it).
+    longest = max((file.name for file in longest_files(value)), key=len)
+    added = len(longest) - len(value)  # a Name is ASCII: characters are bytes
+    if len(longest) > NAME_MAX:
+        shown = longest.replace(value, "NAME", 1)
+        raise invalid(
+            f"is {len(value)} characters, more than the {NAME_MAX - added} that fit: a file name holds "
+            f"{NAME_MAX} bytes and farmcoat's longest, {shown}, adds {added} to the name"
+        )
+    return value
+
+
+JobName = Annotated[Name, AfterValidator(_job_name)]
+
+
 def _resolve(value, info: ValidationInfo) -> Path:
     if isinstance(value, bool) or not isinstance(value, (str, Path)) or not str(value).strip():
         raise invalid(f"must be a file path (got {brief(value)})")
     base = Path((info.context or {}).get("base", Path.cwd()))
-    return Path(os.path.normpath(base / Path(str(value)).expanduser()))
+    path = Path(os.path.normpath(base / Path(str(value)).expanduser()))
+    problem = path_problem(path)
+    if problem:
+        raise invalid(problem)
+    return path
 
 
 def _input_file(value, info: ValidationInfo) -> Path:
