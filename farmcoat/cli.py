@@ -20,6 +20,7 @@ except ImportError:  # the core library installs without the command line's extr
 from ._version import __version__
 from .buffers import small_pages_by_default
 from .errors import EnvironmentFailure, FarmcoatError
+from .threads import env_threads
 
 
 class Group(click.Group):
@@ -57,6 +58,7 @@ def main():
     and check renders against golden images (check, bless). `farmcoat COMMAND --help` for more.
     """
     small_pages_by_default()  # before a command imports numpy
+    env_threads()  # a bad FARMCOAT_THREADS is refused before any work, not at a frame's render
 
 
 # -- the coat core ---------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from .fileio import check_writable
 from .frameranges import format_frames
 from .rundir import RunDir
 from .runner import execute_frame, is_up_to_date, prepare_shot, record_shot
+from .threads import thread_share
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +118,7 @@ def run_job(
     queued = set(todo)  # (a set: a list's membership test made this quadratic in the frames)
     skipped = [f for f in shot.frames if f not in queued]
     workers = max(1, min(int(workers), len(todo) or 1))
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = thread_share(workers)
     done: list[int] = []
     failed: list[int] = []
     errors: dict[int, str] = {}

@@ -8,10 +8,13 @@ import os
 from .errors import FarmcoatError
 
 ENV = "FARMCOAT_THREADS"
+#: The most threads a process may be given: more is a typo, and the renderer fails to start them
+#: (Dr.Jit raises "Resource temporarily unavailable" for 100000).
+MAX_THREADS = 1024
 
 
 def env_threads() -> int | None:
-    """``FARMCOAT_THREADS`` as a whole number >= 1, or None when it is unset or empty."""
+    """``FARMCOAT_THREADS`` as a whole number in 1..:data:`MAX_THREADS`, or None when it is unset or empty."""
     value = os.environ.get(ENV, "").strip()
     if not value:
         return None
@@ -19,6 +22,12 @@ def env_threads() -> int | None:
         count = int(value)
     except ValueError:
         count = 0
-    if count < 1:
-        raise FarmcoatError(f"{ENV}: must be a whole number >= 1, got {value!r}")
+    if not 1 <= count <= MAX_THREADS:
+        raise FarmcoatError(f"{ENV}: must be a whole number from 1 to {MAX_THREADS}, got {value[:40]!r}")
     return count
+
+
+def thread_share(processes: int) -> int:
+    """The threads each of ``processes`` worker processes on this machine gets: its cores divided
+    among them, within 1..:data:`MAX_THREADS` (as :func:`env_threads` reads them back)."""
+    return min(MAX_THREADS, max(1, (os.cpu_count() or 1) // processes))

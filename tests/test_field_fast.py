@@ -216,12 +216,12 @@ def test_bit_identical_for_any_thread_count_and_point_order(blob, monkeypatch):
     np.testing.assert_array_equal(field.frames(P[perm]), results[0][0][perm])
 
 
-@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5", "1025", "100000"])
 def test_bad_thread_count(blob, monkeypatch, value):
     V, _, N, T, _ = blob
     field = fc.VectorField(V, N, T, 0.5, 1.0, 8, 8, 0.01)
     monkeypatch.setenv("FARMCOAT_THREADS", value)
-    with pytest.raises(FarmcoatError, match=f"FARMCOAT_THREADS: must be a whole number >= 1, got '{value}'"):
+    with pytest.raises(FarmcoatError, match=f"FARMCOAT_THREADS: must be a whole number from 1 to 1024, got '{value}'"):
         field.frames(V[:3])
 
 

@@ -27,6 +27,7 @@ import subprocess
 import sys
 
 from ..errors import EnvironmentFailure, FarmcoatError
+from ..threads import thread_share
 from .app import Farm, queue_names
 from .brokers import BROKER_ENV, FARM_DIR_ENV, farm_config
 from .roots import ROOTS_ENV
@@ -61,7 +62,7 @@ def run_worker(
     names = queue_names(queues)
     base, _, host = (name or f"farmcoat-{os.getpid()}").partition("@")
     host = host or socket.gethostname()
-    threads = max(1, (os.cpu_count() or 1) // concurrency)
+    threads = thread_share(concurrency)
     farm = Farm(config, roots=allow_roots)  # the state opens, the roots resolve: else one line, no worker
     try:
         if not farm.roots:
