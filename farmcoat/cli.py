@@ -479,6 +479,22 @@ def frame(job_file, frame, frames_text, out_dir, write_coats, settings, usd):
 
 # -- rendering -------------------------------------------------------------------------------------------
 @main.command()
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@out_option
+@set_option
+def plan(job_file, out_dir, settings):
+    """Decide the shot's global choices once, for every frame on every machine: each coat's
+    placement, levels plan and levels of detail, kept in OUT/plan/ and recorded in the manifest
+    (`run` and `submit` do it before any frame; a farm manager's first task does it with this).
+
+    Prints the feathers kept per coat, the time and the plan's digest."""
+    from .runner import plan_job
+
+    shot, made = plan_job(job_file, out_dir=out_dir, overrides=_overrides(settings))
+    click.echo(made.describe(shot, made.path))
+
+
+@main.command()
 def doctor():
     """Report the rendering environment: libLLVM versions, CUDA, the Mitsuba variant chosen, POV-Ray."""
     from .render.povray import find_povray

@@ -135,16 +135,22 @@ def file_key(path: str | os.PathLike[str], *what: str) -> str:
 
 
 def cached_arrays(
-    key: str, compute: Callable[[], dict[str, np.ndarray]], names: Collection[str] | None = None
+    key: str,
+    compute: Callable[[], dict[str, np.ndarray]],
+    names: Collection[str] | None = None,
+    folder: Path | None = None,
 ) -> dict[str, np.ndarray]:
     """The arrays stored under ``key``, or ``compute()``'s, stored for next time (then the cache is
     pruned to ``FARMCOAT_CACHE_MAX``, least recently used first, sparing this entry). ``names``,
     where given, are the names ``compute`` returns: an entry holding others is a miss. An error
-    that ``compute`` raises is raised, and nothing is stored."""
-    folder = cache_dir()
+    that ``compute`` raises is raised, and nothing is stored. ``folder``: a folder of its own to
+    keep the entry in instead of the cache (a run's shot plan), never pruned nor turned off."""
+    limit = None
     if folder is None:
-        return compute()
-    limit = cache_limit()  # a bad bound is refused before any work
+        folder = cache_dir()
+        if folder is None:
+            return compute()
+        limit = cache_limit()  # a bad bound is refused before any work
     entry = folder / f"{key}.npz"
     arrays = _read(entry, key, names)
     if arrays is not None:

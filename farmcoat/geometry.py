@@ -83,7 +83,8 @@ def times_columns(points: ArrayLike, matrix: ArrayLike) -> NDArray[np.float64]:
     choices (key states, levels of detail) compare these values."""
     p = np.asarray(points, dtype=np.float64)
     m = np.asarray(matrix, dtype=np.float64)
-    return (p[..., 0:1] * m[0] + p[..., 1:2] * m[1] + p[..., 2:3] * m[2]).reshape(p.shape[:-1] + m.shape[1:])
+    out = p[..., 0:1] * m[0] + p[..., 1:2] * m[1] + p[..., 2:3] * m[2]
+    return np.asarray(out.reshape(p.shape[:-1] + m.shape[1:]), dtype=np.float64)
 
 
 def face_normals_unnormalised(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:

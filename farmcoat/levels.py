@@ -791,16 +791,27 @@ class LevelPlan:
             a = np.ascontiguousarray(a)
             digest.update(f"{a.dtype.str}{a.shape}".encode())
             digest.update(a.tobytes())
-        names = [f.name for f in dataclasses.fields(cls)]
 
         def compute() -> dict[str, np.ndarray]:
             T, S = fields() if fields is not None else (tangents, scales)
             made = poses() if callable(poses) else poses
-            plan = cls.build(vertices, faces, normals, T, S, roots, template, poses=made, **options)
-            return {name: np.asarray(getattr(plan, name)) for name in names}
+            return cls.build(vertices, faces, normals, T, S, roots, template, poses=made, **options).to_arrays()
 
-        arrays = cached_arrays("levels-" + digest.hexdigest(), compute, names)
-        fields: dict[str, Any] = {name: arrays[name] for name in names}
+        return cls.from_arrays(cached_arrays("levels-" + digest.hexdigest(), compute, cls.array_names()))
+
+    @classmethod
+    def array_names(cls) -> list[str]:
+        """The names of :meth:`to_arrays`: one per field."""
+        return [f.name for f in dataclasses.fields(cls)]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The plan as named arrays (numbers as 0-d arrays), for storing: :meth:`from_arrays` inverts it."""
+        return {name: np.asarray(getattr(self, name)) for name in self.array_names()}
+
+    @classmethod
+    def from_arrays(cls, arrays) -> LevelPlan:
+        """The plan stored as :meth:`to_arrays` made it."""
+        fields: dict[str, Any] = {name: arrays[name] for name in cls.array_names()}
         for name in ("alpha", "delta", "h0", "theta", "clearance", "beta"):
             fields[name] = float(fields[name])
         fields["smooth"] = bool(fields["smooth"])

@@ -22,7 +22,7 @@ from .errors import EnvironmentFailure, FarmcoatError
 from .fileio import check_writable
 from .frameranges import format_frames
 from .rundir import RunDir
-from .runner import execute_frame, is_up_to_date, prepare_shot, record_shot
+from .runner import execute_frame, is_up_to_date, plan_shot, prepare_shot, record_shot
 from .threads import thread_share
 
 log = logging.getLogger(__name__)
@@ -124,6 +124,7 @@ def run_job(
     errors: dict[int, str] = {}
     failures: dict[int, str] = {}
     manifest_error = None
+    plan_shot(shot, rundir)  # here, once, before any frame is dispatched: the workers load it
     record_shot(shot, rundir)
     args = [(str(Path(job_path).resolve()), f, str(rundir.root), write_coats, threads, overrides) for f in todo]
     ctx = multiprocessing.get_context("spawn")

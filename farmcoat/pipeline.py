@@ -33,7 +33,7 @@ __all__ = ["FrameCoats", "Shot", "describe", "frame_coat"]
 
 
 @functools.lru_cache(maxsize=1)
-def _code_digest() -> str:
+def code_digest() -> str:
     """A digest of farmcoat's source and the orientation solver's version: what a plan's key
     states and poses are computed by (part of the keys that stand for them in its hash)."""
     from importlib import metadata
@@ -87,6 +87,16 @@ class Shot:
         self._rest: dict[tuple, tuple] = {}
         self._states: dict[int, dict] = {}
         self._lods: dict[int, np.ndarray] = {}
+        #: the :class:`farmcoat.shotplan.ShotPlan` the shot's global choices come from, once adopted
+        self.shot_plan = None
+
+    def adopt(self, plan) -> None:
+        """Take the shot's global choices (placement, levels plans, levels of detail) from ``plan``, a
+        :class:`farmcoat.shotplan.ShotPlan` of this shot, instead of deciding them in this process."""
+        self.root_indices = list(plan.placed)
+        self._plans = {i: levels for i, levels in enumerate(plan.levels) if levels is not None}
+        self._lods = {i: lod for i, lod in enumerate(plan.lod) if lod is not None}
+        self.shot_plan = plan
 
     def _rest_field(self, coat_index: int, frame: int) -> tuple:
         """``(inputs, T, s)``: the coat's inputs and orientation field on the rest pose with the keys
@@ -215,7 +225,7 @@ class Shot:
         (:meth:`_key_states`) depend on, beside the surface, which the plan hashes: the key
         vertices, each state's bytes (its key vectors and scale), the orientation method,
         farmcoat's code and potpourri3d's version."""
-        digest = hashlib.sha256(_code_digest().encode())
+        digest = hashlib.sha256(code_digest().encode())
         digest.update(self.job.coats[coat_index].orientation.encode())
         keys = resolve_key_vertices(self.curves[coat_index], self.body.rest_vertices)
         digest.update(np.ascontiguousarray(keys, np.int64).tobytes())
@@ -265,7 +275,7 @@ class Shot:
         states = self._key_states(coat_index)
         frames = self.job.frame_set().sample(self.KEY_STATES)
         digest = hashlib.sha256(self.job.model_dump_json(include={"coats"}).encode())
-        digest.update(_code_digest().encode())
+        digest.update(code_digest().encode())
         for frame in frames:
             digest.update(np.float64(frame).tobytes())
             digest.update(np.int64(states[self._key_state(coat_index, frame)][0]).tobytes())

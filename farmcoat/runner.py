@@ -23,6 +23,7 @@ from .fileio import atomic_write_text
 from .job import load_job
 from .pipeline import Shot, frame_coat
 from .rundir import RunDir
+from .shotplan import PLAN_FOLDER, ShotPlan, check_recorded, plan_path, shared_plan
 
 _SHOTS: dict[tuple[str, str], tuple[Shot, tuple[Any, ...], tuple[Path, ...]]] = {}
 
@@ -71,6 +72,18 @@ def shot_for(job_path: str | Path, overrides: dict[str, Any] | None = None) -> S
     return cached[0]
 
 
+def plan_shot(shot: Shot, rundir: RunDir) -> ShotPlan:
+    """The shot's plan for a run: the one in the run directory (``OUT/plan/``), built there by the
+    first process that needs it (the others wait on its lock), and handed to the shot; once per
+    process for a shot. Refused in one line when the manifest records another digest for it."""
+    plan = shot.shot_plan
+    folder = rundir.root / PLAN_FOLDER
+    if plan is None or plan.path != plan_path(folder, shot):
+        plan = shared_plan(shot, folder)
+    check_recorded(plan, rundir.read_manifest().get("plan"))
+    return plan
+
+
 # -- the manifest's job-level fields -------------------------------------------------------------------
 @functools.lru_cache(maxsize=1)
 def _versions() -> dict[str, str | None]:
@@ -97,6 +110,8 @@ def manifest_header(shot: Shot) -> dict[str, Any]:
         "versions": _versions(),
         "check": job.check.model_dump(),
     }
+    if shot.shot_plan is not None:
+        header["plan"] = shot.shot_plan.record(shot)
     if job.quality is not None:
         header["quality"] = job.quality.model_dump()
     if job.render is not None:
@@ -121,6 +136,21 @@ def record_shot(shot: Shot, rundir: RunDir, records: dict[int, dict[str, Any]] |
 def is_up_to_date(shot: Shot, frame: int, rundir: RunDir, record: dict[str, Any] | None) -> bool:
     """Whether ``record`` says frame ``frame`` of this shot is done, with its outputs present."""
     return rundir.is_done(record, shot.frame_hash(frame))
+
+
+def plan_job(
+    job_path: str | Path, out_dir: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> tuple[Shot, ShotPlan]:
+    """The plan step of a run, on its own (``farmcoat plan``, a farm manager's first task): the
+    shot's plan built into (or found in) the run directory and recorded in its manifest."""
+    from .fileio import check_writable
+
+    shot = shot_for(job_path, overrides)
+    rundir = RunDir(out_dir or shot.job.output)
+    check_writable(rundir.root, "--out" if out_dir else "output")
+    plan = plan_shot(shot, rundir)
+    record_shot(shot, rundir)
+    return shot, plan
 
 
 # -- one frame -----------------------------------------------------------------------------------------
@@ -261,6 +291,7 @@ def execute_frame(
         previous = rundir.record(frame)
         if is_up_to_date(shot, frame, rundir, previous):
             return FrameOutcome(frame, dict(previous or {}), skipped=True)
+    plan_shot(shot, rundir)
     for tmp in rundir.stale_temps(paths):
         tmp.unlink(missing_ok=True)
     record = compute_frame(shot, frame, rundir, paths, write_coat=write_coat, threads=threads)

@@ -38,7 +38,7 @@ LAYERS = [
     ),
     ("io", ["animation", "frameranges", "rundir"]),
     ("job", ["job"]),
-    ("frame", ["pipeline", "quality", "budget"]),
+    ("frame", ["pipeline", "shotplan", "quality", "budget"]),
     ("render", ["render", "check", "results", "report", "usd"]),
     ("launchers", ["runner", "local", "farm", "testing"]),
     ("cli", ["cli"]),

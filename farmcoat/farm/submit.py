@@ -94,7 +94,7 @@ def submit(
     """
     from ..frameranges import parse_frames
     from ..rundir import RunDir
-    from ..runner import is_up_to_date, prepare_shot
+    from ..runner import is_up_to_date, plan_shot, prepare_shot, record_shot
 
     if isinstance(priority, bool) or not isinstance(priority, int) or priority not in PRIORITIES:
         raise FarmcoatError(f"--priority: must be an integer from 0 to 9, 9 first (got {priority!r})")
@@ -126,6 +126,11 @@ def submit(
 
     farm = farm or open_farm(broker, farm_dir, roots=allow_roots)
     check_inside(farm.roots, job_paths(job.path, out, job.input_files()), str(job.path))
+    if len(shot.frames) > len(up_to_date):
+        # Planned here, once, before any frame is queued: every worker loads the plan from the run
+        # directory (never plans on its own CPU), and the manifest records its digest.
+        plan_shot(shot, rundir)
+        record_shot(shot, rundir)
     reap(farm)  # frames of any job left unsent (a submit or status killed mid-way) go out now
     jid = job_id_for(job.name, job.path, out, overrides)
     previous = farm.store.get_job(jid)
