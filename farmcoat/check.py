@@ -197,8 +197,7 @@ def _check_quality(result: FrameResult, manifest: dict, figures: dict | None) ->
     if figures is None:
         return
     result.quality = figures
-    limits = manifest.get("quality") or {}
-    found = [f"coat quality: {p}" for p in quality_problems(figures, limits)] if isinstance(limits, dict) else []
+    found = [f"coat quality: {p}" for p in quality_problems(figures, manifest.get("quality") or {})]
     if found:
         earlier = result.messages if result.verdict == "fail" else []
         result.verdict, result.messages = "fail", [*earlier, *found]
@@ -240,16 +239,17 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
     if not golden_dir.is_dir():
         raise FarmcoatError(f"{golden_dir}: folder: golden directory not found")
     th = thresholds if thresholds is not None else thresholds_for(out_dir)
+    run = RunDir(out_dir)
     report_dir = Path(report_dir) if report_dir is not None else out_dir / "check"
     new_files, golden_files = exr_files(frames_dir), exr_files(golden_dir)
     if not new_files and not golden_files:
         raise FarmcoatError(f"{frames_dir}: frames: no EXR frames here nor in {golden_dir}; nothing to check")
 
-    manifest = RunDir(out_dir).read_manifest()
+    manifest = run.read_manifest()
     measured = {
-        Path(r["outputs"]["exr"]).name: r["quality"]
+        exr.name: r["quality"]
         for r in manifest.get("frames", {}).values()
-        if isinstance(r, dict) and "exr" in r.get("outputs", {}) and isinstance(r.get("quality"), dict)
+        if "quality" in r and (exr := run.output(r, "exr")) is not None
     }
     results = []
     for name in sorted(set(new_files) | set(golden_files)):
@@ -279,17 +279,14 @@ def _load(path: Path | None) -> tuple[dict | None, str | None]:
         return None, str(exc)
 
 
-def _bless_problem(out_dir: Path, key: str, entry) -> tuple[str | None, Path | None]:
+def _bless_problem(run: RunDir, key: str, entry: dict) -> tuple[str | None, Path | None]:
     """Why frame ``key`` of the manifest cannot be blessed (None if it can), and its EXR path."""
-    if not isinstance(entry, dict):
-        return f"frame {key}: manifest entry is not a mapping", None
     if entry.get("status") != "done":
         error = f": {entry['error']}" if entry.get("error") else ""
         return f"frame {key}: status {entry.get('status')!r}{error}", None
-    rel = (entry.get("outputs") or {}).get("exr")
-    if not rel:
-        return f"frame {key}: no EXR output recorded", None
-    path = out_dir / rel
+    path = run.output(entry, "exr")
+    if path is None:
+        return f"frame {key}: no EXR output recorded in the run directory", None
     if not path.is_file():
         return f"frame {key}: {path} is missing", None
     try:
@@ -339,7 +336,7 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
         raise FarmcoatError(f"{manifest_path}: frames: {', '.join(unknown)} not in this run")
     if not keys:
         raise FarmcoatError(f"{manifest_path}: frames: no frames to bless")
-    checked = [(k, *_bless_problem(out_dir, k, entries[k])) for k in keys]
+    checked = [(k, *_bless_problem(run, k, entries[k])) for k in keys]
     refused = [problem for _, problem, _ in checked if problem]
     if refused:
         raise FarmcoatError(f"{manifest_path}: frames: refusing to bless, not rendered cleanly: {'; '.join(refused)}")

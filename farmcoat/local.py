@@ -112,7 +112,7 @@ def run_job(
     shot = prepare_shot(job_path, overrides, frames)
     rundir = RunDir(out_dir or shot.job.output)
     check_writable(rundir.root, "--out" if out_dir else "output")
-    previous = rundir.records()
+    previous = rundir.records(strict=False)  # a record that is not one: the frame is run again
     todo = [f for f in shot.frames if force or not is_up_to_date(shot, f, rundir, previous.get(str(f)))]
     queued = set(todo)  # (a set: a list's membership test made this quadratic in the frames)
     skipped = [f for f in shot.frames if f not in queued]

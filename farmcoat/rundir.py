@@ -13,6 +13,17 @@ Frame records are merged into the manifest under an exclusive lock, so frames fi
 processes (local workers, farm workers, SLURM array tasks) all land. Every file is written
 atomically (:mod:`farmcoat.fileio`): a killed write leaves only a ``.NAME.*.tmp*`` file, which
 :meth:`RunDir.remove_partial` and :meth:`RunDir.stale_temps` find.
+
+The manifest is checked when read (:meth:`RunDir.read_manifest`): one that is not a manifest (over
+:data:`MAX_MANIFEST_BYTES`, not JSON, not a mapping, a field of the wrong type, a frame key that is
+not a frame number) is one :class:`FarmcoatError` line naming ``manifest.json`` and the field, for
+every command that reads it (check, preview, bless, assemble), with one exception: a run (``run``,
+``frame``, ``submit`` and the farm's tasks) treats a frame *record* that is not one as absent, since
+it only learns from it whether the frame is up to date, and computes the frame again and replaces
+the record (a record of no frame of the job is dropped at the next merge). A manifest that is not
+one as a whole is refused by a run too: the folder may not be a run directory at all. An output a
+record names that resolves outside the run directory (``/etc/passwd``, ``../x``, a link out) is no
+output of the run: it counts as missing (so the frame is not up to date).
 """
 
 from __future__ import annotations
@@ -36,6 +47,29 @@ LAYOUT = {
     "log": ("logs", ".log"),
     "usd": ("usd", ".usd"),
 }
+#: The largest manifest read: a frame's record is about a kilobyte, so this holds tens of
+#: thousands of frames, and a larger file is not a manifest (nor read into memory whole).
+MAX_MANIFEST_BYTES = 64 * 2**20
+#: The manifest's job-level fields that commands read, and the JSON types they may have.
+_HEADER_FIELDS: dict[str, tuple[type, ...]] = {
+    "job": (str,),
+    "job_hash": (str,),
+    "farmcoat": (str,),
+    "variant": (str, type(None)),
+    "check": (dict, type(None)),
+    "quality": (dict, type(None)),
+}
+#: A frame record's fields that commands read, and the JSON types they may have.
+_RECORD_FIELDS: dict[str, tuple[type, ...]] = {
+    "status": (str,),
+    "input_hash": (str,),
+    "outputs": (dict,),
+    "error": (str, type(None)),
+    "failure": (str,),
+    "variant": (str, type(None)),
+    "quality": (dict,),
+}
+_FRAME_KEY = re.compile(r"0|-?[1-9][0-9]*")  # str(frame), as merge writes it
 
 
 def exr_files(folder: Path) -> dict[str, Path]:
@@ -91,30 +125,51 @@ class RunDir:
         return Path(path).relative_to(self.root).as_posix()
 
     # -- the manifest ----------------------------------------------------------------------------------
-    def read_manifest(self, required: bool = False) -> dict[str, Any]:
-        """The manifest (``{}`` when there is none, unless ``required``); one-line errors when it is
-        unreadable or not a manifest."""
+    def read_manifest(self, required: bool = False, strict: bool = True) -> dict[str, Any]:
+        """The manifest (``{}`` when there is none, unless ``required``), checked: one line naming
+        ``manifest.json`` and the field when it is not a manifest (see the module's docstring).
+        Not ``strict`` (a run's reading): its job-level fields go unchecked (the run writes its
+        own) and frame records that are not records are left out, as if absent."""
         path = self.manifest_path
         if not path.is_file():
             if required:
                 raise FarmcoatError(f"{path}: file: not found (written by `farmcoat run`)")
             return {}
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FarmcoatError(f"{path}: file: not readable JSON ({exc})") from None
-        if not isinstance(data, dict) or not isinstance(data.get("frames", {}), dict):
-            raise FarmcoatError(f"{path}: frames: must be a mapping of frame number to status")
+            with path.open("rb") as fh:
+                raw = fh.read(MAX_MANIFEST_BYTES + 1)  # bounded: never a huge file into memory
+            if len(raw) > MAX_MANIFEST_BYTES:
+                raise FarmcoatError(f"{path}: file: larger than {MAX_MANIFEST_BYTES >> 20} MiB, not a manifest")
+            data = json.loads(raw.decode("utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+            # ValueError: bad JSON, or an integer of more digits than Python converts
+            raise FarmcoatError(f"{path}: file: not readable JSON ({' '.join(str(exc).split())[:200]})") from None
+        if not isinstance(data, dict):
+            raise FarmcoatError(f"{path}: must be a mapping of the job's fields and frames, not {_kind(data)}")
+        frames = data.get("frames", {})
+        if not isinstance(frames, dict):
+            raise FarmcoatError(f"{path}: frames: must be a mapping of frame number to record, not {_kind(frames)}")
+        problem = _field_problem(data, _HEADER_FIELDS, "") if strict else None
+        if problem:
+            raise FarmcoatError(f"{path}: {problem}")
+        for key, record in list(frames.items()):
+            problem = record_problem(key, record)
+            if problem and strict:
+                raise FarmcoatError(f"{path}: {problem}")
+            if problem:
+                del frames[key]
         return data
 
-    def records(self) -> dict[str, dict[str, Any]]:
-        """The per-frame records of the manifest, by frame number as text."""
-        return cast("dict[str, dict[str, Any]]", self.read_manifest().get("frames", {}))
+    def records(self, strict: bool = True) -> dict[str, dict[str, Any]]:
+        """The per-frame records of the manifest, by frame number as text (``strict``: as for
+        :meth:`read_manifest`)."""
+        return cast("dict[str, dict[str, Any]]", self.read_manifest(strict=strict).get("frames", {}))
 
     def record(self, frame: int) -> dict[str, Any] | None:
-        """Frame ``frame``'s record, read under the manifest's lock (so never half-merged)."""
+        """Frame ``frame``'s record as a run reads it (None: none, or one that is not a record),
+        read under the manifest's lock (so never half-merged)."""
         with file_lock(self.root / LOCK):
-            return self.records().get(str(frame))
+            return self.records(strict=False).get(str(frame))
 
     def merge(
         self,
@@ -128,18 +183,29 @@ class RunDir:
         record)`` is false (records of another version of the job) are dropped. Returns the manifest.
         """
         with file_lock(self.root / LOCK):
-            previous = self.records()
+            previous = self.records(strict=False)  # a record that is not one is replaced or dropped
             frames = {f: r for f, r in previous.items() if keep is None or keep(int(f), r)}
             frames.update({str(f): r for f, r in records.items()})
             manifest = {**header, "frames": frames}
             atomic_write_text(self.manifest_path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         return manifest
 
+    def output(self, record: Mapping[str, Any], kind: str) -> Path | None:
+        """The file of ``kind`` that a (checked) ``record`` names as its output; None when it names
+        none, or one that resolves outside the run directory (no output of this run: missing)."""
+        rel = record.get("outputs", {}).get(kind)
+        if not rel:
+            return None
+        path = self.root / rel
+        return path if path.resolve().is_relative_to(self.root.resolve()) else None
+
     def is_done(self, record: Mapping[str, Any] | None, input_hash: str) -> bool:
-        """A frame is done when its record has status done, the same input hash, and its outputs exist."""
+        """A frame is done when its record has status done, the same input hash, and its outputs
+        exist in the run directory."""
         if not record or record.get("status") != "done" or record.get("input_hash") != input_hash:
             return False
-        return all((self.root / rel).is_file() for rel in record.get("outputs", {}).values())
+        kinds = record.get("outputs", {})
+        return all((path := self.output(record, kind)) is not None and path.is_file() for kind in kinds)
 
     # -- listings ------------------------------------------------------------------------------------
     def done_exrs(self) -> list[Path]:
@@ -147,11 +213,8 @@ class RunDir:
         a manifest, every ``frames/*.exr``."""
         records = self.records()
         if records:
-            paths = [
-                self.root / r["outputs"]["exr"]
-                for r in records.values()
-                if r.get("status") == "done" and "exr" in r.get("outputs", {})
-            ]
+            found = (self.output(r, "exr") for r in records.values() if r.get("status") == "done")
+            paths = [p for p in found if p is not None]
         else:
             paths = list(exr_files(self.frames_dir).values())
         if not paths:
@@ -179,3 +242,40 @@ def frame_label(path: str | Path) -> str:
 def _frame_order(path: Path) -> tuple[int, int, str]:
     label = frame_label(path)
     return (0, int(label), path.name) if label.lstrip("-").isdigit() else (1, 0, path.name)
+
+
+def record_problem(key: str, record: object) -> str | None:
+    """What is wrong with frame record ``key`` of a manifest (``frames.KEY.FIELD: ...``), or None."""
+    if not _FRAME_KEY.fullmatch(key):
+        return f"frames: {key!r:.60} is not a frame number"
+    if not isinstance(record, dict):
+        return f"frames.{key}: must be a mapping (the frame's record), not {_kind(record)}"
+    problem = _field_problem(record, _RECORD_FIELDS, f"frames.{key}.")
+    if problem:
+        return problem
+    for kind, rel in record.get("outputs", {}).items():
+        field = f"frames.{key}.outputs.{kind if kind.isprintable() else repr(kind):.60}"
+        if not isinstance(rel, str):
+            return f"{field}: must be a path (text), not {_kind(rel)}"
+        if "\0" in rel:
+            return f"{field}: {rel!r:.80} holds a NUL character, not a path"
+    return None
+
+
+def _field_problem(mapping: Mapping[str, Any], fields: Mapping[str, tuple[type, ...]], prefix: str) -> str | None:
+    """The first of ``fields`` whose value in ``mapping`` is of none of its JSON types, as a message."""
+    for field, types in fields.items():
+        if field in mapping and not isinstance(mapping[field], types):
+            wanted = " or ".join(_KINDS[t] for t in types)
+            return f"{prefix}{field}: must be {wanted}, not {_kind(mapping[field])}"
+    return None
+
+
+_KINDS = {dict: "a mapping", list: "a list", str: "text", bool: "true or false", type(None): "null"}
+
+
+def _kind(value: object) -> str:
+    """What JSON calls ``value``'s type, in words."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return _KINDS.get(type(value), type(value).__name__)
+    return "a number"

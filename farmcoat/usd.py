@@ -475,9 +475,9 @@ def frame_files(run_dir: str | Path, name: str | None = None) -> dict[int, Path]
     name = name or manifest.get("job")
     found: dict[int, Path] = {}
     for frame, record in manifest.get("frames", {}).items():
-        rel = record.get("outputs", {}).get("usd") if record.get("status") == "done" else None
-        if rel:
-            found[int(frame)] = rundir.root / rel
+        path = rundir.output(record, "usd") if record.get("status") == "done" else None
+        if path is not None:
+            found[int(frame)] = path
     if found:
         return dict(sorted(found.items()))
     folder = frame_usd_path(rundir, name or "x", 0).parent

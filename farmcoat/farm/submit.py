@@ -121,7 +121,7 @@ def submit(
     rundir = RunDir(out)
     for frame in shot.frames:
         rundir.checked_frame_paths(job.name, frame, job.path)
-    manifest = rundir.records()
+    manifest = rundir.records(strict=False)  # a record that is not one: the frame is not done
     up_to_date = {f for f in shot.frames if is_up_to_date(shot, f, rundir, manifest.get(str(f)))}
 
     farm = farm or open_farm(broker, farm_dir, roots=allow_roots)
