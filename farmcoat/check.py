@@ -240,7 +240,7 @@ def check_dirs(out_dir, golden_dir, thresholds: Thresholds | None = None, report
         raise FarmcoatError(f"{golden_dir}: folder: golden directory not found")
     th = thresholds if thresholds is not None else thresholds_for(out_dir)
     run = RunDir(out_dir)
-    report_dir = Path(report_dir) if report_dir is not None else out_dir / "check"
+    report_dir = run.refuse_own(report_dir, "check --report") if report_dir is not None else out_dir / "check"
     new_files, golden_files = exr_files(frames_dir), exr_files(golden_dir)
     if not new_files and not golden_files:
         raise FarmcoatError(f"{frames_dir}: frames: no EXR frames here nor in {golden_dir}; nothing to check")
@@ -330,6 +330,7 @@ def bless(out_dir, golden_dir, metadata: dict | None = None, frames=None) -> lis
     entries = manifest.get("frames", {})
     if golden_dir.exists() and not golden_dir.is_dir():
         raise FarmcoatError(f"{golden_dir}: golden: exists and is not a folder")
+    run.refuse_own(golden_dir, "bless --golden")
     keys = sorted(entries, key=_frame_order) if frames is None else [str(f) for f in frames]
     unknown = [k for k in keys if k not in entries]
     if unknown:

@@ -501,7 +501,11 @@ def preview(out_dir, png, sheet, columns, gif, fps):
     from .render import preview as pv
     from .rundir import RunDir
 
-    paths = RunDir(out_dir).done_exrs()
+    run = RunDir(out_dir)
+    paths = run.done_exrs()
+    for option, path in (("--sheet", sheet), ("--gif", gif)):
+        if path:
+            run.refuse_own(path, f"preview {option}")
     if png:
         for path in paths:
             pv.write_png(path.with_suffix(".png"), pv.read_rgba(path))

@@ -24,6 +24,9 @@ the record (a record of no frame of the job is dropped at the next merge). A man
 one as a whole is refused by a run too: the folder may not be a run directory at all. An output a
 record names that resolves outside the run directory (``/etc/passwd``, ``../x``, a link out) is no
 output of the run: it counts as missing (so the frame is not up to date).
+
+No command writes a user-named output (``assemble --usd``, ``preview --sheet``, ``bless --golden``,
+...) over the run's own files: :meth:`RunDir.refuse_own`.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ LAYOUT = {
     "log": ("logs", ".log"),
     "usd": ("usd", ".usd"),
 }
+#: What a run directory holds of its own: no other output may be written there (:meth:`RunDir.refuse_own`).
+RESERVED = (MANIFEST, LOCK, *dict.fromkeys(f"{folder}/" for folder, _ in LAYOUT.values()))
 #: The largest manifest read: a frame's record is about a kilobyte, so this holds tens of
 #: thousands of frames, and a larger file is not a manifest (nor read into memory whole).
 MAX_MANIFEST_BYTES = 64 * 2**20
@@ -206,6 +211,20 @@ class RunDir:
             return False
         kinds = record.get("outputs", {})
         return all((path := self.output(record, kind)) is not None and path.is_file() for kind in kinds)
+
+    def refuse_own(self, path: str | Path, where: str) -> Path:
+        """``path``, refused in one line when writing it would overwrite the run's own files: the
+        manifest and its lock, any file the manifest records as an output, anything in (or being)
+        one of the run's folders (``frames/``, ``coats/``, ``usd/``, ``logs/``)."""
+        real, root = Path(path).resolve(), self.root.resolve()
+        records = self.records(strict=False).values()
+        recorded = {p.resolve() for r in records for k in r.get("outputs", {}) if (p := self.output(r, k)) is not None}
+        if real in recorded or any(real.is_relative_to(root / name) for name in RESERVED):
+            raise FarmcoatError(
+                f"{where}: {path}: would overwrite the files of the run in {self.root} (its {', '.join(RESERVED)} "
+                "and every output its manifest records); choose a path elsewhere"
+            )
+        return Path(path)
 
     # -- listings ------------------------------------------------------------------------------------
     def done_exrs(self) -> list[Path]:

@@ -523,14 +523,15 @@ def assemble(
     run_dir: str | Path, out_usd: str | Path, name: str | None = None, frames: Iterable[int] | None = None
 ) -> Path:
     """Merge a run's per-frame USD files into one stage at ``out_usd`` (relative: inside the run
-    directory, which it must resolve inside) whose attributes have one time sample per frame; prims
+    directory, which it must resolve inside, never over one of the run's own files:
+    :meth:`~farmcoat.rundir.RunDir.refuse_own`) whose attributes have one time sample per frame; prims
     missing at some frames are made invisible there. The stage's time codes span the frames, and
     its ``timeCodesPerSecond``, ``metersPerUnit`` and ``upAxis`` are the frame files' (which must
     agree). Returns the path."""
     pxr = _pxr()
     Sdf, Usd, UsdGeom = pxr.Sdf, pxr.Usd, pxr.UsdGeom
     root = Path(run_dir)
-    out_path = _inside(Path(out_usd), root, "assemble --usd")
+    out_path = RunDir(root).refuse_own(_inside(Path(out_usd), root, "assemble --usd"), "assemble --usd")
     _usd_format(out_path, "assemble --usd")
     files = frame_files(root, name)
     if frames is not None:
@@ -545,8 +546,6 @@ def assemble(
     present: dict[str, set[int]] = {}
     stage: Any = None
     for frame, path in files.items():
-        if path.resolve() == out_path.resolve():
-            continue
         try:
             # anonymous: never a cached layer of an earlier version of the file
             layer = Sdf.Layer.OpenAsAnonymous(str(path))
@@ -564,8 +563,6 @@ def assemble(
                 f"{path}: timeCodesPerSecond, metersPerUnit or upAxis {meta} differ from the first frame's {first}"
             )
         _merge_layer(stage.GetRootLayer(), layer, frame, present)
-    if stage is None:
-        raise FarmcoatError(f"{root}: no USD frames to assemble besides {out_path.name} itself")
     everywhere = set(files)
     for prim_path, seen in present.items():
         prim = stage.GetPrimAtPath(prim_path)

@@ -20,6 +20,7 @@ from pathlib import Path
 from ..errors import FarmcoatError
 from ..fileio import atomic_write_text
 from ..frameranges import format_frames, parse_frames
+from ..rundir import RunDir
 
 #: The largest array index SLURM accepts with its default MaxArraySize (1001).
 SLURM_MAX_INDEX = 1000
@@ -152,7 +153,7 @@ def export_slurm(
 
     job = load_job(job_path, overrides)
     out = Path(os.path.abspath(out_dir or job.output))
-    path = Path(script) if script is not None else out / f"{job.name}.sbatch"
+    path = RunDir(out).refuse_own(script, "export --script") if script is not None else out / f"{job.name}.sbatch"
     (out / "logs").mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch, chunk))
     path.chmod(path.stat().st_mode | 0o111)

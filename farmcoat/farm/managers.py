@@ -31,6 +31,7 @@ from typing import Any
 from ..errors import FarmcoatError
 from ..fileio import atomic_write_text
 from ..frameranges import format_frames, parse_frames
+from ..rundir import RunDir
 from .export import _plain
 
 #: The OpenCue job spec version written (cuebot reads cjsl 1.5 .. 1.16; pyoutline writes 1.15).
@@ -319,9 +320,10 @@ def _target(job_path, path, out_dir, overrides, suffix: str) -> Path:
     from ..job import load_job
 
     job = load_job(job_path, overrides)
+    out = Path(os.path.abspath(out_dir or job.output))
     if path is not None:
-        return Path(path)
-    return Path(os.path.abspath(out_dir or job.output)) / f"{job.name}{suffix}"
+        return RunDir(out).refuse_own(path, "export --script")
+    return out / f"{job.name}{suffix}"
 
 
 def export_opencue(
