@@ -92,7 +92,9 @@ class RunDir:
     """A run directory at ``root``: paths, the manifest, and what is up to date."""
 
     def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
+        # Absolute once, against the current directory: every path made from it is then the same
+        # file in any process and in any function that takes paths relative to the run directory.
+        self.root = Path(root).absolute()
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.root)!r})"

@@ -1,6 +1,7 @@
 """No command writes a user-named output over a run's own files (item 4): ``assemble --usd``,
 ``preview --sheet/--gif``, ``bless --golden``, ``check --report`` and ``export --script`` refuse, in
-one line, the manifest, a file it records as an output and anything in the run's folders."""
+one line, the manifest, a file it records as an output and anything in the run's folders. And a
+relative ``--out`` is the same folder for every output (item 11: the USD files went to OUT/OUT/usd)."""
 
 from __future__ import annotations
 
@@ -102,3 +103,18 @@ def test_export_never_writes_its_script_over_the_run(run, manager, target):
     before = _contents(out)
     code, _, err = invoke("export", job, manager, "--out", out, "--script", out / target)
     _assert_refused(out, before, code, err, "export --script")
+
+
+@pytest.mark.parametrize("command", ["frame", pytest.param("run", marks=pytest.mark.slow)])
+def test_a_relative_out_holds_the_usd_files_too(tmp_path, monkeypatch, command):
+    job = write_job(tmp_path / "job.yaml", frames="1")
+    monkeypatch.chdir(tmp_path)
+    frames = ["--frame", "1"] if command == "frame" else []
+    code, _, err = invoke(command, job, *frames, "--out", "ou", "--usd", "coats")
+    assert code == 0, err
+    assert (tmp_path / "ou" / "usd" / "tiny.0001.usd").is_file()
+    assert not (tmp_path / "ou" / "ou").exists()
+    record = RunDir(tmp_path / "ou").read_manifest()["frames"]["1"]
+    assert all((tmp_path / "ou" / rel).is_file() for rel in record["outputs"].values())
+    code, stdout, err = invoke("run", job, "--out", "ou", "--usd", "coats")
+    assert code == 0 and "0 frames done, 1 up to date" in stdout, (stdout, err)
