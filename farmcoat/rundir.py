@@ -145,10 +145,13 @@ class RunDir:
         try:
             with path.open("rb") as fh:
                 raw = fh.read(MAX_MANIFEST_BYTES + 1)  # bounded: never a huge file into memory
-            if len(raw) > MAX_MANIFEST_BYTES:
-                raise FarmcoatError(f"{path}: file: larger than {MAX_MANIFEST_BYTES >> 20} MiB, not a manifest")
+        except OSError as exc:
+            raise FarmcoatError(f"{path}: file: not readable ({exc.strerror or exc})") from None
+        if len(raw) > MAX_MANIFEST_BYTES:
+            raise FarmcoatError(f"{path}: file: larger than {MAX_MANIFEST_BYTES >> 20} MiB, not a manifest")
+        try:
             data = json.loads(raw.decode("utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             # ValueError: bad JSON, or an integer of more digits than Python converts
             raise FarmcoatError(f"{path}: file: not readable JSON ({' '.join(str(exc).split())[:200]})") from None
         if not isinstance(data, dict):

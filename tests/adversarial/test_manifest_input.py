@@ -156,7 +156,7 @@ def test_a_manifest_too_large_is_refused_before_it_is_read(damaged, tmp_path, co
     job, out = damaged(pad)
     args = ["run", job, "--out", out] if command == "run" else _reader(command, out, tmp_path)
     code, _, err = invoke(*args)
-    assert_cli_bad(code, err, f"{out / 'manifest.json'}: file: larger than 64 MiB")
+    assert_cli_bad(code, err, f"error: {out / 'manifest.json'}: file: larger than 64 MiB, not a manifest")
 
 
 def test_the_bound_reads_no_more_than_it_allows(tmp_path):
@@ -170,8 +170,20 @@ def test_the_bound_reads_no_more_than_it_allows(tmp_path):
         fh.truncate(1_160_000_000)
     tracemalloc.start()
     try:
-        raises_one_line(RunDir(out).read_manifest, "manifest.json: file: larger than 64 MiB")
+        text = raises_one_line(RunDir(out).read_manifest)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
+    assert text == f"{out / 'manifest.json'}: file: larger than 64 MiB, not a manifest"
     assert peak < 2 * BOUND
+
+
+@pytest.mark.parametrize("text", ["[" * 200_000, '{"frames": {"1": {"seconds": ' + "9" * 5000 + "}}}"])
+@pytest.mark.parametrize("command", ["run", "check", "preview", "bless"])
+def test_json_python_cannot_parse_is_one_line(damaged, tmp_path, command, text):
+    """Nesting deeper than the parser's recursion, an integer of more digits than Python converts."""
+    job, out = damaged(lambda manifest, out: None)
+    RunDir(out).manifest_path.write_text(text)
+    args = ["run", job, "--out", out] if command == "run" else _reader(command, out, tmp_path)
+    code, _, err = invoke(*args)
+    assert_cli_bad(code, err, f"error: {out / 'manifest.json'}: file: not readable JSON")
