@@ -32,6 +32,7 @@ No command writes a user-named output (``assemble --usd``, ``preview --sheet``, 
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -95,6 +96,7 @@ class RunDir:
         # Absolute once, against the current directory: every path made from it is then the same
         # file in any process and in any function that takes paths relative to the run directory.
         self.root = Path(root).absolute()
+        self._real_dirs: dict[str, str] = {}  # folder -> where it resolves (see output)
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.root)!r})"
@@ -206,8 +208,24 @@ class RunDir:
         rel = record.get("outputs", {}).get(kind)
         if not rel:
             return None
-        path = self.root / rel
-        return path if path.resolve().is_relative_to(self.root.resolve()) else None
+        # Text, not pathlib, and each folder resolved once (a run's thousands of outputs share a
+        # few), the file itself only when it is a link: a few microseconds and one lstat an output.
+        path = os.path.join(self.root, rel)
+        folder, name = os.path.split(path)
+        real = (
+            os.path.realpath(path)
+            if name in ("", "..") or os.path.islink(path)
+            else os.path.join(self._real_dir(folder), name)
+        )
+        root = self._real_dir(str(self.root))
+        inside = real == root or real.startswith(root.rstrip(os.sep) + os.sep)
+        return Path(path) if inside else None
+
+    def _real_dir(self, folder: str) -> str:
+        real = self._real_dirs.get(folder)
+        if real is None:
+            real = self._real_dirs[folder] = os.path.realpath(folder)
+        return real
 
     def is_done(self, record: Mapping[str, Any] | None, input_hash: str) -> bool:
         """A frame is done when its record has status done, the same input hash, and its outputs

@@ -187,3 +187,27 @@ def test_json_python_cannot_parse_is_one_line(damaged, tmp_path, command, text):
     args = ["run", job, "--out", out] if command == "run" else _reader(command, out, tmp_path)
     code, _, err = invoke(*args)
     assert_cli_bad(code, err, f"error: {out / 'manifest.json'}: file: not readable JSON")
+
+
+def _linked_out(manifest, out):
+    """Frame 1's EXR a symbolic link to a (valid) EXR outside the run."""
+    exr = out / "frames" / "tiny.0001.exr"
+    shutil.move(exr, out.parent / "outside.exr")
+    exr.symlink_to(out.parent / "outside.exr")
+
+
+@pytest.mark.parametrize("command", [pytest.param("run", marks=pytest.mark.slow), "preview", "bless"])
+def test_an_output_linked_outside_the_run_is_missing(damaged, tmp_path, command):
+    job, out = damaged(_linked_out)
+    if command == "run":
+        code, stdout, err = invoke("run", job, "--out", out)
+        assert code == 0 and "1 frames done, 1 up to date" in stdout, (stdout, err)
+        assert not (out / "frames" / "tiny.0001.exr").is_symlink()
+        _assert_frame_1_rendered_afresh(out)
+    elif command == "preview":
+        code, stdout, err = invoke(*_reader(command, out, tmp_path), "--png")
+        assert code == 0 and "1 frames previewed" in stdout, (stdout, err)
+        assert not (tmp_path / "outside.png").exists() and not (out / "frames" / "tiny.0001.png").exists()
+    else:
+        code, _, err = invoke(*_reader(command, out, tmp_path))
+        assert_cli_bad(code, err, "frame 1: no EXR output recorded in the run directory")
