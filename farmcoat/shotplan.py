@@ -31,11 +31,9 @@ from .diskcache import cached_arrays
 from .errors import FarmcoatError
 from .levels import LevelPlan
 from .pipeline import Shot, code_digest
+from .rundir import PLAN_FOLDER
 
 __all__ = ["PLAN_FOLDER", "ShotPlan", "check_recorded", "plan_key", "plan_path", "shared_plan"]
-
-#: The run directory's folder of shot plans.
-PLAN_FOLDER = "plan"
 
 
 def plan_key(shot: Shot) -> str:
