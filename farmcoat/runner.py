@@ -80,7 +80,7 @@ def plan_shot(shot: Shot, rundir: RunDir) -> ShotPlan:
     folder = rundir.root / PLAN_FOLDER
     if plan is None or plan.path != plan_path(folder, shot):
         plan = shared_plan(shot, folder)
-    check_recorded(plan, rundir.read_manifest().get("plan"))
+    check_recorded(plan, rundir.read_manifest(strict=False).get("plan"))  # a run reads it leniently
     return plan
 
 
