@@ -119,6 +119,15 @@ def claim(rec: dict | None, now: float, worker: str, token: str, lease: float) -
     }
 
 
+def give_back(rec: dict | None, now: float, token: str, dispatch: float = DISPATCH_LEASE) -> dict | None:
+    """A claimed frame its worker gives back unstarted (it is shutting down): waiting again under a
+    new dispatch lease, as its message goes back to the queue, the attempt not counted."""
+    if rec is None or rec["state"] != "running" or rec["token"] != token:
+        return None
+    waiting = {**rec, "state": "queued", "attempts": rec["attempts"] - 1, "worker": None, "token": None}
+    return _dispatched({**waiting, "started_at": None, "queued_at": now}, now, dispatch)
+
+
 def renew(rec: dict | None, now: float, token: str, lease: float) -> dict | None:
     if rec is None or rec["state"] != "running" or rec["token"] != token:
         return None

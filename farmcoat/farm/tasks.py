@@ -10,7 +10,9 @@ job file, inputs and output lie under this worker's roots (:mod:`.roots`), then 
 frame runner (:func:`farmcoat.runner.execute_frame`: skip when up to date, else compute with
 atomic writes and merge the record into the manifest) and record the result in the farm state.
 While frames are held, a heartbeat thread renews their leases and a reaper thread puts back other
-workers' expired frames and sends again messages that were never claimed.
+workers' expired frames and sends again messages that were never claimed. Once the worker is
+shutting down (SIGTERM), the frame being rendered finishes and nothing else starts: a message
+received then, and the unstarted rest of a chunk, go back to the queue for another worker.
 
 The retry policy: bad input (:class:`~farmcoat.errors.FarmcoatError`, or a frame the runner
 recorded as failed on its input) fails the frame at once, since the same input fails again; an
@@ -29,6 +31,7 @@ import time
 import traceback
 import uuid
 
+from celery import signals
 from celery.exceptions import InvalidTaskError, Reject
 from celery.worker.request import Request as CeleryRequest
 
@@ -92,8 +95,8 @@ class Request(CeleryRequest):
 
 # -- the worker's runtime ------------------------------------------------------------------------------
 class Runtime:
-    """What a worker process keeps beside Celery: its name, lease length, the frames it holds, and
-    the heartbeat and reaper threads."""
+    """What a worker process keeps beside Celery: its name, lease length, the frames it holds, the
+    heartbeat and reaper threads, and whether the worker is shutting down (:attr:`stopping`)."""
 
     def __init__(self, farm, name: str, lease: float = 60.0, reap_every: float | None = None):
         self.farm, self.name, self.lease = farm, name, float(lease)
@@ -102,13 +105,21 @@ class Runtime:
         self._held: dict[tuple[str, int], str] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        #: Set by SIGTERM/SIGINT (Celery's warm or cold shutdown): the frame being rendered finishes,
+        #: no other is started (see :func:`run_task`).
+        self.stopping = threading.Event()
 
     def start(self) -> None:
+        signals.worker_shutting_down.connect(self._shutting_down, weak=False)
         for target in (self._heartbeat, self._reaper):
             threading.Thread(target=target, name=f"farmcoat-{target.__name__[1:]}", daemon=True).start()
 
     def stop(self) -> None:
+        signals.worker_shutting_down.disconnect(self._shutting_down)
         self._stop.set()
+
+    def _shutting_down(self, **_) -> None:
+        self.stopping.set()
 
     def hold(self, job_id: str, frames, token: str) -> None:
         with self._lock:
@@ -153,6 +164,11 @@ def run_task(request, args, kwargs) -> dict:
         raise Reject("farmcoat.render runs only in a worker started by `farmcoat worker`", requeue=False)
     store = runtime.farm.store
     fault("after-receive")
+    if runtime.stopping.is_set():
+        # Celery's blocking loop (the SQLite broker's) takes one more message after a warm shutdown
+        # began: it goes back to the queue untouched, for another worker.
+        log.info("farmcoat.render[%s]: this worker is shutting down: message given back", request.id)
+        raise Reject("worker shutting down", requeue=True)
     try:
         job_id, frames = parse_message(args, kwargs)
         job = store.job(job_id)
@@ -172,8 +188,12 @@ def run_task(request, args, kwargs) -> dict:
         )
     runtime.hold(job_id, claimed, token)
     results = {}
+    todo = sorted(claimed)
     try:
-        for i, frame in enumerate(sorted(claimed)):
+        for i, frame in enumerate(todo):
+            if i and runtime.stopping.is_set():  # shutting down: the rest of the chunk is another worker's
+                _give_back(runtime, job, todo[i:], token)
+                raise Reject("worker shutting down", requeue=True)
             if i and store.job(job_id).get("cancelled"):  # cancelled while this chunk ran
                 store.update(job_id, [frame], lambda f, r: state.finish(r, store.now(), token, "cancelled", 0.0, None))
                 continue
@@ -181,6 +201,14 @@ def run_task(request, args, kwargs) -> dict:
     finally:
         runtime.release(job_id, claimed)
     return {"job": job_id, "frames": {str(f): s for f, s in results.items()}}
+
+
+def _give_back(runtime, job: dict, frames: list[int], token: str) -> None:
+    """Put claimed, unstarted ``frames`` back in the queue (their message is requeued by the caller)."""
+    store, dispatch = runtime.farm.store, float(job.get("dispatch_lease", state.DISPATCH_LEASE))
+    now = store.now()
+    back = store.update(job["id"], frames, lambda f, r: state.give_back(r, now, token, dispatch))
+    log.info("job %s: this worker is shutting down: frames %s given back", job["id"], sorted(back))
 
 
 def _run_frame(runtime, job: dict, frame: int, token: str) -> str:

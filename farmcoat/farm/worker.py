@@ -47,12 +47,12 @@ def run_worker(
     allow_roots=None,
 ) -> int:
     """Run worker processes until they are stopped (SIGTERM/SIGINT: warm shutdown, the frame being
-    rendered finishes); return the exit code. ``queues``: names (a list or "a,b"; default the farm's
-    queue). ``lease``: seconds a frame is held without a heartbeat before the farm gives it to
-    another worker. ``name``: NAME or NAME@HOST (default farmcoat-PID@this host); with concurrency
-    N the processes are NAME-1@HOST .. NAME-N@HOST. ``allow_roots``: the directories under which
-    jobs' inputs and outputs must lie (default ``$FARMCOAT_ALLOW_ROOTS`` or the farm's, see
-    :mod:`.roots`)."""
+    rendered finishes and the frames not started stay queued); return the exit code. ``queues``:
+    names (a list or "a,b"; default the farm's queue). ``lease``: seconds a frame is held without a
+    heartbeat before the farm gives it to another worker. ``name``: NAME or NAME@HOST (default
+    farmcoat-PID@this host); with concurrency N the processes are NAME-1@HOST .. NAME-N@HOST.
+    ``allow_roots``: the directories under which jobs' inputs and outputs must lie (default
+    ``$FARMCOAT_ALLOW_ROOTS`` or the farm's, see :mod:`.roots`)."""
     if concurrency < 1:
         raise FarmcoatError(f"--concurrency: must be >= 1 (got {concurrency})")
     if lease <= 0:

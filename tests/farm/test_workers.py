@@ -73,6 +73,40 @@ def test_kill9_mid_frame_is_rendered_by_the_other_worker(farm, tmp_path):
     assert "requeued 1x" in format_status([final], farm.farm, detail=True)
 
 
+def test_sigterm_mid_frame_finishes_it_and_leaves_the_next_for_another_worker(farm, tmp_path):
+    job_path = make_job(tmp_path, frames="1-2")
+    marker = tmp_path / "first-is-rendering"
+    # The first worker's render waits (60 s at most) for the warm shutdown to begin, then goes on.
+    slow = (
+        "import pathlib, time\nimport farmcoat.render.frame as rf\n"
+        "_render = rf.render_frame_coats\n"
+        "def slow(*args, **kwargs):\n"
+        "    from celery.worker import state\n"
+        f"    pathlib.Path({str(marker)!r}).write_text('x')\n"
+        "    deadline = time.monotonic() + 60\n"
+        "    while state.should_stop is None and time.monotonic() < deadline:\n"
+        "        time.sleep(0.05)\n"
+        "    return _render(*args, **kwargs)\n"
+        "rf.render_frame_coats = slow\n"
+    )
+    first = farm.start_worker("first", patch=slow)
+    result = submit(job_path, farm=farm.farm)
+    farm.wait(marker.exists, "the first worker to start a frame")
+    first.process.send_signal(signal.SIGTERM)
+    assert first.process.wait(120) == 0, first.text()[-4000:]
+    records = farm.frames(result.job_id)
+    states = {f: (r["state"], r["worker"], r["attempts"]) for f, r in records.items()}
+    done = [f for f, (s, _, _) in states.items() if s == "done"]
+    assert len(done) == 1 and states[done[0]][1] == first.name, (states, first.text()[-4000:])
+    (other,) = {1, 2} - set(done)
+    assert states[other] == ("queued", None, 0), (states, first.text()[-4000:])  # not started, still queued
+    second = farm.start_worker("second")
+    farm.wait_finished(result.job_id)
+    rec = farm.frames(result.job_id)[other]
+    assert rec["state"] == "done" and rec["worker"] == second.name and rec["attempts"] == 1
+    check_frames(job_path, [1, 2])
+
+
 def test_submitting_twice_renders_each_frame_once(farm, tmp_path):
     job_path = make_job(tmp_path, frames="1-4")
     first = submit(job_path, chunk=2, farm=farm.farm)
