@@ -30,6 +30,13 @@ a worker whose clock is off does not take a live worker's frame.
 The transitions are the pure functions below; a :class:`Store` applies them atomically. There are
 two stores with the same interface: :class:`SqliteStore` (the embedded farm, one file in the farm
 directory) and :class:`RedisStore` (hashes in the broker's Redis database, shared by all machines).
+
+Both check every record they read (:func:`read_job`, :func:`read_frame`: JSON, an object, each
+field of :data:`JOB_FIELDS` or :data:`FRAME_FIELDS` there with a value of its type): a damaged one
+is one :class:`FarmcoatError` line naming the store, the job and the frame, so every command that
+reads it exits 2. ``status`` too, rather than skipping the record with a warning: it runs the
+reaper, which changes records, and a total that silently leaves a frame out reads as a job that
+has fewer frames; a worker logs the line and goes on with other messages.
 """
 
 from __future__ import annotations
@@ -65,6 +72,46 @@ DISPATCH_LEASE = 60.0
 DISPATCH_CAP = 3600.0
 
 JOB_ID = re.compile(r"[A-Za-z0-9_.-]{1,120}")
+
+_NUMBER = (int, float)
+#: The fields of a frame record and the JSON values each holds (None: null).
+FRAME_FIELDS: dict[str, tuple] = {
+    "state": (str,),
+    "attempts": (int,),
+    "worker": (str, None),
+    "token": (str, None),
+    "lease_until": (*_NUMBER, None),
+    "queued_at": _NUMBER,
+    "sent_at": _NUMBER,
+    "sends": (int,),
+    "started_at": (*_NUMBER, None),
+    "finished_at": (*_NUMBER, None),
+    "seconds": (*_NUMBER, None),
+    "error": (str, None),
+    "note": (str, None),
+    "requeued": (int,),
+    "skipped": (bool,),
+}
+#: The fields of a job record (as :func:`farmcoat.farm.submit.submit` writes it) and their values.
+JOB_FIELDS: dict[str, tuple] = {
+    "id": (str,),
+    "name": (str,),
+    "job_file": (str,),
+    "out_dir": (str,),
+    "frames": (list,),
+    "priority": (int,),
+    "chunk": (int,),
+    "queue": (str,),
+    "max_attempts": (int,),
+    "backoff": _NUMBER,
+    "write_coats": (bool,),
+    "overrides": (dict, None),
+    "cancelled": (bool,),
+    "dispatch_lease": _NUMBER,
+    "submitted": _NUMBER,
+}
+#: Fields that records written by earlier versions may lack (readers use a default).
+_OPTIONAL = frozenset({"sent_at", "sends", "cancelled", "dispatch_lease", "submitted"})
 
 Change = Callable[[int, "dict | None"], "dict | None"]
 
@@ -216,6 +263,77 @@ def cancel(rec: dict | None) -> dict | None:
     return {**rec, "state": "cancelled", "lease_until": None}
 
 
+# -- records as read from a store ------------------------------------------------------------------
+_KIND_NAMES = {str: "text", int: "a whole number", float: "a number", bool: "true or false", list: "a list"}
+_KIND_NAMES.update({dict: "an object", None: "null"})
+_FRAME_NUMBER = re.compile(r"-?[0-9]{1,12}")
+
+
+def _fits(value, kinds: tuple) -> bool:
+    if value is None:
+        return None in kinds
+    if isinstance(value, bool):  # JSON true is no number
+        return bool in kinds
+    return any(k not in (None, bool) and isinstance(value, k) for k in kinds)
+
+
+def _problem(rec, fields: dict[str, tuple]) -> str | None:
+    """What is wrong with a decoded record (None: nothing): not an object, a field missing or of the
+    wrong type, a state or frame number that is none."""
+    if not isinstance(rec, dict):
+        return f"{json.dumps(rec)[:60]} is not a JSON object"
+    for name, kinds in fields.items():
+        if name not in rec:
+            if name not in _OPTIONAL:
+                return f"no field {name!r}"
+        elif not _fits(rec[name], kinds):
+            return f"{name}: {json.dumps(rec[name])[:60]} is not {' or '.join(_KIND_NAMES[k] for k in kinds)}"
+    if fields is FRAME_FIELDS and rec["state"] not in STATES:
+        return f"state: {rec['state'][:40]!r} is not one of {', '.join(STATES)}"
+    if fields is JOB_FIELDS:
+        bad = next((f for f in rec["frames"] if isinstance(f, bool) or not isinstance(f, int)), None)
+        if bad is not None:
+            return f"frames: {json.dumps(bad)[:40]} is not a frame number"
+    return None
+
+
+def _damaged(what: str, problem: str) -> FarmcoatError:
+    return FarmcoatError(
+        f"{what}: damaged farm state record ({problem}); delete it (and submit the job again) "
+        "or move the farm state away"
+    )
+
+
+def _decoded(raw, fields: dict[str, tuple], what: str) -> dict:
+    """The record in ``raw`` (JSON text or bytes) checked against ``fields``; else the one-line
+    :class:`FarmcoatError` of :func:`_damaged`, starting with ``what`` (store, job and frame)."""
+    try:
+        rec = json.loads(raw)
+    except (ValueError, RecursionError) as exc:  # not JSON, not UTF-8, nested past Python's stack
+        raise _damaged(what, f"not JSON: {str(exc)[:80]}") from None
+    problem = _problem(rec, fields)
+    if problem is not None:
+        raise _damaged(what, problem)
+    return rec
+
+
+def read_frame(where: str, job_id: str, frame, raw) -> tuple[int, dict]:
+    """The frame number and record of a frame of job ``job_id`` read from store ``where`` (its
+    path or URL), checked (:data:`FRAME_FIELDS`): a bad one is a :class:`FarmcoatError` naming them."""
+    text = frame.decode(errors="replace") if isinstance(frame, bytes) else str(frame)
+    if not _FRAME_NUMBER.fullmatch(text):
+        raise _damaged(f"{where}: job {job_id}", f"frame {text[:40]!r} is not a frame number")
+    return int(text), _decoded(raw, FRAME_FIELDS, f"{where}: job {job_id} frame {text}")
+
+
+def read_job(where: str, job_id: str, raw) -> dict:
+    """The record of job ``job_id`` read from store ``where``, checked (:data:`JOB_FIELDS`)."""
+    job = _decoded(raw, JOB_FIELDS, f"{where}: job {job_id}")
+    if job["id"] != job_id:
+        raise _damaged(f"{where}: job {job_id}", f"its id is {job['id'][:60]!r}")
+    return job
+
+
 # -- stores ----------------------------------------------------------------------------------------
 class Store(ABC):
     """Jobs and their frame records, changed atomically."""
@@ -308,11 +426,6 @@ class SqliteStore(Store):
             yield
         except sqlite3.Error as exc:
             raise _sqlite_problem(self.path, exc) from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FarmcoatError(
-                f"{self.path}: not a farm state database (a record is not JSON: {exc}); "
-                f"move it away to start an empty farm"
-            ) from None
 
     def _db(self) -> sqlite3.Connection:
         db = getattr(self._local, "db", None)
@@ -339,16 +452,17 @@ class SqliteStore(Store):
     def get_job(self, job_id):
         with self._guard():
             row = self._db().execute("SELECT data FROM jobs WHERE id = ?", (job_id,)).fetchone()
-            return json.loads(row[0]) if row else None
+            return read_job(self.path, job_id, row[0]) if row else None
 
     def jobs(self):
         with self._guard():
-            return [json.loads(d) for (d,) in self._db().execute("SELECT data FROM jobs ORDER BY seq")]
+            rows = self._db().execute("SELECT id, data FROM jobs ORDER BY seq")
+            return [read_job(self.path, str(i), d) for i, d in rows]
 
     def frames(self, job_id):
         with self._guard():
             rows = self._db().execute("SELECT frame, data FROM frames WHERE job = ? ORDER BY frame", (job_id,))
-            return {f: json.loads(d) for f, d in rows}
+            return dict(read_frame(self.path, job_id, f, d) for f, d in rows)
 
     def update(self, job_id, frames, change):
         frames = [int(f) for f in frames]
@@ -367,7 +481,7 @@ class SqliteStore(Store):
                     )
                 new = {}
                 for f in frames:
-                    rec = change(f, json.loads(old[f]) if f in old else None)
+                    rec = change(f, read_frame(self.path, job_id, f, old[f])[1] if f in old else None)
                     if rec is not None:
                         new[f] = rec
                 db.executemany(
@@ -475,7 +589,7 @@ class RedisStore(Store):
 
     def get_job(self, job_id):
         raw = self._retry(lambda: self.client.hget(f"{self.PREFIX}jobs", job_id))
-        return json.loads(raw) if raw else None
+        return read_job(self.shown, job_id, raw) if raw else None
 
     def jobs(self):
         def read():
@@ -486,11 +600,11 @@ class RedisStore(Store):
 
         jobs, seq = self._retry(read)
         order = sorted(jobs, key=lambda k: float(seq.get(k, 0)))
-        return [json.loads(jobs[k]) for k in order]
+        return [read_job(self.shown, k.decode(errors="replace"), jobs[k]) for k in order]
 
     def frames(self, job_id):
         raw = self._retry(lambda: self.client.hgetall(self._frames_key(job_id)))
-        return dict(sorted((int(f), json.loads(d)) for f, d in raw.items()))
+        return dict(sorted(read_frame(self.shown, job_id, f, d) for f, d in raw.items()))
 
     def update(self, job_id, frames, change):
         key, leases = self._frames_key(job_id), f"{self.PREFIX}leases"
@@ -504,7 +618,7 @@ class RedisStore(Store):
                         raw = p.hmget(key, [str(f) for f in frames]) if frames else []
                         new = {}
                         for f, r in zip(frames, raw):
-                            rec = change(f, json.loads(r) if r else None)
+                            rec = change(f, read_frame(self.shown, job_id, f, r)[1] if r else None)
                             if rec is not None:
                                 new[f] = rec
                         if not new:

@@ -149,6 +149,29 @@ def test_every_command_on_a_damaged_state_database_is_one_line(tmp_path):
         assert_one_line(code, err, 2, "state.sqlite: not a farm state database", "move it away")
 
 
+@pytest.mark.parametrize(
+    "sql",
+    [
+        "UPDATE frames SET data = '{}'",
+        "UPDATE frames SET data = '\"x\"'",
+        "UPDATE frames SET data = '[1]'",
+        "UPDATE jobs SET data = '5'",
+    ],
+)
+def test_status_and_retry_on_a_damaged_record_are_one_line(tmp_path, sql):
+    import sqlite3
+
+    job, job_id = _farm_with_a_job(tmp_path)
+    state = tmp_path / "farm" / "state.sqlite"
+    with sqlite3.connect(state) as db:
+        db.execute(sql)
+    db.close()
+    needles = [f"state.sqlite: job {job_id}" + ("" if "jobs" in sql else " frame 1"), "damaged farm state record"]
+    for command in (["status"], ["status", job_id], ["retry", job_id]):
+        code, out, err = invoke(*command, "--farm-dir", tmp_path / "farm")
+        assert_one_line(code, err, 2, *needles)
+
+
 def test_every_command_on_a_read_only_farm_directory_is_one_line(tmp_path, mounts):
     job, job_id = _farm_with_a_job(tmp_path)
     make_readonly(tmp_path / "farm", mounts)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import sqlite3
 import threading
 import time
 
@@ -72,6 +74,92 @@ def test_store_fail_backs_off_then_fails_for_good(store):
     store.update("f", [1], lambda f, r: st.claim(r, 17.0, "w", "t2", 60.0))
     r = store.update("f", [1], lambda f, r: st.fail(r, 18.0, "t2", "boom", max_attempts=2, backoff=4.0))[1]
     assert r["state"] == "failed" and r["error"] == "boom (after 2 attempts)"
+
+
+# -- records that are not what the store writes ---------------------------------------------------------------
+JOB = {
+    "id": "j-1",
+    "name": "j",
+    "job_file": "/jobs/j.yaml",
+    "out_dir": "/out/j",
+    "frames": [1, 2],
+    "priority": 0,
+    "chunk": 1,
+    "queue": "farmcoat",
+    "max_attempts": 3,
+    "backoff": 10.0,
+    "write_coats": False,
+    "overrides": {},
+}
+DAMAGED_FRAMES = [
+    ("{}", "no field 'state'"),
+    ('"x"', '"x" is not a JSON object'),
+    ("[1]", "[1] is not a JSON object"),
+    ("5", "5 is not a JSON object"),
+    ("{not json", "not JSON"),
+    ("[" * 100_000, "not JSON"),
+    (json.dumps({**st.queued(0.0), "state": "lost"}), "state: 'lost' is not one of queued"),
+    (json.dumps({**st.queued(0.0), "attempts": "1"}), 'attempts: "1" is not a whole number'),
+    (json.dumps({**st.queued(0.0), "attempts": True}), "attempts: true is not a whole number"),
+    (json.dumps({**st.queued(0.0), "lease_until": [1]}), "lease_until: [1] is not a whole number or a number or null"),
+]
+DAMAGED_JOBS = [
+    ("5", "5 is not a JSON object"),
+    ("{}", "no field 'id'"),
+    ("null", "null is not a JSON object"),
+    (json.dumps({**JOB, "frames": [1, "2"]}), 'frames: "2" is not a frame number'),
+    (json.dumps({**JOB, "overrides": []}), "overrides: [] is not an object or null"),
+    (json.dumps({**JOB, "id": "j-2"}), "its id is 'j-2'"),
+]
+
+
+def _overwrite(store, what: str, key, text: str) -> str:
+    """Write ``text`` as the stored record of job j-1 (``what`` "job") or its frame ``key``
+    (``what`` "frame"), as a hand edit would; returns how the store is named in its errors."""
+    if isinstance(store, st.SqliteStore):
+        with sqlite3.connect(store.path) as db:
+            if what == "job":
+                db.execute("UPDATE jobs SET data = ? WHERE id = 'j-1'", (text,))
+            else:
+                db.execute("INSERT OR REPLACE INTO frames (job, frame, data) VALUES ('j-1', ?, ?)", (key, text))
+        db.close()
+        return store.path
+    field = ("jobs", "j-1") if what == "job" else ("frames:j-1", str(key))
+    store.client.hset(store.PREFIX + field[0], field[1], text)
+    return store.shown
+
+
+def _one_line(call, *needles: str) -> None:
+    with pytest.raises(FarmcoatError) as raised:
+        call()
+    text = str(raised.value)
+    assert "\n" not in text and len(text) < 400, text
+    for needle in needles:
+        assert needle in text, (needle, text)
+
+
+@pytest.mark.parametrize("raw, problem", DAMAGED_FRAMES)
+def test_a_damaged_frame_record_is_one_line_naming_store_job_and_frame(store, raw, problem):
+    store.put_job(JOB)
+    store.update("j-1", [1, 2], lambda f, r: st.queued(0.0))
+    where = _overwrite(store, "frame", 2, raw)
+    for call in (lambda: store.frames("j-1"), lambda: store.update("j-1", [1, 2], lambda f, r: st.cancel(r))):
+        _one_line(call, where, "job j-1 frame 2: damaged farm state record", problem)
+    assert store.update("j-1", [1], lambda f, r: st.cancel(r))[1]["state"] == "cancelled"  # the others go on
+
+
+def test_a_frame_number_that_is_none_is_one_line(store):
+    store.put_job(JOB)
+    where = _overwrite(store, "frame", "seven", json.dumps(st.queued(0.0)))
+    _one_line(lambda: store.frames("j-1"), where, "job j-1", "frame 'seven' is not a frame number")
+
+
+@pytest.mark.parametrize("raw, problem", DAMAGED_JOBS)
+def test_a_damaged_job_record_is_one_line_naming_store_and_job(store, raw, problem):
+    store.put_job(JOB)
+    where = _overwrite(store, "job", None, raw)
+    for call in (lambda: store.get_job("j-1"), store.jobs, lambda: store.job("j-1")):
+        _one_line(call, where, "job j-1: damaged farm state record", problem)
 
 
 def test_unknown_job_id_is_a_clear_error(tmp_path):
