@@ -48,6 +48,21 @@ def _sbatch_value(value, where: str) -> str:
     return shlex.quote(_plain(value, where).replace("\\", "\\\\"))
 
 
+def _log_pattern(logs: Path, name: str, where: str) -> str:
+    """``#SBATCH --output`` for each array task's log in ``logs``: the path as a literal of SLURM's
+    filename patterns, where ``%j``, ``%x``, ``%A``... are replaced and ``%%`` is one ``%`` (so every
+    ``%`` is doubled), then SLURM's own ``%A_%a``. A backslash is refused: with one anywhere in the
+    pattern SLURM replaces nothing and drops the backslashes (sbatch(1), filename pattern ``\\``),
+    so the log would go to another directory, or every task to one file."""
+    text = str(logs / f"slurm-{name}-")
+    if "\\" in text:
+        raise FarmcoatError(
+            f"{where}: {text!r:.120} contains a backslash, which turns off SLURM's %A/%a in the log name "
+            "(#SBATCH --output); rename it, or give --sbatch output=PATTERN"
+        )
+    return text.replace("%", "%%") + "%A_%a.out"
+
+
 def _single_range(frames: list[int]) -> str | None:
     """``A-B`` or ``A-B:S`` (SLURM's syntax) when ``frames`` is one evenly spaced run inside the bounds."""
     if frames[0] < 0 or frames[-1] > SLURM_MAX_INDEX:
@@ -84,13 +99,15 @@ def slurm_script(
     job_file = _plain(job.path, f"{job_path}: job file path")
     name = _plain(job.name, job.where("name"))
     out = Path(os.path.abspath(out_dir or job.output))
-    _plain(out, "--out" if out_dir is not None else job.where("output"))
+    out_where = "--out" if out_dir is not None else job.where("output")
+    _plain(out, out_where)
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise FarmcoatError(f"--chunk: {chunk!r}: the chunk size must be a whole number >= 1")
     chunks = [format_frames(frames[i : i + chunk]) for i in range(0, len(frames), chunk)]
     direct = _single_range(frames) if chunk == 1 else None
     array = direct or f"0-{len(chunks) - 1}"
-    options = {"job-name": f"farmcoat-{name}", "array": array, "output": str(out / "logs" / f"slurm-{name}-%A_%a.out")}
+    log = None if "output" in (sbatch or {}) else _log_pattern(out / "logs", name, out_where)
+    options = {"job-name": f"farmcoat-{name}", "array": array, "output": log}
     for key, value in (sbatch or {}).items():
         key = _plain(key, "--sbatch")
         if not _OPTION.fullmatch(key):
@@ -98,10 +115,7 @@ def slurm_script(
                 f"--sbatch {key!r:.60}: not an sbatch option name (letters, digits and '-', e.g. partition or time)"
             )
         options[key] = value
-    options = {
-        k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else f"{job.where('output')}")
-        for k, v in options.items()
-    }
+    options = {k: _sbatch_value(v, f"--sbatch {k}" if k in (sbatch or {}) else out_where) for k, v in options.items()}
     command = ["frame", shlex.quote(job_file), *(["--frame", '"$FRAME"'] if chunk == 1 else ["--frames", '"$CHUNK"'])]
     if out_dir is not None:
         command += ["--out", shlex.quote(str(out))]
@@ -147,13 +161,15 @@ def export_slurm(
     chunk: int = 1,
 ) -> Path:
     """Write the SLURM array script (default OUT/NAME.sbatch, executable) and create OUT/logs,
-    where SLURM writes each task's output. Returns the script's path."""
+    where SLURM writes each task's output. Returns the script's path. Nothing is created unless
+    every value is accepted."""
     from ..job import load_job
 
     job = load_job(job_path, overrides)
     out = Path(os.path.abspath(out_dir or job.output))
     path = Path(script) if script is not None else out / f"{job.name}.sbatch"
+    text = slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch, chunk)
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, slurm_script(job_path, frames, out_dir, write_coats, overrides, sbatch, chunk))
+    atomic_write_text(path, text)
     path.chmod(path.stat().st_mode | 0o111)
     return path

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import string
 import subprocess
 
 import pytest
 
+from farmcoat.errors import FarmcoatError
 from farmcoat.farm import export_slurm, slurm_script
 
 from .helpers import assert_cli_bad, invoke, raises_one_line, write_job
@@ -57,6 +59,70 @@ def sbatch_words(line: str) -> list[str]:
     if started or word:
         words.append("".join(word))
     return words
+
+
+def slurm_filename(pattern: str, job_id: int = 77, task: int = 3, name: str = "farmcoat-tiny") -> str:
+    """The file slurmstepd opens for array task ``task`` of job ``job_id`` given ``#SBATCH --output=
+    pattern`` (_create_batch_fname and remove_path_slashes in src/slurmd/common/fname.c): with a
+    backslash anywhere, the pattern less its escaping backslashes and nothing replaced; else ``%%``
+    is one %, and %A %a %j %x (with an optional width, %5j) are replaced."""
+    if "\\" in pattern:
+        return re.sub(r"\\(.?)", r"\1", pattern)
+    values = {"A": job_id, "a": task, "j": job_id + task, "x": name}
+
+    def one(m: re.Match) -> str:
+        if m.group() == "%%":
+            return "%"
+        value = values[m.group(2)]
+        return str(value).zfill(int(m.group(1) or 0)) if isinstance(value, int) else value
+
+    return re.sub(r"%%|%([0-9]*)([Aajx])", one, pattern)
+
+
+def _output_file(text: str) -> str:
+    """The log file of array task 3 of job 77 as SLURM names it from the script ``text``."""
+    (line,) = [line for line in _sbatch_lines(text) if line.startswith("#SBATCH --output=")]
+    (word,) = sbatch_words(line)
+    return slurm_filename(word.removeprefix("--output="))
+
+
+def test_slurm_filename_reads_patterns_as_slurm_does():
+    assert slurm_filename("/l/slurm-%A_%a.out") == "/l/slurm-77_3.out"
+    assert slurm_filename("/l/%%j-%j-%5a-%x") == "/l/%j-80-00003-farmcoat-tiny"
+    assert slurm_filename("/l\\%j/\\\\x-%A") == "/l%j/\\x-%A"
+
+
+@pytest.mark.parametrize("part", ["%j", "%x", "%A_%a", "%%", "100%", "%5j", "%"])
+def test_percent_in_the_output_is_a_literal_in_the_slurm_log_name(tmp_path, part):
+    out = tmp_path / f"out {part} end"
+    job = write_job(tmp_path / "job.yaml", output=str(out))
+    assert _output_file(slurm_script(job)) == str(out / "logs" / "slurm-tiny-77_3.out")
+
+
+def test_a_backslash_in_the_output_is_refused_for_the_slurm_log_name(tmp_path):
+    job = write_job(tmp_path / "job.yaml")
+    raises_one_line(lambda: slurm_script(job, out_dir=str(tmp_path / "a\\b")), "--out", "backslash", "--sbatch output")
+    text = slurm_script(job, out_dir=str(tmp_path / "a\\b"), sbatch={"output": "/logs/%x-%A_%a.out"})
+    assert _output_file(text) == "/logs/farmcoat-tiny-77_3.out"  # the site's own pattern, as given
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"output": "o\ntouch INJECTED\n#"},
+        {"out_dir": "OUT/a\nb"},
+        {"out_dir": "OUT/a\\b"},
+        {"sbatch": {"part ition": "x"}},
+        {"sbatch": {"partition": "a\nb"}},
+        {"chunk": 0},
+    ],
+)
+def test_a_refused_slurm_export_creates_nothing(tmp_path, options):
+    options = {k: v.replace("OUT", str(tmp_path / "out")) if isinstance(v, str) else v for k, v in options.items()}
+    job = write_job(tmp_path / "job.yaml", output=options.pop("output", str(tmp_path / "out" / "o")))
+    with pytest.raises(FarmcoatError):
+        export_slurm(job, **options)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["job.yaml"]
 
 
 def test_newline_in_output_is_refused(tmp_path):
@@ -133,15 +199,14 @@ def test_shell_metacharacters_in_paths_and_overrides_stay_literal(tmp_path):
 
 
 def test_every_printable_punctuation_in_output_is_safe(tmp_path):
-    punct = "".join(c for c in string.punctuation if c not in "/") + " \u00e9"
+    punct = "".join(c for c in string.punctuation if c not in "/\\") + " \u00e9"  # backslash: refused, above
     out = tmp_path / f"out{punct}"
     job = write_job(tmp_path / "job.yaml", output=str(out))
     script = export_slurm(job, tmp_path / "job.sbatch", out_dir=str(out))
     result = _run(script, tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines()[result.stdout.splitlines().index("--out") + 1] == str(out)
-    (line,) = [line for line in _sbatch_lines(script.read_text()) if line.startswith("#SBATCH --output=")]
-    assert sbatch_words(line) == [f"--output={out / 'logs' / 'slurm-tiny-%A_%a.out'}"]
+    assert _output_file(script.read_text()) == str(out / "logs" / "slurm-tiny-77_3.out")
 
 
 def test_sbatch_values_with_every_punctuation_read_back_exactly(tmp_path):
