@@ -830,7 +830,21 @@ def export(job_file, manager, script, frames_text, settings, out_dir, write_coat
     "--host", default="127.0.0.1", show_default=True, help="Address to serve on (default: this machine only)."
 )
 @click.option("--port", type=click.IntRange(min=0, max=65535), default=8025, show_default=True)
-def dashboard(broker, farm_dir, host, port):
+@click.option(
+    "--timeout",
+    type=click.FloatRange(min=0, min_open=True, max=1e6),
+    default=30.0,
+    show_default=True,
+    help="Seconds a connection may send nothing before it is closed.",
+)
+@click.option(
+    "--max-connections",
+    type=click.IntRange(min=1, max=10_000),
+    default=64,
+    show_default=True,
+    help="Connections served at once (a thread each); more are answered 503.",
+)
+def dashboard(broker, farm_dir, host, port, timeout, max_connections):
     """Serve a live page of the farm: jobs, frames by state, thumbnails, logs, cancel and retry.
 
     Cancel and retry need the token printed on start ($FARMCOAT_DASHBOARD_TOKEN to choose it).
@@ -839,7 +853,15 @@ def dashboard(broker, farm_dir, host, port):
 
     from .farm.dashboard import serve
 
-    serve(broker=broker, farm_dir=farm_dir, host=host, port=port, token=os.environ.get("FARMCOAT_DASHBOARD_TOKEN"))
+    serve(
+        broker=broker,
+        farm_dir=farm_dir,
+        host=host,
+        port=port,
+        token=os.environ.get("FARMCOAT_DASHBOARD_TOKEN"),
+        timeout=timeout,
+        max_connections=max_connections,
+    )
 
 
 @main.command()

@@ -13,12 +13,14 @@ asset) that polls the JSON below every 1.5 s and updates its grid in place::
     POST /api/jobs/JOB/retry   (all=1: cancelled too)  {"enqueued": [frames]}         token required
 
 Safety: it binds 127.0.0.1 unless told otherwise, and on a loopback address answers only requests
-whose Host is a loopback name (a DNS-rebinding page cannot read it). Cancel and retry need the
-random token printed on start, as the ``X-Farmcoat-Token`` header or a ``token`` form field,
-compared in constant time; a cross-site Origin is refused. The page builds its DOM with
-``textContent`` only and is served with a nonce Content-Security-Policy; files are read only at the
-paths the run directory gives (:class:`farmcoat.rundir.RunDir`), checked to resolve inside it; the
-broker URL and errors are shown without its password.
+whose Host is a loopback name (a DNS-rebinding page cannot read it). It serves at most
+``max_connections`` connections at once (a thread each; more are answered 503 and closed) and
+closes one that sends nothing for ``timeout`` seconds, so stalled sockets cannot pile up threads.
+Cancel and retry need the random token printed on start, as the ``X-Farmcoat-Token`` header or a
+``token`` form field, compared in constant time; a cross-site Origin is refused. The page builds
+its DOM with ``textContent`` only and is served with a nonce Content-Security-Policy; files are
+read only at the paths the run directory gives (:class:`farmcoat.rundir.RunDir`), checked to
+resolve inside it; the broker URL and errors are shown without its password.
 
 Reads go through the farm's public functions (:func:`~farmcoat.farm.submit.status`, ``logs``,
 ``cancel``, ``retry``, the store's ``job`` and ``frames``), so the page shows what ``farmcoat
@@ -32,6 +34,7 @@ import io
 import ipaddress
 import json
 import logging
+import math
 import re
 import secrets
 import threading
@@ -50,6 +53,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8025
+#: Seconds a connection may send nothing (mid-request or between keep-alive requests) before it is closed.
+DEFAULT_TIMEOUT = 30.0
+#: Connections served at once (a thread each); the page needs a few per open browser tab.
+DEFAULT_MAX_CONNECTIONS = 64
 TOKEN_HEADER = "X-Farmcoat-Token"
 #: The longest tail of a frame's log the page is sent.
 LOG_TAIL = 256 * 1024
@@ -367,6 +374,10 @@ class _Handler(BaseHTTPRequestHandler):
     server_version = "farmcoat-dashboard"
     sys_version = ""
 
+    def setup(self) -> None:
+        self.timeout = self.server.connection_timeout  # the socket's: a silent client is dropped
+        super().setup()
+
     def _serve(self, method: str) -> None:
         length = self.headers.get("Content-Length", "0")
         try:
@@ -399,17 +410,46 @@ class _Handler(BaseHTTPRequestHandler):
 
 
 class DashboardServer(ThreadingHTTPServer):
-    """A threaded HTTP server for a :class:`Dashboard`; :attr:`url` (with the token in its fragment)."""
+    """A threaded HTTP server for a :class:`Dashboard`; :attr:`url` (with the token in its fragment).
+    A thread per connection, at most ``max_connections`` of them, each closed after ``timeout``
+    seconds without a byte from its client."""
 
     daemon_threads = True
 
-    def __init__(self, dashboard: Dashboard, host: str, port: int):
+    def __init__(
+        self,
+        dashboard: Dashboard,
+        host: str,
+        port: int,
+        timeout: float = DEFAULT_TIMEOUT,
+        max_connections: int = DEFAULT_MAX_CONNECTIONS,
+    ):
         if ":" in host:
             import socket
 
             self.address_family = socket.AF_INET6
         super().__init__((host, port), _Handler)
         self.dashboard = dashboard
+        self.connection_timeout = timeout
+        self._slots = threading.BoundedSemaphore(max_connections)
+
+    def process_request(self, request, client_address) -> None:
+        """A thread for the connection when a slot is free, else a 503 and the connection closed."""
+        if not self._slots.acquire(blocking=False):
+            _refuse_busy(request)
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()  # no thread started: nothing else gives it back
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
 
     @property
     def base_url(self) -> str:
@@ -425,6 +465,17 @@ class DashboardServer(ThreadingHTTPServer):
         return f"{self.base_url}#token={self.dashboard.token}"
 
 
+def _refuse_busy(request) -> None:
+    """Answer 503 on a connection no thread is left for, without waiting on its client."""
+    body = b'{"error": "too many connections to the dashboard"}'
+    head = f"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+    try:
+        request.setblocking(False)  # the accepting thread never blocks on a client that does not read
+        request.send(head.encode() + b"Connection: close\r\n\r\n" + body)
+    except OSError:
+        pass  # gone already, or its buffer is full: it is closed all the same
+
+
 def make_server(
     farm: Farm | None = None,
     broker=None,
@@ -432,24 +483,47 @@ def make_server(
     host: str = DEFAULT_HOST,
     port: int = DEFAULT_PORT,
     token: str | None = None,
+    timeout: float = DEFAULT_TIMEOUT,
+    max_connections: int = DEFAULT_MAX_CONNECTIONS,
 ) -> DashboardServer:
     """A dashboard server for ``farm`` (else the farm of ``broker`` / ``farm_dir``), bound but not yet
-    serving (call ``serve_forever``, in a thread for tests; ``port=0`` picks a free port)."""
+    serving (call ``serve_forever``, in a thread for tests; ``port=0`` picks a free port).
+    ``timeout``: seconds a connection may stay silent; ``max_connections``: served at once."""
     if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
         raise FarmcoatError(f"--port: must be a port number from 0 to 65535 (got {port!r})")
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0 < timeout < math.inf:
+        raise FarmcoatError(f"--timeout: must be a number of seconds > 0 (got {timeout!r})")
+    if isinstance(max_connections, bool) or not isinstance(max_connections, int) or max_connections < 1:
+        raise FarmcoatError(f"--max-connections: must be a whole number >= 1 (got {max_connections!r})")
     farm = farm or open_farm(broker, farm_dir)
     try:
-        return DashboardServer(Dashboard(farm, token, host), host, port)
+        return DashboardServer(Dashboard(farm, token, host), host, port, float(timeout), max_connections)
     except OSError as exc:
         raise FarmcoatError(f"--port: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
 
 
 def serve(
-    broker=None, farm_dir=None, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, token: str | None = None, echo=print
+    broker=None,
+    farm_dir=None,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    token: str | None = None,
+    echo=print,
+    timeout: float = DEFAULT_TIMEOUT,
+    max_connections: int = DEFAULT_MAX_CONNECTIONS,
 ) -> None:
     """Serve the dashboard of a farm until interrupted; prints its address and the token that cancel
-    and retry need (a random one unless ``token`` is given)."""
-    server = make_server(broker=broker, farm_dir=farm_dir, host=host, port=port, token=token)
+    and retry need (a random one unless ``token`` is given). ``timeout``, ``max_connections``: see
+    :func:`make_server`."""
+    server = make_server(
+        broker=broker,
+        farm_dir=farm_dir,
+        host=host,
+        port=port,
+        token=token,
+        timeout=timeout,
+        max_connections=max_connections,
+    )
     farm = server.dashboard.farm
     echo(f"farmcoat dashboard of {farm.config.shown} ({farm.config.farm_dir})")
     echo(f"  open {server.url}")

@@ -10,6 +10,7 @@ import json
 import os
 import select
 import shutil
+import socket
 import subprocess
 import tempfile
 import threading
@@ -22,6 +23,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from farmcoat.errors import FarmcoatError
 from farmcoat.farm import open_farm, submit
 from farmcoat.farm import state as st
 from farmcoat.farm.dashboard import TOKEN_HEADER, Dashboard, make_server
@@ -42,8 +44,8 @@ HOSTILE = "<img src=x onerror=window.__pwned=1><script>window.__pwned=2</script>
 class Served:
     """A dashboard server on a free port, serving from a thread."""
 
-    def __init__(self, farm, token=None, host="127.0.0.1"):
-        self.server = make_server(farm, host=host, port=0, token=token)
+    def __init__(self, farm, token=None, host="127.0.0.1", **options):
+        self.server = make_server(farm, host=host, port=0, token=token, **options)
         self.token = self.server.dashboard.token
         self.base = self.server.base_url
         self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
@@ -323,6 +325,73 @@ def test_a_broker_password_is_never_shown(tmp_path):
     finally:
         s.close()
         farm.close()
+
+
+def _handler_threads() -> int:
+    return sum("process_request_thread" in t.name for t in threading.enumerate())
+
+
+def test_stalled_connections_are_bounded_and_closed_after_the_timeout(embedded):
+    served = Served(embedded, timeout=0.5, max_connections=4)
+    host, port = served.server.server_address[:2]
+    assert host == "127.0.0.1"
+    peak, stop = [0], threading.Event()
+
+    def watch():  # the most connection threads seen at any time
+        while not stop.wait(0.005):
+            peak[0] = max(peak[0], _handler_threads())
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    sockets = [socket.create_connection((host, port), timeout=5) for _ in range(36)]
+    try:
+        for s in sockets[::2]:  # half stall mid-request, half never send a byte
+            s.sendall(b"GET /api/farm HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        replies = {s: b"" for s in sockets}
+        open_ = set(sockets)
+        deadline = time.monotonic() + 20  # the test stops by itself: every socket must be closed by then
+        while open_ and time.monotonic() < deadline:
+            readable, _, _ = select.select(list(open_), [], [], 0.2)
+            for s in readable:
+                chunk = s.recv(4096)
+                replies[s] += chunk
+                if not chunk:  # closed by the dashboard
+                    open_.discard(s)
+        assert not open_, f"{len(open_)} of {len(sockets)} stalled sockets still open"
+    finally:
+        stop.set()
+        watcher.join(5)
+        for s in sockets:
+            s.close()
+    # At most 4 threads at once; a socket beyond them is answered 503 at once, one that got a
+    # thread is closed, unanswered, once silent for the timeout (the rest waited in the backlog).
+    busy = [r for r in replies.values() if r.startswith(b"HTTP/1.1 503 ")]
+    assert 1 <= peak[0] <= 4 and busy, (peak, len(busy))
+    assert all(b"too many connections" in r for r in busy)
+    assert all(r == b"" for r in replies.values() if r not in busy)
+    try:
+        assert served.json("/api/farm")[0] == 200  # every slot was given back
+    finally:
+        served.close()
+
+
+@pytest.mark.parametrize(
+    "options, problem",
+    [
+        ({"timeout": 0}, "--timeout"),
+        ({"timeout": -1.0}, "--timeout"),
+        ({"timeout": float("nan")}, "--timeout"),
+        ({"timeout": float("inf")}, "--timeout"),
+        ({"timeout": "30"}, "--timeout"),
+        ({"max_connections": 0}, "--max-connections"),
+        ({"max_connections": True}, "--max-connections"),
+        ({"max_connections": 2.5}, "--max-connections"),
+    ],
+)
+def test_bad_timeout_or_connection_bound_is_one_line(embedded, options, problem):
+    with pytest.raises(FarmcoatError, match=problem) as raised:
+        make_server(embedded, port=0, **options)
+    assert "\n" not in str(raised.value)
 
 
 @pytest.mark.slow
