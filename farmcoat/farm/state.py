@@ -36,7 +36,7 @@ field of :data:`JOB_FIELDS` or :data:`FRAME_FIELDS` there with a value of its ty
 is one :class:`FarmcoatError` line naming the store, the job and the frame, so every command that
 reads it exits 2. ``status`` too, rather than skipping the record with a warning: it runs the
 reaper, which changes records, and a total that silently leaves a frame out reads as a job that
-has fewer frames; a worker logs the line and goes on with other messages.
+has fewer frames. A worker's task fails on it (the message is dropped) and the worker goes on.
 """
 
 from __future__ import annotations
@@ -278,8 +278,8 @@ def _fits(value, kinds: tuple) -> bool:
 
 
 def _problem(rec, fields: dict[str, tuple]) -> str | None:
-    """What is wrong with a decoded record (None: nothing): not an object, a field missing or of the
-    wrong type, a state or frame number that is none."""
+    """What is wrong with a decoded record (None: nothing): not an object, or a field missing or of
+    the wrong type."""
     if not isinstance(rec, dict):
         return f"{json.dumps(rec)[:60]} is not a JSON object"
     for name, kinds in fields.items():
@@ -287,13 +287,8 @@ def _problem(rec, fields: dict[str, tuple]) -> str | None:
             if name not in _OPTIONAL:
                 return f"no field {name!r}"
         elif not _fits(rec[name], kinds):
-            return f"{name}: {json.dumps(rec[name])[:60]} is not {' or '.join(_KIND_NAMES[k] for k in kinds)}"
-    if fields is FRAME_FIELDS and rec["state"] not in STATES:
-        return f"state: {rec['state'][:40]!r} is not one of {', '.join(STATES)}"
-    if fields is JOB_FIELDS:
-        bad = next((f for f in rec["frames"] if isinstance(f, bool) or not isinstance(f, int)), None)
-        if bad is not None:
-            return f"frames: {json.dumps(bad)[:40]} is not a frame number"
+            names = [_KIND_NAMES[k] for k in kinds if not (k is int and float in kinds)]
+            return f"{name}: {json.dumps(rec[name])[:60]} is not {' or '.join(names)}"
     return None
 
 
@@ -323,14 +318,22 @@ def read_frame(where: str, job_id: str, frame, raw) -> tuple[int, dict]:
     text = frame.decode(errors="replace") if isinstance(frame, bytes) else str(frame)
     if not _FRAME_NUMBER.fullmatch(text):
         raise _damaged(f"{where}: job {job_id}", f"frame {text[:40]!r} is not a frame number")
-    return int(text), _decoded(raw, FRAME_FIELDS, f"{where}: job {job_id} frame {text}")
+    what = f"{where}: job {job_id} frame {text}"
+    rec = _decoded(raw, FRAME_FIELDS, what)
+    if rec["state"] not in STATES:
+        raise _damaged(what, f"state: {rec['state'][:40]!r} is not one of {', '.join(STATES)}")
+    return int(text), rec
 
 
 def read_job(where: str, job_id: str, raw) -> dict:
     """The record of job ``job_id`` read from store ``where``, checked (:data:`JOB_FIELDS`)."""
-    job = _decoded(raw, JOB_FIELDS, f"{where}: job {job_id}")
+    what = f"{where}: job {job_id}"
+    job = _decoded(raw, JOB_FIELDS, what)
+    bad = next((f for f in job["frames"] if isinstance(f, bool) or not isinstance(f, int)), None)
+    if bad is not None:
+        raise _damaged(what, f"frames: {json.dumps(bad)[:40]} is not a frame number")
     if job["id"] != job_id:
-        raise _damaged(f"{where}: job {job_id}", f"its id is {job['id'][:60]!r}")
+        raise _damaged(what, f"its id is {job['id'][:60]!r}")
     return job
 
 

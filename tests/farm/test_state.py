@@ -101,7 +101,7 @@ DAMAGED_FRAMES = [
     (json.dumps({**st.queued(0.0), "state": "lost"}), "state: 'lost' is not one of queued"),
     (json.dumps({**st.queued(0.0), "attempts": "1"}), 'attempts: "1" is not a whole number'),
     (json.dumps({**st.queued(0.0), "attempts": True}), "attempts: true is not a whole number"),
-    (json.dumps({**st.queued(0.0), "lease_until": [1]}), "lease_until: [1] is not a whole number or a number or null"),
+    (json.dumps({**st.queued(0.0), "lease_until": [1]}), "lease_until: [1] is not a number or null"),
 ]
 DAMAGED_JOBS = [
     ("5", "5 is not a JSON object"),
@@ -217,6 +217,20 @@ def test_reaper_keeps_a_frame_due_when_the_broker_refuses(tmp_path, monkeypatch)
     monkeypatch.undo()
     assert reap(farm) == [(result.job_id, 1)]
     assert farm.store.frames(result.job_id)[1]["state"] == "queued"
+
+
+def test_the_reaper_goes_on_past_a_job_with_a_damaged_record(tmp_path, caplog):
+    farm = open_farm(None, tmp_path / "farm")
+    damaged = submit(make_job(tmp_path, name="damaged", frames="1"), farm=farm)
+    healthy = submit(make_job(tmp_path, name="healthy", frames="1"), farm=farm)
+    for job_id in (damaged.job_id, healthy.job_id):
+        _claim_and_die(farm, job_id, 1)
+    with sqlite3.connect(farm.store.path) as db:
+        db.execute("UPDATE frames SET data = '[1]' WHERE job = ?", (damaged.job_id,))
+    db.close()
+    assert reap(farm) == [(healthy.job_id, 1)]
+    assert farm.store.frames(healthy.job_id)[1]["state"] == "requeued"
+    assert f"reaper: {farm.store.path}: job {damaged.job_id} frame 1: damaged farm state record" in caplog.text
 
 
 def test_submit_when_the_broker_refuses_marks_frames_for_retry(tmp_path, monkeypatch):
