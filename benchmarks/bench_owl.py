@@ -4,7 +4,11 @@ Field n1 0.5, n2 1, k1 = k2 = 8, b 0.01, 10 neighbours (the paper's Figure 6). T
 prototype took 625 s. Prints the time of the orientation field, of the deformation, and the scaling
 of the deformation with the number of feathers, plus the peak memory of the deformation.
 
-    .venv/bin/python benchmarks/bench_owl.py [--max-feathers 100000] [--repeat 5]
+    .venv/bin/python benchmarks/bench_owl.py [--max-feathers 100000] [--repeat 5] [--cpu haswell]
+
+It runs once with the kernels compiled for the host and once more in a process of its own for each
+``--cpu`` (default haswell: AVX2 without AVX-512, what many farm nodes are), and writes the figures,
+with the date, the CPU and the versions, to benchmarks/results/owl.json and owl.md.
 
 Measured on the 2-core development machine (other jobs loading it at the same time: best of N runs;
 CPU time is summed over threads, so about twice the wall time when both cores are free):
@@ -84,8 +88,16 @@ CPU time is summed over threads, so about twice the wall time when both cores ar
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
 import tracemalloc
+from importlib import metadata
 from pathlib import Path
 
 import numba
@@ -131,11 +143,9 @@ def peak_rise(fn):
     return (_status_kib("VmHWM") - before) * 1024, out
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--max-feathers", type=int, default=100_000)
-    ap.add_argument("--repeat", type=int, default=5, help="best of this many runs (other load comes and goes)")
-    args = ap.parse_args()
+def measure(max_feathers: int, repeat: int) -> dict:
+    """The benchmark's figures in this process (its kernels compiled for ``NUMBA_CPU_NAME``, else the
+    host), printed as they come."""
     body = owl_body()
     V, F = body.vertices, body.faces
     t_orient, (T, s) = best_of(lambda: fc.orientation_field(V, F, [0, len(V) // 2], [[0, 0, -0.04], [0, -0.03, 0]]))
@@ -143,11 +153,11 @@ def main():
     template = fc.Template.builtin("contour")
     roots = farthest_points(V, 4234)
     t_first, _ = best_of(lambda: fc.deform(field, template, roots[:1], s), repeat=1)
-    t_owl, P = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat)
-    t_cpu, _ = best_of(lambda: fc.deform(field, template, roots, s), repeat=args.repeat, cpu=True)
+    t_owl, P = best_of(lambda: fc.deform(field, template, roots, s), repeat=repeat)
+    t_cpu, _ = best_of(lambda: fc.deform(field, template, roots, s), repeat=repeat, cpu=True)
     print(
         f"body: {len(V)} vertices; template: {len(template.vertices)} vertices, {len(template.layers)} layers; "
-        f"{numba.config.NUMBA_NUM_THREADS} threads"
+        f"{numba.config.NUMBA_NUM_THREADS} threads; kernels for {target_cpu()}"
     )
     print(f"orientation field (vector heat): {t_orient * 1e3:8.1f} ms")
     print(f"vector field (grid):             {t_field * 1e3:8.1f} ms")
@@ -155,6 +165,7 @@ def main():
     print(
         f"owl coat, 4234 feathers:         {t_owl * 1e3:8.1f} ms   (CPU {t_cpu * 1e3:.1f} ms; paper's prototype: 625 s)"
     )
+    figures = {"target": target_cpu(), "owl_ms": t_owl * 1e3, "owl_cpu_ms": t_cpu * 1e3, "scaling": {}}
     # Small enough to come from numpy's own allocations (which tracemalloc sees), often memory
     # the process already holds, which resident memory would not show.
     tracemalloc.start()
@@ -165,19 +176,96 @@ def main():
     print("scaling (feathers at random vertices -> seconds, us per feather, CPU seconds):")
     rng = np.random.default_rng(0)
     for count in (1_000, 10_000, 100_000, 1_000_000):
-        if count > args.max_feathers:
+        if count > max_feathers:
             break
         many = rng.integers(0, len(V), count)
-        repeat = args.repeat if count <= 10_000 else 2
-        t, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=repeat)
+        runs = repeat if count <= 10_000 else 2
+        t, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=runs)
         cpu, _ = best_of(lambda many=many: fc.deform(field, template, many, s), repeat=1, cpu=True)
         print(f"  {count:7d}  {t:8.3f} s  {t / count * 1e6:7.1f} us  (CPU {cpu:.2f} s)")
+        figures["scaling"][str(count)] = {"seconds": t, "cpu_seconds": cpu}
     for count in (100_000, 1_000_000):
-        if count > args.max_feathers:
+        if count > max_feathers:
             break
         peak, out = peak_rise(lambda count=count: fc.deform(field, template, rng.integers(0, len(V), count), s))
         print(f"resident memory for {count // 1000}k:  +{peak / 2**30:7.2f} GiB  (output {out.nbytes / 2**30:.2f} GiB)")
         del out
+    return figures
+
+
+def target_cpu() -> str:
+    """The CPU the kernels are compiled for: ``NUMBA_CPU_NAME``, else the host's (llvmlite's name)."""
+    import llvmlite.binding
+
+    return os.environ.get("NUMBA_CPU_NAME") or llvmlite.binding.get_host_cpu_name()
+
+
+def machine() -> dict:
+    """What the figures came from: the date, the host CPU (its model and llvmlite's name), the cores,
+    the load average before the run and the versions."""
+    import llvmlite.binding
+
+    info = Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []
+    model = next((line.split(":", 1)[1].strip() for line in info if "model name" in line), platform.processor())
+    return {
+        "date": datetime.date.today().isoformat(),
+        "cpu": model,
+        "host_cpu_name": llvmlite.binding.get_host_cpu_name(),
+        "cores": os.cpu_count(),
+        "load_average": os.getloadavg()[0],
+        "versions": {name: metadata.version(name) for name in ("farmcoat", "numpy", "numba")},
+    }
+
+
+def write_results(path: Path, results: dict) -> None:
+    """The figures as JSON at ``path`` and as a Markdown table beside it (``.md``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results, indent=2) + "\n")
+    m = results["machine"]
+    counts = sorted({c for t in results["targets"] for c in t["scaling"]}, key=int)
+    lines = [
+        f"Measured {m['date']} on {m['cpu']} ({m['host_cpu_name']}, {m['cores']} cores, load average "
+        f"{m['load_average']:.1f} before the run); numba {m['versions']['numba']}.",
+        "",
+        "| kernels for | owl, 4234 feathers | owl, CPU | " + " | ".join(f"{int(c):,} feathers" for c in counts) + " |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in counts) + " |",
+    ]
+    for t in results["targets"]:
+        cells = [f"{t['scaling'][c]['seconds']:.3f} s" if c in t["scaling"] else "" for c in counts]
+        lines.append(f"| {t['target']} | {t['owl_ms']:.1f} ms | {t['owl_cpu_ms']:.1f} ms | " + " | ".join(cells) + " |")
+    path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--max-feathers", type=int, default=100_000)
+    ap.add_argument("--repeat", type=int, default=5, help="best of this many runs (other load comes and goes)")
+    ap.add_argument(
+        "--cpu",
+        action="append",
+        default=None,
+        help="also compile the kernels for this CPU (NUMBA_CPU_NAME, in a process of its own; repeatable; "
+        "default: haswell, AVX2 without AVX-512); 'none' for the host alone",
+    )
+    ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "owl.json")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # a child's figures, on its last line
+    args = ap.parse_args()
+    if args.json:
+        print(json.dumps(measure(args.max_feathers, args.repeat)))
+        return
+    results = {"machine": machine(), "targets": [measure(args.max_feathers, args.repeat)]}
+    for cpu in [c for c in (args.cpu or ["haswell"]) if c != "none"]:
+        print(f"\n-- kernels compiled for {cpu} (NUMBA_CPU_NAME) --")
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "NUMBA_CPU_NAME": cpu, "NUMBA_CACHE_DIR": cache}
+            argv = [sys.executable, __file__, "--json", "--max-feathers", str(args.max_feathers)]
+            child = subprocess.run([*argv, "--repeat", str(args.repeat)], env=env, capture_output=True, text=True)
+            print(child.stdout.rsplit("\n", 2)[0])
+            if child.returncode:
+                sys.exit(f"bench_owl: the run for {cpu} failed: {child.stderr.strip()}")
+            results["targets"].append(json.loads(child.stdout.strip().splitlines()[-1]))
+    write_results(args.results, results)
+    print(f"\nfigures: {args.results} and {args.results.with_suffix('.md')}")
 
 
 if __name__ == "__main__":
