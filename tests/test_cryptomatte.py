@@ -4,6 +4,7 @@ import json
 
 import mmh3
 import numpy as np
+import OpenEXR
 import pytest
 
 from farmcoat.errors import FarmcoatError
@@ -91,10 +92,78 @@ def test_bad_samples_are_one_line(samples, message):
         cm.encode(samples, ["only"], "CryptoCoat")
 
 
+# -- names whose hash is no float: the manifest carries the converted ID ------------------------------------
+def _spec_id(name):
+    """The specification's ID of ``name`` as float32 bits, written from its definition (mmh3 seed 0,
+    then ``uint32_to_float32``: exponent 0 or 255 flips the lowest exponent bit)."""
+    bits = mmh3.hash(name.encode("utf-8"), 0, signed=False)
+    if (bits >> 23) & 255 in (0, 255):
+        bits ^= 1 << 23
+    return bits
+
+
+def _named_with_exponent(prefix, exponent):
+    """The first of ``PREFIX0``, ``PREFIX1``, ... whose raw hash has float exponent ``exponent``."""
+    return next(
+        f"{prefix}{i}" for i in range(5000) if (mmh3.hash(f"{prefix}{i}", 0, signed=False) >> 23) & 255 == exponent
+    )
+
+
+#: feather and coat names whose raw hash would be a denormal (exponent 0) or a NaN (exponent 255)
+AWKWARD_FEATHERS = [_named_with_exponent("contour/", 0), _named_with_exponent("flight/", 255)]
+AWKWARD_COATS = [_named_with_exponent("coat", 0), _named_with_exponent("coat", 255)]
+
+
+def _spec_decode(path):
+    """Every Cryptomatte layer of the EXR ``path``, read with OpenEXR and decoded by the specification:
+    ``{layer: (manifest as {float32 bits: name}, the bits of every ID in its rank channels)}``."""
+    f = OpenEXR.File(str(path), separate_channels=True)  # its header and channels go with it when closed
+    header, channels = f.header(), f.channels()
+    layers = {}
+    for key, layer in header.items():
+        if not (key.startswith("cryptomatte/") and key.endswith("/name")):
+            continue
+        prefix = key[: -len("name")]
+        assert header[prefix + "hash"] == "MurmurHash3_32" and header[prefix + "conversion"] == "uint32_to_float32"
+        by_bits = {int(hex_id, 16): name for name, hex_id in json.loads(header[prefix + "manifest"]).items()}
+        present = set()
+        for channel, values in channels.items():
+            rank_level, _, component = channel.rpartition(".")
+            if rank_level[: len(layer)] == layer and rank_level[len(layer) :].isdigit() and component in "RB":
+                pixels = np.asarray(values.pixels)
+                assert pixels.dtype == np.float32
+                ids = pixels.view(np.uint32)
+                present |= set(ids[pixels != 0].tolist())  # 0.0: an empty rank
+        layers[layer] = (by_bits, present)
+    return layers
+
+
+def test_the_manifest_carries_the_ids_the_pixels_carry_for_every_exponent(tmp_path):
+    # Raw hashes 0x00...... / 0x7f8..... are no IDs: a picker that follows the specification looks the
+    # pixel's float bits up in the manifest, so the manifest must hold the converted bits.
+    names = [*AWKWARD_FEATHERS, "contour/0"]
+    assert [(mmh3.hash(n, signed=False) >> 23) & 255 for n in names[:2]] == [0, 255]
+    ids = scene(S=9, H=12, W=16)
+    channels, meta = cm.encode(ids, names, "CryptoFeather")
+    path = tmp_path / "frame.exr"
+    write_exr(path, {"rgba": np.zeros((12, 16, 4), np.float32)}, metadata=meta, extra=channels)
+    ((layer, (by_bits, present)),) = _spec_decode(path).items()
+    assert layer == "CryptoFeather"
+    assert by_bits == {_spec_id(n): n for n in names}
+    assert present == set(by_bits)  # every ID in the pixels names an object, and every object is there
+    # each object's manifest digits are the bits of rank 0's ID where it covers most of the pixel
+    r0 = read_exr(path)["CryptoFeather00.R"].view(np.uint32)
+    counts = (ids == np.arange(len(names))[:, None, None, None]).sum(axis=-1)
+    most = np.where(counts.max(axis=0) > 0, np.argmax(counts, axis=0), -1)
+    written = json.loads(meta[f"cryptomatte/{cm.layer_key(layer)}/manifest"])
+    for k, name in enumerate(names):
+        assert set(r0[most == k].tolist()) == {int(written[name], 16)}
+    np.testing.assert_array_equal(cm.name_ids(names).view(np.uint32), [_spec_id(n) for n in names])
+
+
 # -- rendered by Mitsuba ------------------------------------------------------------------------------------
-def test_a_rendered_frames_mattes_match_its_feather_id_pass(tmp_path):
-    """Two 'feathers' (spheres) of two coats: each feather's matte, as an independent decoder reads
-    it, is 1 inside the feather-id pass's pixels of that feather, soft on its edge, 0 elsewhere."""
+def _two_feathers(path, feathers, coats):
+    """Render two 'feathers' (spheres), one per coat, with Cryptomatte to ``path``; its layers."""
     import trimesh
 
     from farmcoat.camera import Camera
@@ -112,19 +181,40 @@ def test_a_rendered_frames_mattes_match_its_feather_id_pass(tmp_path):
         )
 
     scene = Scene(
-        [ball("contour", -0.9, 0), ball("flight", 0.9, 1)],
+        [ball(coats[0], -0.9, 0), ball(coats[1], 0.9, 1)],
         Camera(np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 0.0]), fov=45.0),
         lights=[Light("constant")],
         width=48,
         height=32,
         spp=4,
         aovs=("feather_id", "cryptomatte"),
-        feather_names=("contour/0", "flight/0"),
-        feather_coats=("contour", "flight"),
+        feather_names=tuple(feathers),
+        feather_coats=tuple(coats),
     )
+    return render_to_exr(Mitsuba(), scene, path, half=False)
+
+
+def test_a_rendered_frame_decodes_by_the_specification_for_names_of_every_exponent(tmp_path):
     path = tmp_path / "frame.exr"
-    layers = render_to_exr(Mitsuba(), scene, path, half=False)
-    ids = layers["feather_id"]
+    layers = _two_feathers(path, AWKWARD_FEATHERS, AWKWARD_COATS)
+    decoded = _spec_decode(path)
+    assert set(decoded) == {"CryptoFeather", "CryptoCoat"}
+    for layer, names in (("CryptoFeather", AWKWARD_FEATHERS), ("CryptoCoat", AWKWARD_COATS)):
+        by_bits, present = decoded[layer]
+        assert present and present <= set(by_bits), f"{layer}: ids in the pixels that no manifest name has"
+        assert sorted(by_bits.values()) == sorted(names) and set(by_bits) == {_spec_id(n) for n in names}
+    # and the independent decoder finds each feather where the feather-id pass has it
+    mattes = {m.metadata().name(): m for m in cryptomatte_api.Cryptomatte.load(str(path))}
+    for fid, feather in enumerate(AWKWARD_FEATHERS):
+        assert np.median(mattes["CryptoFeather"].mask(feather)[layers["feather_id"] == fid]) == 1.0
+
+
+def test_a_rendered_frames_mattes_match_its_feather_id_pass(tmp_path):
+    """Two 'feathers' (spheres) of two coats: each feather's matte, as an independent decoder reads
+    it, is 1 inside the feather-id pass's pixels of that feather, soft on its edge, 0 elsewhere."""
+
+    path = tmp_path / "frame.exr"
+    ids = _two_feathers(path, ("contour/0", "flight/0"), ("contour", "flight"))["feather_id"]
     mattes = {m.metadata().name(): m for m in cryptomatte_api.Cryptomatte.load(str(path))}
     assert set(mattes) == {"CryptoFeather", "CryptoCoat"}
     for fid, (feather, coat) in enumerate([("contour/0", "contour"), ("flight/0", "flight")]):

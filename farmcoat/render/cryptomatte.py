@@ -7,7 +7,7 @@ the MurmurHash3_x86_32 (seed 0) of the object's name as a float32 bit pattern, i
 0 and 255 so it is never a denormal, infinity or NaN. The header names each layer under
 ``cryptomatte/<key>/`` (key: the first 7 hex digits of the hash of the layer name): ``name``,
 ``hash`` = ``MurmurHash3_32``, ``conversion`` = ``uint32_to_float32`` and ``manifest`` (JSON, name ->
-8 hex digits).
+8 hex digits of the bits of its float32 ID, the value in the pixels; :func:`name_ids` makes both).
 
 Coverage comes from real per-sample weights: :func:`encode` takes, per pixel, the object each of its
 S samples hit (the samples of a box filter, equal weights by default), so edges are soft and the
@@ -43,14 +43,23 @@ def hash_to_float(hashes: ArrayLike) -> NDArray[np.float32]:
     return h.view(np.float32)
 
 
+def name_ids(names: Sequence[str]) -> NDArray[np.float32]:
+    """The float32 IDs of ``names``, as the pixels and the manifest carry them."""
+    return hash_to_float(np.array([name_hash(n) for n in names], dtype=np.uint32))
+
+
 def layer_key(layer: str) -> str:
     """The metadata key of a Cryptomatte layer: the first 7 hex digits of its name's hash."""
     return f"{name_hash(layer):08x}"[:7]
 
 
 def manifest(names: Sequence[str]) -> dict[str, str]:
-    """``{name: 8 hex digits of its hash}`` for the objects of a layer."""
-    return {name: f"{name_hash(name):08x}" for name in names}
+    """``{name: 8 hex digits of the bits of its float32 ID}`` for the objects of a layer.
+
+    The bits after the conversion, not the raw hash: they differ where the hash's exponent is 0 or 255,
+    and a decoder looks the pixels' IDs up by these digits."""
+    bits = name_ids(names).view(np.uint32)
+    return {name: f"{int(b):08x}" for name, b in zip(names, bits.tolist())}
 
 
 def metadata(layer: str, names: Sequence[str]) -> dict[str, str]:
@@ -100,7 +109,7 @@ def encode(
         rank_ids = np.concatenate([rank_ids, np.full((H, W, pad), -1)], axis=-1)
         rank_cov = np.concatenate([rank_cov, np.full((H, W, pad), -1.0)], axis=-1)
     empty = rank_cov <= 0
-    floats = hash_to_float([name_hash(n) for n in names]) if len(names) else np.zeros(0, np.float32)
+    floats = name_ids(names)
     id_values = np.where(empty, np.float32(0.0), floats[np.where(empty, 0, rank_ids)] if len(names) else 0.0)
     cov_values = np.where(empty, 0.0, rank_cov).astype(np.float32)
     channels: dict[str, NDArray[np.float32]] = {}
