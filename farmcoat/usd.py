@@ -1,19 +1,25 @@
 """USD out (usd-core): a frame's coats, body and guide curves as a USD stage, and one shot stage
 with time samples over a run's frames.
 
-A frame file (``NAME.####.usd``, binary ``usdc`` content) holds, under the default prim ``/Shot``::
+A frame file (``NAME.####.usd``, binary ``usdc`` content) holds, under the default prim ``/Shot``
+(kind ``assembly``)::
 
-    /Shot/Body                  UsdGeomMesh: the body at the frame, vertex normals
-    /Shot/Coats/<coat>          UsdGeomMesh per coat: vertex normals, primvars feather_id and coat_id
-                                (int, uniform: one per face), uv (from the template's ``uv``, when it has one)
-    /Shot/Guides/<coat>         UsdGeomBasisCurves: the coat's field lines from its roots, widths
+    /Shot/Body                  UsdGeomMesh (kind ``component``): the body at the frame, vertex normals
+    /Shot/Coats                 UsdGeomScope (kind ``group``)
+    /Shot/Coats/<coat>          UsdGeomMesh per coat (kind ``component``): vertex normals, primvars
+                                feather_id and coat_id (int, uniform: one per face), uv (from the
+                                template's ``uv``, when it has one)
+    /Shot/Guides/<coat>         UsdGeomBasisCurves (purpose ``guide``: drawn by no renderer, only by a
+                                viewer asked for guides): the coat's field lines from its roots, widths
                                 tapering along each line
     /Shot/Barbs/<coat>/<kind>   UsdGeomBasisCurves (``barbs`` export, on request): the barbs and
                                 rachises (or strands) of the coat's barb-level feathers
                                 (:mod:`farmcoat.barbs`; every feather without ``render.lod``), cubic
                                 B-splines or linear, widths per vertex, primvar feather_id (uniform)
 
-with every value authored at the frame's time code, and the stage's ``metersPerUnit``, ``upAxis``
+so the models (``Usd.ModelAPI``) are ``/Shot``, the body and each coat, a valid model hierarchy
+(every model's ancestors are groups, no model inside a component); the guides and barbs are no models.
+Every value is authored at the frame's time code, and the stage's ``metersPerUnit``, ``upAxis``
 (Y), ``timeCodesPerSecond`` and ``framesPerSecond`` (the job's fps) and start and end time codes set.
 :func:`assemble` merges a run's frame files into one stage whose attributes carry one time sample
 per frame (topology may change between frames: culled coats do). Every write is atomic
@@ -55,9 +61,9 @@ _FRAME_FILE = re.compile(r"^(?P<name>.+)\.(?P<frame>-?\d+)\.usdc?$")
 def _pxr() -> Any:
     """The pxr modules used here, or one line naming the install extra that brings it."""
     require("pxr", "usd")
-    from pxr import Sdf, Tf, Usd, UsdGeom, Vt
+    from pxr import Kind, Sdf, Tf, Usd, UsdGeom, Vt
 
-    return SimpleNamespace(Sdf=Sdf, Tf=Tf, Usd=Usd, UsdGeom=UsdGeom, Vt=Vt)
+    return SimpleNamespace(Kind=Kind, Sdf=Sdf, Tf=Tf, Usd=Usd, UsdGeom=UsdGeom, Vt=Vt)
 
 
 # -- checks ------------------------------------------------------------------------------------------
@@ -113,6 +119,13 @@ def frame_usd_path(rundir: RunDir, name: str, frame: int) -> Path:
 def _time(frame: float | None) -> Any:
     Usd = _pxr().Usd
     return Usd.TimeCode.Default() if frame is None else Usd.TimeCode(float(frame))
+
+
+def _set_kind(prim: Any, kind: str) -> None:
+    """Make ``prim`` (a prim or a schema object) a model of ``kind`` (a ``Kind.Tokens`` name)."""
+    pxr = _pxr()
+    prim = prim.GetPrim() if hasattr(prim, "GetPrim") else prim
+    pxr.Usd.ModelAPI(prim).SetKind(getattr(pxr.Kind.Tokens, kind))
 
 
 def _set_extent(boundable: Any, points: np.ndarray, time: Any) -> None:
@@ -276,7 +289,7 @@ def _coat_parts(coats: Any) -> tuple[Any, list[Any]]:
 def _write_coats(stage: Any, coat: Any, templates: list[Any], frame: float | None) -> None:
     pxr = _pxr()
     Sdf, Vt, UsdGeom = pxr.Sdf, pxr.Vt, pxr.UsdGeom
-    UsdGeom.Scope.Define(stage, f"{ROOT}/Coats")
+    _set_kind(UsdGeom.Scope.Define(stage, f"{ROOT}/Coats"), "group")  # a model's ancestors must all be groups
     taken: set[str] = set()
     V = np.asarray(coat.vertices, dtype=np.float64)
     F = np.asarray(coat.faces, dtype=np.int64)
@@ -291,6 +304,7 @@ def _write_coats(stage: Any, coat: Any, templates: list[Any], frame: float | Non
             stage, path, Vc, Fc, area_weighted_normals(Vc, Fc) if len(Fc) else None, frame, double_sided=True
         )
         mesh.GetPrim().SetCustomDataByKey("farmcoat:coat_name", str(coat_name))
+        _set_kind(mesh, "component")
         ints = Sdf.ValueTypeNames.IntArray
         _primvar(
             mesh,
@@ -346,6 +360,7 @@ def _new_stage(fps: float, meters_per_unit: float, up_axis: str, start: float | 
         stage.SetStartTimeCode(float(start))
         stage.SetEndTimeCode(float(end))
     root = UsdGeom.Xform.Define(stage, ROOT)
+    _set_kind(root, "assembly")  # here for the shot too: assemble merges /Shot's attributes, not its metadata
     stage.SetDefaultPrim(root.GetPrim())
     return stage
 
@@ -405,12 +420,14 @@ def frame_stage(
     if "body" in exports and body is not None:
         V = np.asarray(body[0], dtype=np.float64)
         F = np.asarray(body[1], dtype=np.int64)
-        define_mesh(stage, f"{ROOT}/Body", V, F, vertex_normals(V, F), frame)
+        _set_kind(define_mesh(stage, f"{ROOT}/Body", V, F, vertex_normals(V, F), frame), "component")
     if "curves" in exports and curves:
         pxr.UsdGeom.Scope.Define(stage, f"{ROOT}/Guides")
         taken: set[str] = set()
         for name, (lines, widths) in curves.items():
-            write_curves(stage, f"{ROOT}/Guides/{_name(name, taken)}", lines, widths, frame=frame)
+            guide = write_curves(stage, f"{ROOT}/Guides/{_name(name, taken)}", lines, widths, frame=frame)
+            # guides, not hair: Hydra, Blender and renderers leave guide-purpose prims out
+            guide.CreatePurposeAttr(pxr.UsdGeom.Tokens.guide)
     if "barbs" in exports and barbs:
         _write_barbs(stage, barbs, frame)
     return stage

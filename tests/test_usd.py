@@ -11,7 +11,7 @@ import pytest
 
 pxr = pytest.importorskip("pxr", reason="usd-core (farmcoat[usd]) is not installed")
 
-from pxr import Sdf, Usd, UsdGeom  # noqa: E402
+from pxr import Kind, Sdf, Usd, UsdGeom  # noqa: E402
 
 import farmcoat as fc  # noqa: E402
 from farmcoat import usd  # noqa: E402
@@ -138,6 +138,43 @@ def test_hand_checks_catch_a_broken_stage():
     assert validation_errors(stage)  # the real validators refuse it too
 
 
+def models_and_purposes(stage: Usd.Stage) -> tuple[dict[str, str], dict[str, str]]:
+    """The stage's model hierarchy and purposes: ``{path: kind}`` of every prim with a kind, after checking
+    that each is a model (so the hierarchy is valid: its ancestors are groups, no component holds it),
+    and ``{path: computed purpose}`` of every imageable prim below /Shot."""
+    kinds, purposes = {}, {}
+    for prim in stage.Traverse():
+        kind = Usd.ModelAPI(prim).GetKind()
+        if kind:
+            assert prim.IsModel(), f"{prim.GetPath()}: kind {kind} but not a model (a broken model hierarchy)"
+            kinds[str(prim.GetPath())] = kind
+        if prim.IsA(UsdGeom.Imageable) and prim.GetPath() != Sdf.Path("/Shot"):
+            purposes[str(prim.GetPath())] = UsdGeom.Imageable(prim).ComputePurpose()
+    return kinds, purposes
+
+
+def check_models(stage: Usd.Stage, coats: list[str], guides: bool = True) -> None:
+    """The frame layout's models and purposes: /Shot an assembly, the body and each coat a component
+    beneath it (the coats in a group), nothing else a model; guides of purpose guide, all else default."""
+    kinds, purposes = models_and_purposes(stage)
+    assert kinds == {
+        "/Shot": Kind.Tokens.assembly,
+        "/Shot/Body": Kind.Tokens.component,
+        "/Shot/Coats": Kind.Tokens.group,
+        **{f"/Shot/Coats/{c}": Kind.Tokens.component for c in coats},
+    }
+    root = stage.GetPrimAtPath("/Shot")
+    assert root.IsGroup() and stage.GetPrimAtPath("/Shot/Coats").IsGroup()
+    assert all(stage.GetPrimAtPath(p).IsComponent() for p, k in kinds.items() if k == Kind.Tokens.component)
+    curves = [f"/Shot/Guides/{c}" for c in coats] if guides else []
+    for path in curves:
+        assert UsdGeom.Imageable(stage.GetPrimAtPath(path)).GetPurposeAttr().Get() == UsdGeom.Tokens.guide
+    assert {p for p, purpose in purposes.items() if purpose == UsdGeom.Tokens.guide} == set(curves)
+    assert {p: purposes[p] for p in ["/Shot/Body", *(f"/Shot/Coats/{c}" for c in coats)]} == dict.fromkeys(
+        ["/Shot/Body", *(f"/Shot/Coats/{c}" for c in coats)], UsdGeom.Tokens.default_
+    )
+
+
 # -- a frame file ------------------------------------------------------------------------------------------
 def test_frame_file_is_binary_with_the_stage_metadata(written):
     assert written.read_bytes()[:8] == b"PXR-USDC"
@@ -155,6 +192,12 @@ def test_frame_file_passes_usdchecker_validation(written):
     stage = open_stage(written)
     assert validation_errors(stage) == []
     assert hand_checks(stage) == []
+
+
+def test_guides_are_guides_and_the_models_a_valid_hierarchy(written):
+    # Field lines of purpose default are drawn as hair by Hydra and Blender; a stage without kinds
+    # has no models for an asset browser or a model-hierarchy validator.
+    check_models(open_stage(written), ["body_feathers", "tail"])
 
 
 def test_one_mesh_per_coat_with_ids_normals_and_uv(written, frame3):
@@ -448,6 +491,7 @@ def test_assemble_merges_the_frames_into_time_samples(run):
     assert guides.GetCurveVertexCountsAttr().GetTimeSamples() == [1.0, 2.0, 3.0, 4.0]
     assert guides.GetWidthsInterpolation() == UsdGeom.Tokens.vertex
     assert validation_errors(stage) == [] and hand_checks(stage) == []
+    check_models(stage, ["body_feathers", "tail"])  # the merge keeps the kinds and purposes
 
 
 def test_assemble_uses_the_manifests_records_and_a_frame_subset(run, tmp_path):
@@ -555,6 +599,7 @@ def test_a_frame_of_a_real_job(tmp_path):
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Coats/contour"))
     assert len(mesh.GetFaceVertexCountsAttr().Get(2)) == len(coats.coat().faces)
     assert validation_errors(stage) == []
+    check_models(stage, ["contour"])
     assert os.path.commonpath([path, job.output]) == str(job.output)
 
 
@@ -581,6 +626,8 @@ def test_run_with_usd_writes_a_stage_per_frame_and_assemble_merges_them(tmp_path
     shot = Usd.Stage.Open(str(tmp_path / "out" / "shot.usd"))
     points = UsdGeom.Mesh(shot.GetPrimAtPath("/Shot/Coats/contour")).GetPointsAttr()
     assert points.GetTimeSamples() == [1.0, 2.0]
+    check_models(shot, ["contour"], guides=False)
+    assert validation_errors(shot) == []
     # The job file's own sections: a job without export: keeps its hash; --usd is part of it.
     assert job_hash(load_job(job)) == job_hash(load_job(job, {"export": None}))
     assert job_hash(load_job(job)) != job_hash(load_job(job, {"export.usd": ["coats"]}))
