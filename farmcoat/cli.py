@@ -495,6 +495,28 @@ def plan(job_file, out_dir, settings):
 
 
 @main.command()
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write it to this file (default: print it).",
+)
+def schema(out_file):
+    """Write the job file's JSON Schema, for editors: a job that starts with
+    `# yaml-language-server: $schema=PATH` is completed and checked as it is typed."""
+    from .job.json_schema import job_json_schema_text
+
+    text = job_json_schema_text()
+    if out_file is None:
+        click.echo(text, nl=False)
+    else:
+        from .fileio import atomic_write_text
+
+        atomic_write_text(out_file, text)
+
+
+@main.command()
 def doctor():
     """Report the rendering environment: libLLVM versions, CUDA, the Mitsuba variant chosen, POV-Ray."""
     from .render.povray import find_povray

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # A flapping bird (issue 12): the skinned body of scenes/bird/build.py (two wingbeats, then the
 # wings fold in; the head turns) in six coats, as a bird has them:
 #   contour      vaned contour feathers over the body, small on the head, largest on the back

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The Stanford bunny (scenes/assets/stanford-bunny.obj, open at the bottom) in a coat of fur clumps,
 # seen from the front and side, the camera moving a little round to her face between the frames.
 #   farmcoat run jobs/bunny.yaml -j 2        (writes out/bunny/)

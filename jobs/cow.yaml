@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # A cow in a coat of contour feathers: the Viewpoint cow (scenes/assets/cow.obj, watertight, 2903
 # vertices), seen from the front and side as the camera swings a little round her head.
 #   farmcoat run jobs/cow.yaml -j 2        (writes out/cow/)

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The demo: Spot the cow in a coat of contour feathers, seen from the front as the camera turns a
 # little round her, while the big feathers on her back shrink and turn a little to one side.
 # Renders in seconds.

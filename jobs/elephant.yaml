@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The elephant walk: libigl's skinned cartoon elephant (scenes/elephant/elephant.glb, 457 frames
 # of a real walk cycle no one here animated) in a coat of fur clumps, five frames of its first five
 # seconds. The fur falls from the top of the head down the body, arms, legs, ears and trunk; keys

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The demo's first frame rendered by POV-Ray 3.7 instead of Mitsuba 3: the same scene (coat, camera,
 # lights, materials) translated to a .pov file, so the two renderers' images line up pixel for pixel
 # (POV-Ray has no ambient occlusion from the constant light, so its shadows are lighter).

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The porcupine (the paper's Figure 9): a quill coat grown with the paper's own field parameters,
 # n1 4, n2 15, k1 = k2 = 9, b 0.01, on a body at the scale those numbers were meant for (about 57
 # units long; n2 is a distance in mesh units). The strong repulsion (n1 4) raises the quills well

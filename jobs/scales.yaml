@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # A scale coat on a pine cone (the paper's Figure 10). The cone is 12 units tall and its vertices,
 # one per scale, follow the golden-angle spiral of a real cone about 1 unit apart, so the paper's
 # scale-coat cut-over n2 = 1 and k1 = k2 = 8 (its goldfish, Figure 7) mean here what they meant

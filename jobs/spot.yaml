@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # Spot the cow in her own colours: a black-and-white patch texture on her UVs
 # (scenes/spot/spot_patches.png, drawn by scenes/spot/build.py) textures her body and gives each
 # contour feather the colour under its root; colour regions then make the feathers of her muzzle

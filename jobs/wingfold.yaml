@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../docs/job.schema.json
 # The wing fold, the paper's hardest case (its Figure 5): a wing skinned to a shoulder/elbow/wrist
 # armature folds its outer half up and over the inner half between frames 1 and 48. Two coats:
 # contour feathers over the whole wing (small at the leading edge, larger towards the trailing
