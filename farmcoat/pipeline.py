@@ -27,7 +27,7 @@ from .feather import Template
 from .frameranges import FrameSet, format_frames
 from .geometry import winding_number
 from .job import Job, job_hash, read_mask
-from .keys import key_vectors_at, resolve_key_vertices
+from .keys import interpolate, key_vectors_at, resolve_key_vertices
 
 __all__ = ["FrameCoats", "Shot", "describe", "frame_coat"]
 
@@ -121,16 +121,31 @@ class Shot:
         return vectors.tobytes() + np.float64(self.job.coats[coat_index].scale_at(frame)).tobytes()
 
     def _key_states(self, coat_index: int) -> dict:
-        """A coat's key states over the shot, {state bytes: (index, frame)}: the distinct states at
-        up to :attr:`KEY_STATES` of the job's frames spread over it (one state when the keys and
-        scale do not move). A ``deform: levels`` plan holds them; the level of detail sizes
-        feathers by them."""
+        """A coat's key states over the shot, {state bytes: (index, frame)}: every distinct state of
+        the job's frames when there are at most :attr:`KEY_STATES` (:meth:`_state_frames`: keys
+        that move over a few frames of a long shot), else the states at that many frames spread
+        over it (one state when the keys and scale do not move). A ``deform: levels`` plan holds
+        them; the level of detail sizes feathers by them."""
         if coat_index not in self._states:
             states: dict = {}
-            for frame in self.job.frame_set().sample(self.KEY_STATES):
+            for frame in self._state_frames(coat_index) or self.job.frame_set().sample(self.KEY_STATES):
                 states.setdefault(self._key_state(coat_index, frame), (len(states), frame))
             self._states[coat_index] = states
         return self._states[coat_index]
+
+    def _state_frames(self, coat_index: int) -> list[int] | None:
+        """The first frame of each distinct key state among up to :attr:`KEY_STATE_PROBES` of the
+        job's frames (all of a shorter job), told apart by the key curves' interpolated lengths and
+        directions and the coat's scale, all frames at once (a key state itself costs a solve on
+        the surface per frame); None when there are more than :attr:`KEY_STATES`."""
+        probes = self.job.frame_set().sample(self.KEY_STATE_PROBES)
+        t = np.asarray(probes, dtype=np.float64)
+        columns = [np.reshape(self.job.coats[coat_index].scale_at(t), (len(t), -1))]
+        for curve in self.curves[coat_index]:
+            for values in (curve.lengths, curve.directions):
+                columns.append(np.reshape(interpolate(curve.frames, values, t, curve.interpolation), (len(t), -1)))
+        _, first = np.unique(np.concatenate(columns, axis=1), axis=0, return_index=True)
+        return None if len(first) > self.KEY_STATES else [probes[k] for k in sorted(first)]
 
     def level_state(self, coat_index: int, frame: int):
         """The key state of a ``deform: levels`` coat at ``frame`` for
@@ -273,7 +288,8 @@ class Shot:
         if self.body.frame_range is None and not others:
             return None, None
         states = self._key_states(coat_index)
-        frames = self.job.frame_set().sample(self.KEY_STATES)
+        # The sampled frames' poses and each held state's own: every state is tested in a pose.
+        frames = sorted({*self.job.frame_set().sample(self.KEY_STATES), *(frame for _, frame in states.values())})
         digest = hashlib.sha256(self.job.model_dump_json(include={"coats"}).encode())
         digest.update(code_digest().encode())
         for frame in frames:
@@ -351,6 +367,8 @@ class Shot:
     CAMERA_PROBES = 256
     #: a ``deform: levels`` plan holds the key states of at most this many of the job's frames
     KEY_STATES = 16
+    #: the most frames whose key curves are compared to find a shot's distinct key states
+    KEY_STATE_PROBES = 4096
 
     def _check_camera(self):
         """A camera inside the body sees nothing but the inside of the coat: refuse it.

@@ -146,3 +146,18 @@ def test_workers_on_two_cpus_sharing_a_run_grow_the_same_feathers(tmp_path):
     assert np.array_equal(by_default.faces, by_other.faces)
     alone = _frame_coat(tmp_path / "alone", 4, other)  # planned on the other CPU
     assert np.array_equal(alone.vertices, by_default.vertices)
+
+
+def test_keys_that_move_over_a_few_frames_of_a_long_shot_hold_every_state():
+    """The demo's back key turns from frame 1 to 4: over frames 1-100 the plan holds the key state of
+    each of frames 1 to 4 (the frames after 4 share the last), so frames 2 and 3, between the
+    frames a spread sample would take (1 and 8), keep the guarantee: no pair, nothing inside."""
+    from farmcoat.measure import measure_frame
+    from farmcoat.pipeline import frame_coat
+
+    shot = Shot(load_job(DEMO, {**SMALL, "frames": "1-100"}))
+    assert [frame for _, frame in shot._key_states(0).values()] == [1, 2, 3, 4]
+    assert shot.level_state(0, 2) == 1 and shot.level_state(0, 60) == 3
+    for frame in (2, 3):
+        figures = measure_frame(frame_coat(shot, frame))
+        assert figures.pairs == 0 and figures.coats[0].inside == 0, figures.summary()
