@@ -6,6 +6,7 @@ no traceback (Click's own usage errors exit with 2 as well).
 
 from __future__ import annotations
 
+import shlex
 import sys
 from pathlib import Path
 
@@ -819,13 +820,23 @@ def logs(job_id, frame, broker, farm_dir):
     metavar="KEY=VALUE",
     help="An #SBATCH option, e.g. --sbatch time=00:30:00 --sbatch partition=render.",
 )
-def export(job_file, manager, script, frames_text, settings, out_dir, write_coats, chunk, sbatch_options):
-    """Write a job for a farm manager whose tasks run `farmcoat frame` (SLURM, OpenCue, Deadline)."""
+@click.option(
+    "--farmcoat",
+    metavar="COMMAND",
+    default=None,
+    help="The farmcoat command the tasks run on the workers (default: this farmcoat, by its absolute path).",
+)
+def export(job_file, manager, script, frames_text, settings, out_dir, write_coats, chunk, sbatch_options, farmcoat):
+    """Write a job for a farm manager (SLURM, OpenCue, Deadline) whose first task runs `farmcoat plan`
+    and the others, after it, `farmcoat frame`."""
     if manager is None:
         raise FarmcoatError("export: choose a farm manager: --slurm, --opencue or --deadline")
+    from .farm.export import running_farmcoat
+
     frames, overrides = _frames(frames_text), _overrides(settings)
+    farmcoat = running_farmcoat() if farmcoat is None else farmcoat
     if manager == "slurm":
-        from .farm import export_slurm
+        from .farm.export import export_slurm, slurm_companions
 
         sbatch = {}
         for option in sbatch_options:
@@ -833,17 +844,19 @@ def export(job_file, manager, script, frames_text, settings, out_dir, write_coat
             if not sep or not key:
                 raise FarmcoatError(f"--sbatch {option}: expected KEY=VALUE, e.g. time=00:30:00")
             sbatch[key] = value
-        path = export_slurm(job_file, script, frames, out_dir, write_coats, overrides, sbatch, chunk)
-        click.echo(f"{path}: submit it with sbatch {path}")
+        path = export_slurm(job_file, script, frames, out_dir, write_coats, overrides, sbatch, chunk, farmcoat)
+        plan, submit = slurm_companions(path)
+        click.echo(f"{path}: the frames' array job; {plan}: the shot plan's job")
+        click.echo(f"submit both with: bash {shlex.quote(str(submit))}  (the plan first, the frames after it)")
         return
     if sbatch_options:
         raise FarmcoatError("--sbatch: only for --slurm")
     from .farm import managers
 
     write = managers.export_opencue if manager == "opencue" else managers.export_deadline
-    path = write(job_file, script, frames, chunk, out_dir, overrides, write_coats=write_coats)
+    path = write(job_file, script, frames, chunk, out_dir, overrides, write_coats=write_coats, farmcoat=farmcoat)
     how = "cuerun / the OpenCue submit tool" if manager == "opencue" else "deadline bundle submit"
-    click.echo(f"{path}: submit it with {how}")
+    click.echo(f"{path}: submit it with {how} (its plan runs first, the frames after it)")
 
 
 @main.command()

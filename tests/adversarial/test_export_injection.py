@@ -115,6 +115,9 @@ def test_a_backslash_in_the_output_is_refused_for_the_slurm_log_name(tmp_path):
         {"sbatch": {"part ition": "x"}},
         {"sbatch": {"partition": "a\nb"}},
         {"chunk": 0},
+        {"farmcoat": "farm\ncoat"},
+        {"farmcoat": ""},
+        {"script": "OUT/a\nb.sbatch"},  # written into the submit script beside it
     ],
 )
 def test_a_refused_slurm_export_creates_nothing(tmp_path, options):
