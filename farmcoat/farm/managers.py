@@ -1,17 +1,20 @@
 """Jobs for the render-farm managers studios run, beside :mod:`farmcoat.farm.export`'s SLURM script:
 an OpenCue job spec (the XML that cuebot reads and pyoutline writes) and an Open Job Description
-template for AWS Deadline Cloud. Every task runs ``farmcoat frame JOB --frame N`` (no queue).
+template for AWS Deadline Cloud. The first task runs ``farmcoat plan JOB`` (the shot's plan,
+built once), and every other task ``farmcoat frame JOB --frame N`` (no queue) once it is done: so
+the frame tasks never wait on the plan's lock, and a failing plan fails once.
 
-OpenCue: one layer per evenly spaced run of the frames (its ``range`` is ``A-BxS``), ``chunk``
-frames per task; a task of one frame runs ``farmcoat frame ... --frame #IFRAME#``, a chunk
+OpenCue: a ``plan`` layer (type ``Util``, one task), then one layer per evenly spaced run of the
+frames (its ``range`` is ``A-BxS``), ``chunk`` frames per task, each depending on the plan layer
+(``LAYER_ON_LAYER``); a task of one frame runs ``farmcoat frame ... --frame #IFRAME#``, a chunk
 ``farmcoat frame ... --frames #FRAME_START#-#FRAME_END#xS`` (one process: the start-up is paid once
 a chunk).
 
-Deadline Cloud: one step whose task parameter ``Frame`` is ``CHUNK[INT]`` (the ``TASK_CHUNKING``
-extension) over the job parameter ``Frames``, ``ChunkSize`` frames per task (``NONCONTIGUOUS``, so
-any frame list chunks); the task runs an embedded ``bash`` script that checks the chunk's range
-expression (``1-4``, ``1-9:2,12``) and passes it to one ``farmcoat frame --frames`` (``:`` read as
-farmcoat's ``x``).
+Deadline Cloud: a ``Plan`` step (one task), then a ``Frames`` step depending on it whose task
+parameter ``Frame`` is ``CHUNK[INT]`` (the ``TASK_CHUNKING`` extension) over the job parameter
+``Frames``, ``ChunkSize`` frames per task (``NONCONTIGUOUS``, so any frame list chunks); the task
+runs an embedded ``bash`` script that checks the chunk's range expression (``1-4``, ``1-9:2,12``)
+and passes it to one ``farmcoat frame --frames`` (``:`` read as farmcoat's ``x``).
 
 Values are quoted for the shell; control characters, the managers' own substitution tokens
 (``#IFRAME#``) and format strings (``{{ }}``) in values are refused in one line.
@@ -32,7 +35,7 @@ from ..errors import FarmcoatError
 from ..fileio import atomic_write_text
 from ..frameranges import format_frames, parse_frames
 from ..rundir import RunDir
-from .export import _plain
+from .export import _plain, farmcoat_command, task_options
 
 #: The OpenCue job spec version written (cuebot reads cjsl 1.5 .. 1.16; pyoutline writes 1.15).
 CJSL_VERSION = "1.15"
@@ -40,6 +43,8 @@ OJD_VERSION = "jobtemplate-2023-09"
 #: What OpenCue's names (job, layer) may hold: an XML NMTOKEN, kept to the safe ASCII subset.
 _NMTOKEN_BAD = re.compile(r"[^A-Za-z0-9_.-]")
 _CUE_TOKEN = re.compile(r"#[A-Z_]+#")
+#: The name of the layer (OpenCue) and step (Deadline Cloud) that builds the shot's plan.
+PLAN_LAYER, PLAN_STEP = "plan", "Plan"
 
 
 def _runs(frames: list[int]) -> list[tuple[int, int, int]]:
@@ -84,18 +89,12 @@ def _chunk(chunk, where: str = "--chunk") -> int:
     return chunk
 
 
-def _frame_args(job, job_path, out_dir, write_coats: bool, overrides: dict | None) -> list[str]:
-    """The arguments of ``farmcoat frame`` after the frame (quoted for a shell)."""
-    args = [shlex.quote(_value(job.path, f"{job_path}: job file path"))]
-    tail: list[str] = []
-    if out_dir is not None:
-        out = Path(os.path.abspath(out_dir))
-        tail += ["--out", shlex.quote(_value(out, "--out"))]
-    if write_coats:
-        tail.append("--coats")
-    for key, value in (overrides or {}).items():
-        tail += ["--set", shlex.quote(_value(f"{key}={json.dumps(value)}", f"--set {key}"))]
-    return args + tail
+def _task_args(job, job_path, out_dir, overrides: dict | None, write_coats: bool = False) -> list[str]:
+    """The job file and the options of a task's ``farmcoat frame`` (``write_coats``) or ``farmcoat
+    plan``, quoted for a shell."""
+    out = None if out_dir is None else _value(Path(os.path.abspath(out_dir)), "--out")
+    words = [_value(job.path, f"{job_path}: job file path"), *task_options(out, overrides, _value, write_coats)]
+    return [shlex.quote(w) for w in words]
 
 
 def _name(text: str) -> str:
@@ -107,6 +106,38 @@ def _cue_range(first: int, last: int, step: int) -> str:
     if first == last:
         return str(first)
     return f"{first}-{last}" + (f"x{step}" if step > 1 else "")
+
+
+def _cue_layer(
+    layers: Et.Element,
+    name: str,
+    kind: str,
+    cmd: str,
+    frames: str,
+    chunk: int,
+    resources: list[tuple[str, str]],
+    service: str,
+) -> None:
+    """A ``<layer>`` of ``kind`` (Render, Util) in ``layers``, running ``cmd`` over ``frames``, with
+    ``resources`` (``cores``, ``memory``) and ``service`` (already checked), in the DTD's order."""
+    layer = Et.SubElement(layers, "layer", {"name": name, "type": kind})
+    Et.SubElement(layer, "cmd").text = cmd
+    Et.SubElement(layer, "range").text = frames
+    Et.SubElement(layer, "chunk").text = str(chunk)
+    for tag, text in resources:
+        Et.SubElement(layer, tag).text = text
+    Et.SubElement(layer, "env")
+    services = Et.SubElement(layer, "services")
+    Et.SubElement(services, "service").text = service
+    Et.SubElement(layer, "outputs")
+
+
+def _cue_depend(depends: Et.Element, job: str, layer: str, on_layer: str) -> None:
+    """``layer`` of ``job`` waiting for every frame of ``on_layer`` (what pyoutline writes for
+    ``layer.depend_all(on_layer)``)."""
+    depend = Et.SubElement(depends, "depend", {"type": "LAYER_ON_LAYER", "anyframe": "False"})
+    for tag, text in (("depjob", job), ("deplayer", layer), ("onjob", job), ("onlayer", on_layer)):
+        Et.SubElement(depend, tag).text = text
 
 
 def opencue_outline(
@@ -131,24 +162,32 @@ def opencue_outline(
 
     ``show``/``shot``/``user``: where cuebot files the job (default show ``testing``, the job's
     name, the current user). ``farmcoat``: the command each task runs. ``cores``, ``memory``
-    (e.g. ``"4g"``), ``service`` (default ``shell``, pyoutline's for shell commands): the layer's resources.
+    (e.g. ``"4g"``), ``service`` (default ``shell``, pyoutline's for shell commands): the layers' resources.
+    The ``plan`` layer's one task builds the shot's plan; every frame layer depends on it.
     """
     chunk = _chunk(chunk)
     job, frame_list = _job_frames(job_path, frames, overrides)
     name = _value(job.name, job.where("name"))
-    exe = shlex.quote(_value(farmcoat, "--farmcoat"))
-    args = _frame_args(job, job_path, out_dir, write_coats, overrides)
+    exe = shlex.quote(farmcoat_command(farmcoat, _value))
+    args = _task_args(job, job_path, out_dir, overrides, write_coats)
+    resources = [] if cores is None else [("cores", f"{float(cores):0.1f}")]
+    resources += [] if memory is None else [("memory", _value(memory, "--memory"))]
+    service = _value(service or "shell", "--service")
     root = Et.Element("spec")
     Et.SubElement(root, "show").text = _value(show, "--show")
     Et.SubElement(root, "shot").text = _value(shot or name, "--shot")
     Et.SubElement(root, "user").text = _value(user or getpass.getuser(), "--user")
-    spec_job = Et.SubElement(root, "job", {"name": _name(f"farmcoat-{name}")})
+    job_name = _name(f"farmcoat-{name}")
+    spec_job = Et.SubElement(root, "job", {"name": job_name})
     Et.SubElement(spec_job, "paused").text = "False"
     Et.SubElement(spec_job, "priority").text = str(int(priority))
     Et.SubElement(spec_job, "maxretries").text = str(int(max_retries))
     Et.SubElement(spec_job, "autoeat").text = "False"
     Et.SubElement(spec_job, "env")
     layers = Et.SubElement(spec_job, "layers")
+    plan_cmd = " ".join([exe, "plan", *_task_args(job, job_path, out_dir, overrides)])
+    _cue_layer(layers, PLAN_LAYER, "Util", plan_cmd, "1", 1, resources, service)
+    depends = Et.Element("depends")
     runs = _runs(frame_list)
     for first, last, step in runs:
         layer_name = "frames" if len(runs) == 1 else _name(f"frames_{first}-{last}" + (f"x{step}" if step > 1 else ""))
@@ -156,24 +195,15 @@ def opencue_outline(
             cmd = " ".join([exe, "frame", args[0], "--frame", "#IFRAME#", *args[1:]])
         else:
             cmd = " ".join([exe, "frame", args[0], "--frames", f"#FRAME_START#-#FRAME_END#x{step}", *args[1:]])
-        layer = Et.SubElement(layers, "layer", {"name": layer_name, "type": "Render"})
-        Et.SubElement(layer, "cmd").text = cmd
-        Et.SubElement(layer, "range").text = _cue_range(first, last, step)
-        Et.SubElement(layer, "chunk").text = str(chunk)
-        if cores is not None:
-            Et.SubElement(layer, "cores").text = f"{float(cores):0.1f}"
-        if memory is not None:
-            Et.SubElement(layer, "memory").text = _value(memory, "--memory")
-        Et.SubElement(layer, "env")
-        services = Et.SubElement(layer, "services")
-        Et.SubElement(services, "service").text = _value(service or "shell", "--service")
-        Et.SubElement(layer, "outputs")
-    Et.SubElement(root, "depends")
+        _cue_layer(layers, layer_name, "Render", cmd, _cue_range(first, last, step), chunk, resources, service)
+        _cue_depend(depends, job_name, layer_name, PLAN_LAYER)
+    root.append(depends)  # after the job, as the DTD orders them
     Et.indent(root)
     head = (
         '<?xml version="1.0"?>\n'
         f"<!-- farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}), "
-        f"{chunk} per task. Submit with cuebot (e.g. pycuerun or opencue.api.launchSpec). -->\n"
+        f"{chunk} per task, after the plan layer. "
+        "Submit with cuebot (e.g. pycuerun or opencue.api.launchSpec). -->\n"
         '<!DOCTYPE spec PUBLIC "SPI Cue  Specification Language" '
         f'"http://localhost:8080/spcue/dtd/cjsl-{CJSL_VERSION}.dtd">\n'
     )
@@ -223,12 +253,12 @@ def deadline_template(
     """An Open Job Description job template (``jobtemplate-2023-09``, for Deadline Cloud) rendering
     ``frames`` of the job at ``job_path``, ``chunk`` frames per task by default (the ``ChunkSize``
     job parameter; ``target_runtime_seconds`` lets the scheduler adapt it). Returns the template
-    as a mapping (:func:`template_text` writes it as YAML or JSON)."""
+    as a mapping (:func:`template_text` writes it as YAML or JSON). Its ``Plan`` step's one task
+    builds the shot's plan; the ``Frames`` step depends on it."""
     chunk = _chunk(chunk)
     job, frame_list = _job_frames(job_path, frames, overrides)
     name = _value(job.name, job.where("name"))
     job_file = _value(job.path, f"{job_path}: job file path")
-    args: list[str] = ["{{Param.Farmcoat}}", "{{Task.Param.Frame}}", "{{Param.JobFile}}"]
     parameters: list[dict[str, Any]] = [
         {
             "name": "JobFile",
@@ -249,28 +279,26 @@ def deadline_template(
         {
             "name": "Farmcoat",
             "type": "STRING",
-            "default": _value(farmcoat, "--farmcoat"),
+            "default": farmcoat_command(farmcoat, _value),
             "minLength": 1,
             "description": "The farmcoat command on the workers.",
         },
     ]
+    out = None
     if out_dir is not None:
-        out = _value(Path(os.path.abspath(out_dir)), "--out")
         parameters.append(
             {
                 "name": "OutDir",
                 "type": "PATH",
                 "objectType": "DIRECTORY",
                 "dataFlow": "OUT",
-                "default": out,
+                "default": _value(Path(os.path.abspath(out_dir)), "--out"),
                 "description": "The run directory.",
             }
         )
-        args += ["--out", "{{Param.OutDir}}"]
-    if write_coats:
-        args.append("--coats")
-    for key, value in (overrides or {}).items():
-        args += ["--set", _value(f"{key}={json.dumps(value)}", f"--set {key}")]
+        out = "{{Param.OutDir}}"
+    frame_args = ["{{Task.Param.Frame}}", "{{Param.JobFile}}", *task_options(out, overrides, _value, write_coats)]
+    plan_args = ["plan", "{{Param.JobFile}}", *task_options(out, overrides, _value)]
     chunks: dict[str, Any] = {"defaultTaskCount": "{{Param.ChunkSize}}", "rangeConstraint": "NONCONTIGUOUS"}
     if target_runtime_seconds is not None:
         if (
@@ -285,11 +313,18 @@ def deadline_template(
         "extensions": ["TASK_CHUNKING"],
         "name": f"farmcoat {name}",
         "description": f"farmcoat: job {name}, frames {format_frames(frame_list)} ({len(frame_list)}); "
-        "each task runs `farmcoat frame` for the frames of its chunk.",
+        "the Plan step runs `farmcoat plan` once, then each task of the Frames step `farmcoat frame` "
+        "for the frames of its chunk.",
         "parameterDefinitions": parameters,
         "steps": [
             {
+                "name": PLAN_STEP,
+                "description": "The shot's plan (each coat's placement, levels plan and levels of detail), once.",
+                "script": {"actions": {"onRun": {"command": "{{Param.Farmcoat}}", "args": plan_args}}},
+            },
+            {
                 "name": "Frames",
+                "dependencies": [{"dependsOn": PLAN_STEP}],
                 "parameterSpace": {
                     "taskParameterDefinitions": [
                         {"name": "Frame", "type": "CHUNK[INT]", "range": "{{Param.Frames}}", "chunks": chunks}
@@ -297,9 +332,11 @@ def deadline_template(
                 },
                 "script": {
                     "embeddedFiles": [{"name": "Run", "type": "TEXT", "runnable": True, "data": _TASK_SCRIPT}],
-                    "actions": {"onRun": {"command": "bash", "args": ["{{Task.File.Run}}", *args]}},
+                    "actions": {
+                        "onRun": {"command": "bash", "args": ["{{Task.File.Run}}", "{{Param.Farmcoat}}", *frame_args]}
+                    },
                 },
-            }
+            },
         ],
     }
 
