@@ -249,16 +249,21 @@ def deadline_template(
     write_coats: bool = False,
     farmcoat: str = "farmcoat",
     target_runtime_seconds: int | None = None,
+    template_dir=None,
 ) -> dict[str, Any]:
     """An Open Job Description job template (``jobtemplate-2023-09``, for Deadline Cloud) rendering
     ``frames`` of the job at ``job_path``, ``chunk`` frames per task by default (the ``ChunkSize``
     job parameter; ``target_runtime_seconds`` lets the scheduler adapt it). Returns the template
     as a mapping (:func:`template_text` writes it as YAML or JSON). Its ``Plan`` step's one task
-    builds the shot's plan; the ``Frames`` step depends on it."""
+    builds the shot's plan; the ``Frames`` step depends on it. The PATH parameters' defaults (the
+    job file, the run directory) are relative to ``template_dir``, the folder the template is kept
+    in (default: the current one), as Open Job Description wants them: ``openjd run`` refuses an
+    absolute default and joins a relative one to the template's folder."""
     chunk = _chunk(chunk)
+    here = os.path.abspath(template_dir if template_dir is not None else os.getcwd())
     job, frame_list = _job_frames(job_path, frames, overrides)
     name = _value(job.name, job.where("name"))
-    job_file = _value(job.path, f"{job_path}: job file path")
+    job_file = _value(os.path.relpath(job.path, here), f"{job_path}: job file path")
     parameters: list[dict[str, Any]] = [
         {
             "name": "JobFile",
@@ -292,7 +297,7 @@ def deadline_template(
                 "type": "PATH",
                 "objectType": "DIRECTORY",
                 "dataFlow": "OUT",
-                "default": _value(Path(os.path.abspath(out_dir)), "--out"),
+                "default": _value(os.path.relpath(os.path.abspath(out_dir), here), "--out"),
                 "description": "The run directory.",
             }
         )
@@ -381,7 +386,8 @@ def export_deadline(
     fmt = "json" if target.suffix.lower() == ".json" else "yaml"
     if target.suffix.lower() not in (".json", ".yaml", ".yml"):
         raise FarmcoatError(f"{target}: a job template is .yaml, .yml or .json")
-    text = template_text(deadline_template(job_path, frames, chunk, out_dir, overrides, **options), fmt)
+    template = deadline_template(job_path, frames, chunk, out_dir, overrides, template_dir=target.parent, **options)
+    text = template_text(template, fmt)
     atomic_write_text(target, text)
     return target
 

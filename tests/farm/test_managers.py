@@ -5,6 +5,7 @@ and by running a generated task's command with this venv's farmcoat."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shlex
 import shutil
@@ -303,14 +304,14 @@ def _openjd() -> str | None:
 @pytest.mark.skipif(_openjd() is None, reason="openjd-cli is not installed")
 def test_openjd_checks_the_template_and_runs_the_plan_before_the_frames(coat_job, tmp_path):
     """``openjd check`` accepts the template; ``openjd run --step Frames --run-dependencies`` (a
-    local session, as a worker runs it) runs the Plan step, then the Frames step's chunks. (The
-    job file is passed: openjd's own job creation takes a PATH default as relative to the
-    template's folder and refuses an absolute one.)"""
+    local session, as a worker runs it) runs the Plan step, then the Frames step's chunks, on the
+    template's defaults alone (openjd takes a PATH default as relative to the template's folder and
+    refuses an absolute one)."""
     path = managers.export_deadline(coat_job, tmp_path / "t.yaml", frames=[1, 3], chunk=2, farmcoat=FARMCOAT)
     check = subprocess.run([_openjd(), "check", str(path)], capture_output=True, text=True, timeout=120)
     assert check.returncode == 0 and "passes validation" in check.stdout, check.stdout + check.stderr
     ran = subprocess.run(
-        [_openjd(), "run", str(path), "--step", "Frames", "--run-dependencies", "-p", f"JobFile={coat_job}"],
+        [_openjd(), "run", str(path), "--step", "Frames", "--run-dependencies"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -321,15 +322,32 @@ def test_openjd_checks_the_template_and_runs_the_plan_before_the_frames(coat_job
     assert "plan" in RunDir(load_job(coat_job).output).read_manifest()
 
 
+def test_deadline_template_paths_are_relative_to_its_folder(job, tmp_path):
+    """Open Job Description's PATH defaults must be relative (joined to the template's folder): the
+    written template's job file and run directory are, and they lead to the job and the run."""
+    path = managers.export_deadline(job, tmp_path / "templates" / "t.yaml", out_dir=tmp_path / "o")
+    template = yaml.safe_load(path.read_text())
+    raw = {d["name"]: d["default"] for d in template["parameterDefinitions"] if d["type"] == "PATH"}
+    assert set(raw) == {"JobFile", "OutDir"} and not any(os.path.isabs(v) for v in raw.values())
+    resolved = _defaults(template, path.parent)
+    assert resolved["JobFile"] == str(job) and resolved["OutDir"] == str(tmp_path / "o")
+
+
 def test_deadline_template_is_refused_without_the_chunking_extension(job):
     openjd = pytest.importorskip("openjd.model", reason="openjd-model is not installed")
     with pytest.raises(openjd.DecodeValidationError):
         openjd.decode_job_template(template=managers.deadline_template(job), supported_extensions=[])
 
 
-def _defaults(template: dict) -> dict:
-    """The job parameters' defaults: the values a submission without parameters runs with."""
-    return {d["name"]: d["default"] for d in template["parameterDefinitions"]}
+def _defaults(template: dict, template_dir=None) -> dict:
+    """The job parameters' defaults: the values a submission without parameters runs with, a PATH's
+    joined to the template's folder (default: the current one, as ``deadline_template``'s) as
+    ``openjd run`` joins it."""
+    here = os.path.abspath(template_dir or os.getcwd())
+    return {
+        d["name"]: os.path.normpath(os.path.join(here, d["default"])) if d["type"] == "PATH" else d["default"]
+        for d in template["parameterDefinitions"]
+    }
 
 
 def _plan_command(template: dict, values: dict) -> list[str]:
