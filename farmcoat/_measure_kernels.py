@@ -457,6 +457,36 @@ def narrow_phase(cand, tri, tbox, tbase, fstart, fbox, out):
             out[p] = hit
 
 
+# -- feathers against the body --------------------------------------------------------------------------
+@njit(**_INLINE)
+def _meet_body(tri, tbase, ta, btri, j):
+    """Feather triangle ``ta`` meets body triangle ``btri[j]``, not counting a touch only at the
+    feather's base vertex where it is a corner of the body triangle (a root on the skin)."""
+    ca = tbase[ta]
+    if ca >= 0:
+        for cb in range(3):
+            if _same_corner(tri, ta, ca, btri, j, cb):
+                return shared_apex(tri, ta, ca, btri, j, cb)
+    return _tri_tri_rows(tri, ta, btri, j)
+
+
+@njit(parallel=True, **_OPTS)
+def body_narrow_phase(cand, tri, tbox, tbase, fstart, btri, bbox, out):
+    """``out[p]``: a triangle of feather ``cand[p, 0]`` meets body triangle ``cand[p, 1]`` (stops
+    at the first); ``tbase`` as for :func:`narrow_phase`, the base corner matched against any
+    corner of the body triangle."""
+    n = len(cand)
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+            a, j = cand[p, 0], cand[p, 1]
+            hit = False
+            for ta in range(fstart[a], fstart[a + 1]):
+                if _boxes_meet(tbox, ta, bbox, j) and _meet_body(tri, tbase, ta, btri, j):
+                    hit = True
+                    break
+            out[p] = hit
+
+
 # -- bounding volume hierarchy ------------------------------------------------------------------------
 @njit(**_OPTS)
 def build_bvh(lo, hi, leaf):

@@ -374,7 +374,8 @@ def info(job_file, frames_text, settings):
 )
 def measure(job_file, frames_text, settings, deform, json_path):
     """Measure coat quality with exact tests: intersecting feather pairs, vertices inside the body,
-    penetration depth, bald fraction and pops, per frame and coat (the full coat: no camera culling).
+    penetration depth, feathers crossing the body surface, bald fraction and pops, per frame and
+    coat (the full coat: no camera culling).
 
     Exit 1 when a frame exceeds the job's quality: thresholds.
     """

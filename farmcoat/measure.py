@@ -22,6 +22,14 @@ and is bit-identical for any thread count and any order of the feathers (up to t
   of the last on: the contour's layers 2 to 6 of 6, as LAYERS.md counts them). The worst
   penetration is the largest distance from an inside vertex to the body surface, in lengths of
   its feather (scale times the template's extent from its base).
+- **body crossings**: feathers with a triangle that meets a triangle of the body (the exact test
+  of the pairs; broad phase: the feathers' boxes and the body triangles' on one grid, then
+  per-triangle boxes). They include what the inside count cannot see: a triangle whose edge dips
+  through the skin with every vertex outside. The base vertex is excluded as for pairs: a triangle
+  holding it that touches a body triangle only at the base, where the base is a corner of that
+  body triangle (field and rigid grow each feather from a body vertex), does not count; anything
+  more does. ``drop_fan`` drops the base fan from this test too. (A base on the skin but not at a
+  body vertex would count as touching; no deform mode puts one there: levels keeps it off the skin.)
 - **bald**: the share of body area (one sample per face, at its centroid, weighted by its area)
   whose outward normal ray meets no feather triangle within a bound (default: the longest feather).
 - **pops**: per feather (matched by id between frames), the motion of its tip (the template vertex
@@ -199,8 +207,9 @@ def soup(coats, drop_fan: bool = False) -> Soup:
 
 # -- feather pairs --------------------------------------------------------------------------------------
 def _grid(fbox: np.ndarray):
-    """Cell side, origin, dims and per-feather cell ranges of a grid whose cell side is about the
-    median feather size (at most 64 cells a feather, and at least 64k cells in all)."""
+    """Cell side, origin, dims and per-box cell ranges of a grid whose cell side is about the
+    median box size (feathers, or feathers and body triangles; at most 64 cells a box, and at
+    least 64k cells in all)."""
     valid = fbox[:, 0] <= fbox[:, 3]
     lo = fbox[valid, :3].min(axis=0)
     hi = fbox[valid, 3:].max(axis=0)
@@ -222,11 +231,18 @@ def _grid(fbox: np.ndarray):
 def candidates(s: Soup, cross_only: bool = False) -> np.ndarray:
     """Feather pairs (a, b), a < b, whose boxes meet (or, with ``cross_only``, of different coats),
     sorted: the broad phase."""
-    M = len(s.fbox)
-    if M < 2 or not (s.fbox[:, 0] <= s.fbox[:, 3]).any():
+    return box_pairs(s.fbox, s.group, cross_only)
+
+
+def box_pairs(boxes: np.ndarray, group: np.ndarray, cross_only: bool = False) -> np.ndarray:
+    """Pairs (a, b), a < b, of items whose ``boxes`` (N,6: lo xyz, hi xyz; an empty box, lo > hi,
+    meets nothing) meet, with ``cross_only`` only those of different ``group``, sorted: boxes
+    binned on a uniform grid (:func:`_grid`), each pair listed once."""
+    M = len(boxes)
+    if M < 2 or not (boxes[:, 0] <= boxes[:, 3]).any():
         return np.zeros((0, 2), dtype=np.int64)
     k = _compiled()
-    dims, lo_cell, hi_cell = _grid(s.fbox)
+    dims, lo_cell, hi_cell = _grid(boxes)
     counts = np.prod(hi_cell - lo_cell + 1, axis=1)
     starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     cell = np.empty(int(starts[-1]), dtype=np.int64)
@@ -237,16 +253,16 @@ def candidates(s: Soup, cross_only: bool = False) -> np.ndarray:
         cell, item = cell[order], item[order]
         run_start = np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [len(cell)]]).astype(np.int64)
         per_run = np.zeros(len(run_start) - 1, dtype=np.int64)
-        k.candidate_counts(run_start, cell, item, s.fbox, lo_cell, dims, s.group, cross_only, per_run)
+        k.candidate_counts(run_start, cell, item, boxes, lo_cell, dims, group, cross_only, per_run)
         out = np.empty((int(per_run.sum()), 2), dtype=np.int64)
         k.candidate_fill(
             run_start,
             cell,
             item,
-            s.fbox,
+            boxes,
             lo_cell,
             dims,
-            s.group,
+            group,
             cross_only,
             np.concatenate([[0], np.cumsum(per_run)[:-1]]).astype(np.int64),
             out,
@@ -368,6 +384,40 @@ def surface_distance(vertices, faces, points, tree: BodyTree | None = None) -> n
     return out
 
 
+def soup_body_crossings(s: Soup, body_tri: np.ndarray) -> np.ndarray:
+    """(M,) bool: feather f of the :class:`Soup` has a triangle that meets a triangle of the body
+    (rows (F,9), as ``BodyTree.tri``), closed triangles, the exact test of the pairs. The base
+    vertex is excluded as in the pair test: a triangle holding it (``s.tbase``) that touches a body
+    triangle only there, where it is a corner of the body triangle (a root on the skin), does not
+    count; a soup built with ``drop_fan`` has no such triangles left. Broad phase: the feathers'
+    boxes and the body triangles' on one grid (:func:`box_pairs`), then per-triangle boxes."""
+    M = len(s.fbox)
+    crossing = np.zeros(M, dtype=np.bool_)
+    if not (M and len(s.tri)):
+        return crossing
+    bbox = _boxes(body_tri)
+    group = np.concatenate([np.zeros(M, np.int64), np.ones(len(bbox), np.int64)])
+    cand = box_pairs(np.concatenate([s.fbox, bbox]), group, cross_only=True)
+    cand[:, 1] -= M  # feathers come first: (feather, body triangle)
+    hit = np.zeros(len(cand), dtype=np.bool_)
+    if len(cand):
+        with _threads():
+            _compiled().body_narrow_phase(cand, s.tri, s.tbox, s.tbase, s.start, body_tri, bbox, hit)
+    crossing[cand[hit, 0]] = True
+    return crossing
+
+
+def body_crossings(
+    vertices, faces, body_vertices, body_faces, exclude_vertex=None, drop_fan: bool = False
+) -> np.ndarray:
+    """(M,) bool: feather i of one coat (``vertices`` (M,J,3), ``faces`` (T,3)) has a triangle that
+    meets the body mesh's (``body_vertices`` (N,3), ``body_faces`` (F,3)); ``exclude_vertex`` (the
+    template's base) and ``drop_fan`` as for :func:`feather_pairs` (see :func:`soup_body_crossings`)."""
+    V = np.asarray(body_vertices, dtype=np.float64)
+    F = np.asarray(body_faces, dtype=np.int64).reshape(-1, 3)
+    return soup_body_crossings(soup([(vertices, faces, exclude_vertex)], drop_fan), _rows(V[F]))
+
+
 def open_edges(faces) -> tuple[int, int]:
     """``(boundary, non-manifold)``: edges used by one face, and by more than two. Vertices should
     be welded first (a UV seam's copies otherwise count as a boundary)."""
@@ -479,7 +529,9 @@ def _r(x, digits=4):
 
 @dataclass
 class CoatQuality:
-    """The figures of one coat at one frame (see the module's docstring for the definitions)."""
+    """The figures of one coat at one frame (see the module's docstring for the definitions);
+    ``pair_array`` and ``crossing_array`` name the feathers (their numbers in the coat) in a pair
+    and crossing the body."""
 
     name: str
     feathers: int
@@ -493,8 +545,10 @@ class CoatQuality:
     worst_depth: float
     worst_feather: int
     length: float
+    body_crossings: int
     pops: Pops | None = None
     pair_array: np.ndarray = field(default=None, repr=False)
+    crossing_array: np.ndarray = field(default=None, repr=False)
 
     @property
     def feathers_in_pair_percent(self) -> float:
@@ -522,6 +576,7 @@ class CoatQuality:
             "inside_vertices": self.inside,
             "worst_depth": _r(self.worst_depth),
             "worst_feather": self.worst_feather,
+            "body_crossings": self.body_crossings,
             "longest_feather": _r(self.length),
         }
         if self.pops is not None:
@@ -539,7 +594,7 @@ class CoatQuality:
             f"{self.name}: {self.feathers} feathers, {self.pairs} pairs "
             f"({self.feathers_in_pair_percent:.1f} % in a pair), "
             f"inside {self.inside_percent:.2f} % (outer 3/4 {self.outer_inside_percent:.2f} %), "
-            f"worst depth {self.worst_depth:.3f} L"
+            f"worst depth {self.worst_depth:.3f} L, {self.body_crossings} crossing the body"
         )
         if self.pops is not None:
             s += f", pops max {self.pops.max:.3f} L, {self.pops.count} over {self.pops.threshold:g}"
@@ -563,6 +618,11 @@ class FrameQuality:
     tips: dict = field(default=None, repr=False)
 
     @property
+    def body_crossings(self) -> int:
+        """Feathers of every coat with a triangle crossing the body surface."""
+        return sum(c.body_crossings for c in self.coats)
+
+    @property
     def open(self) -> bool:
         """The body has boundary edges (after welding)."""
         return self.boundary_edges > 0
@@ -573,6 +633,7 @@ class FrameQuality:
             "frame": self.frame,
             "pairs": self.pairs,
             "feathers_in_pair_percent": _r(self.feathers_in_pair_percent, 3),
+            "body_crossings": self.body_crossings,
             "bald_percent": _r(100.0 * self.bald, 3),
             "bald_bound": _r(self.bald_bound),
             "body": {
@@ -591,7 +652,8 @@ class FrameQuality:
         for c in self.coats:
             parts.append(
                 f"{c.name} {c.pairs} pairs ({c.feathers_in_pair_percent:.1f} %), "
-                f"inside {c.inside_percent:.2f} %/{c.outer_inside_percent:.2f} % outer"
+                f"inside {c.inside_percent:.2f} %/{c.outer_inside_percent:.2f} % outer, "
+                f"{c.body_crossings} crossing the body"
                 + (f", pops max {c.pops.max:.3f} ({c.pops.count} > {c.pops.threshold:g})" if c.pops else "")
                 + ";"
             )
@@ -649,7 +711,8 @@ def measure_frame(
     ``previous`` (the previous frame's :class:`FrameQuality`, :class:`FrameCoats` or
     :func:`frame_tips`) adds pops; ``bald_bound`` defaults to the longest feather of the frame;
     ``outer`` is the outer part of each feather measured apart (by layer, :func:`outer_vertices`);
-    ``drop_fan`` leaves the triangles at each feather's base out of the pair test (see :func:`soup`).
+    ``drop_fan`` leaves the triangles at each feather's base out of the pair and body tests (see
+    :func:`soup`, :func:`soup_body_crossings`).
     """
     from .geometry import weld
 
@@ -668,6 +731,7 @@ def measure_frame(
         infos.append((t, length))
     s = soup(entries, drop_fan)
     pairs = soup_pairs(s)
+    crossing = soup_body_crossings(s, tree.tri)
     tips = frame_tips(frame_coats)
     if previous is not None and not isinstance(previous, dict):
         previous = previous.tips if isinstance(previous, FrameQuality) else frame_tips(previous)
@@ -679,6 +743,7 @@ def measure_frame(
         local = (
             np.stack([s.local[mine[:, 0]], s.local[mine[:, 1]]], axis=1) if len(mine) else np.zeros((0, 2), np.int64)
         )
+        crossing_local = np.flatnonzero(crossing[s.group == i])
         keep = np.ones(J, dtype=bool)
         keep[t.base] = False
         outer_mask = outer_vertices(t.layer_of, outer)
@@ -708,8 +773,10 @@ def measure_frame(
                 worst_depth=worst,
                 worst_feather=worst_f,
                 length=float(length.max()) if M else 0.0,
+                body_crossings=int(len(crossing_local)),
                 pops=p,
                 pair_array=local,
+                crossing_array=crossing_local,
             )
         )
     cross = []
@@ -749,6 +816,7 @@ def measure_frame(
 #: the thresholds of a job's quality: section and the frame figure each one bounds
 LIMITS = {
     "max_pairs": "pairs",
+    "max_body_crossings": "body_crossings",
     "max_inside_percent": "inside_percent",
     "max_pop": "pop",
     "max_bald_percent": "bald_percent",

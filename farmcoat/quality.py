@@ -98,6 +98,7 @@ def frame_figures(q: FrameQuality) -> dict[str, Any]:
     pop = max((c["pops"]["max"] for c in coats if "pops" in c), default=None)
     return {
         "pairs": q.pairs,
+        "body_crossings": q.body_crossings,
         "inside_percent": inside,
         "pop": pop,
         "bald_percent": round(100.0 * q.bald, 3),

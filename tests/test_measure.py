@@ -330,6 +330,94 @@ def test_open_body_is_detected_and_still_measured():
     assert m.inside(V, top, [[0, 0.5, 0], [0, 2, 0]]).tolist() == [True, False]
 
 
+# -- through the body surface ------------------------------------------------------------------------------------
+def cube():
+    """A cube of side 2 about the origin, each face in eight triangles round its centre: the face
+    centres ((1, 0, 0), ...) and edge midpoints ((1, 1, 0), ...) are vertices; small dyadic
+    coordinates, so the triangle tests below are exact."""
+    b = trimesh.creation.box(extents=(2, 2, 2))
+    V, F = trimesh.remesh.subdivide(b.vertices, b.faces)
+    return np.asarray(V), np.asarray(F)
+
+
+#: a feather of two triangles, base vertex 0: the fan [0, 1, 2] and [1, 3, 2]
+FEATHER = np.array([[0, 1, 2], [1, 3, 2]])
+#: by the cube's edge x = y = 1, every vertex outside (x > 1 or y > 1): the second triangle's edge
+#: 1-3 cuts the corner (through (0.875, 0.875, 0)), the fan is clear of the cube
+THROUGH = np.array([[1.5, 0, 0], [1.25, 0.5, 0], [1.5, 1.5, 0], [0.5, 1.25, 0]])
+
+
+def test_a_triangle_through_the_body_with_every_vertex_outside_is_a_crossing():
+    V, F = cube()
+    above = THROUGH + [0.1875, 0.1875, 0]  # x + y >= 2.125 on it: just clear of the cube (x + y <= 2)
+    feathers = np.stack([THROUGH, above])
+    assert not m.inside(V, F, feathers.reshape(-1, 3)).any()  # what the inside count sees: nothing
+    assert m.body_crossings(feathers, FEATHER, V, F, exclude_vertex=0).tolist() == [True, False]
+    assert set(m.triangle_pairs(THROUGH[FEATHER], V[F])[:, 0].tolist()) == {1}  # not the fan
+    assert m.body_crossings(feathers, FEATHER, V, F, exclude_vertex=0, drop_fan=True).tolist() == [True, False]
+    # The broad phase does not depend on where the feathers are in the list.
+    many = np.concatenate([np.stack([above + [0, 0, z], THROUGH + [0, 0, z]]) for z in np.arange(-0.75, 1, 0.25)])
+    assert m.body_crossings(many, FEATHER, V, F, 0).tolist() == [False, True] * 7
+
+
+def test_the_base_fan_is_excluded_as_in_the_pair_test():
+    V, F = cube()
+    root = np.array([1.0, 0, 0])  # a vertex of the cube, as a field or rigid coat's roots are
+    assert (V == root).all(axis=1).any()
+    rising = root + np.array([[0, 0, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [1, 0, 0]])  # touches at the root only
+    assert m.body_crossings(rising[None], FEATHER, V, F, exclude_vertex=0).tolist() == [False]
+    assert m.body_crossings(rising[None], FEATHER, V, F).tolist() == [True]  # without the exclusion it touches
+    assert m.body_crossings(rising[None], FEATHER, V, F, exclude_vertex=0, drop_fan=True).tolist() == [False]
+    # Anything more than the root counts: a fan lying along the skin, a fan whose edge opposite the
+    # root (at the cube's edge midpoint (1, 1, 0)) cuts the corner; drop_fan leaves both out.
+    along = root + np.array([[0, 0, 0], [0, -0.5, 0], [0.5, 0.5, 0]])
+    dipping = np.array([[1.0, 1, 0], [1.25, 0.5, 0], [0.5, 1.25, 0]])
+    fans = np.stack([along, dipping])
+    one = np.array([[0, 1, 2]])
+    assert m.body_crossings(fans, one, V, F, exclude_vertex=0).tolist() == [True, True]
+    assert m.body_crossings(fans, one, V, F, exclude_vertex=0, drop_fan=True).tolist() == [False, False]
+
+
+def test_body_crossings_agree_with_fcl_on_a_real_coat(small_coat):
+    """Field-line feathers at every vertex of the bumpy sphere: each touches the skin at its root
+    (a body vertex) and none crosses it. Moved along their roots' normals, some off the skin and
+    most into it: the feathers python-fcl finds meeting the body."""
+    V, F, field, template, P, s = small_coat
+    assert not m.body_crossings(P, template.faces, V, F, template.base).any()
+    assert m.body_crossings(P, template.faces, V, F).all()  # without the exclusion: the roots touch
+    f = _fcl()
+    sunk = P - (np.random.default_rng(3).uniform(-0.02, 0.05, len(P))[:, None] * field.N)[:, None]
+    body = _fcl_object(V[F])
+    request = f.CollisionRequest()
+    want = [f.collide(_fcl_object(p[template.faces]), body, request, f.CollisionResult()) > 0 for p in sunk]
+    ours = m.body_crossings(sunk, template.faces, V, F, template.base)
+    assert 10 < sum(want) < len(P) - 10 and ours.tolist() == want
+
+
+def test_max_body_crossings_fails_a_frame_over_it():
+    assert m.quality_problems({"body_crossings": 6}, {"max_body_crossings": 0}) == [
+        "body crossings 6 > max_body_crossings 0"
+    ]
+    assert m.quality_problems({"body_crossings": 6}, {"max_body_crossings": 6}) == []
+    assert m.quality_problems({"body_crossings": 6}, {"max_pairs": 0}) == []  # not bounded: not checked
+
+
+@pytest.mark.slow
+def test_the_demo_has_feathers_through_the_body_with_no_vertex_inside():
+    """demo frame 1 (levels, untangled): no vertex inside, yet a few kept feathers (6 when this was
+    written, feather 11 among them: its fan triangle [0, 5, 4]'s edge 5-4 dips through the skin)
+    cross the body surface: what the inside count cannot see. (Should untangle learn to leave
+    them out, point this at a coat that still has some.)"""
+    from farmcoat.pipeline import Shot, frame_coat
+
+    job = fc.load_job(ROOT / "jobs" / "demo.yaml", {"render": None})
+    q = m.measure_frame(frame_coat(Shot(job, frames=[1]), 1))
+    (c,) = q.coats
+    assert c.inside == 0 and c.body_crossings > 0
+    assert q.body_crossings == c.body_crossings == len(c.crossing_array) == q.as_dict()["coats"][0]["body_crossings"]
+    assert f"{c.body_crossings} crossing the body" in q.summary()
+
+
 def test_surface_distance():
     V, F = sphere(3)
     d = m.surface_distance(V, F, [[0, 0, 0], [0, 0, 0.5], [0, 0, 3]])
@@ -475,10 +563,14 @@ def test_measure_frame_on_two_coats_at_the_same_roots(blob):
     cross = m.cross_pairs(a.feathers, a.spec.template.faces, b.feathers, b.spec.template.faces, 0, 0)
     assert q.cross[0]["pairs"] == len(cross) and q.pairs == ca.pairs + cb.pairs + len(cross)
     assert q.cross[0]["shared_root_pairs"] == int((a.roots[cross[:, 0]] == b.roots[cross[:, 1]]).sum())
+    crossing = m.body_crossings(a.feathers, a.spec.template.faces, V, F, a.spec.template.base)
+    assert ca.crossing_array.tolist() == np.flatnonzero(crossing).tolist()
+    assert q.body_crossings == ca.body_crossings + cb.body_crossings
     assert not q.open and q.boundary_edges == 0
     assert ca.pairs > 100 and 0 <= q.bald < 1
     d = json.loads(json.dumps(q.as_dict()))
     assert d["coats"][0]["pairs"] == ca.pairs and d["body"]["open"] is False
+    assert d["coats"][1]["body_crossings"] == cb.body_crossings and d["body_crossings"] == q.body_crossings
     assert "frame 1:" in q.summary()
     # The same coats again: no pops.
     again = m.measure_frame(FrameCoats(2, V, F, [a, b]), previous=q)
@@ -491,6 +583,7 @@ def test_measure_frame_on_two_coats_at_the_same_roots(blob):
     pts = c.feathers[:, 1:].reshape(-1, 3)
     assert cc.inside == int((m.winding_numbers(V, F, pts, exact=True) > 0.5).sum()) > 1000
     assert cc.worst_depth > 0.1 and cc.pops.count > 100
+    assert cc.body_crossings > ca.body_crossings and cc.body_crossings > 0.9 * cc.feathers
 
 
 def test_measure_frame_reports_an_open_body(blob):
