@@ -400,6 +400,9 @@ def test_max_body_crossings_fails_a_frame_over_it():
     ]
     assert m.quality_problems({"body_crossings": 6}, {"max_body_crossings": 6}) == []
     assert m.quality_problems({"body_crossings": 6}, {"max_pairs": 0}) == []  # not bounded: not checked
+    demo = ROOT / "jobs" / "demo.yaml"
+    assert fc.load_job(demo, {"quality.max_body_crossings": 0}).quality.max_body_crossings == 0
+    assert fc.load_job(demo).quality.max_body_crossings is None  # the shipped jobs do not bound it yet
 
 
 @pytest.mark.slow

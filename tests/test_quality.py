@@ -52,6 +52,13 @@ def test_check_fails_a_frame_whose_coat_exceeds_the_thresholds_even_if_the_image
         f"coat quality: inside percent {frame.quality['inside_percent']:g} > max_inside_percent -1"
     ]
     assert "coat quality:" in (tmp_path / "out" / "check" / "report.html").read_text()
+    # The same for the feathers crossing the body surface.
+    manifest["quality"].update(max_inside_percent=None, max_body_crossings=-1)
+    manifest_path.write_text(json.dumps(manifest))
+    (frame,) = check_dirs(tmp_path / "out", tmp_path / "golden").frames
+    assert frame.verdict == "fail" and frame.messages == [
+        f"coat quality: body crossings {frame.quality['body_crossings']} > max_body_crossings -1"
+    ]
 
 
 def test_measure_command_prints_each_frame_writes_json_and_fails_on_thresholds(job, tmp_path):
@@ -61,6 +68,8 @@ def test_measure_command_prints_each_frame_writes_json_and_fails_on_thresholds(j
     assert [line.split(":")[0] for line in result.output.splitlines()] == ["frame 1", "frame 2"]
     frames = json.loads(out.read_text())["frames"]
     assert [f["frame"] for f in frames] == [1, 2] and all(f["problems"] == [] for f in frames)
+    assert all(f["body_crossings"] == f["coats"][0]["body_crossings"] >= 0 for f in frames)
+    assert all(" crossing the body" in line for line in result.output.splitlines())
     strict = CliRunner().invoke(main, ["measure", str(job), "--frames", "2", "--set", "quality.max_bald_percent=0"])
     assert strict.exit_code == 1 and "FAIL: bald percent" in strict.output
 
@@ -70,11 +79,12 @@ def test_rigid_placement_is_measured_worse_than_the_field(job):
     assert rigid["inside_percent"] > field["inside_percent"]
 
 
-def test_bad_quality_thresholds_are_one_line(job):
-    job.write_text(job.read_text().replace("max_pairs: 1000000", "max_pairs: -1"))
+@pytest.mark.parametrize("limit", ["max_pairs", "max_body_crossings"])
+def test_bad_quality_thresholds_are_one_line(job, limit):
+    job.write_text(job.read_text().replace("max_pairs: 1000000", f"{limit}: -1"))
     result = CliRunner().invoke(main, ["validate", str(job)])
     assert result.exit_code == 2
-    assert result.output.strip().endswith("quality.max_pairs: must be >= 0 (got -1)")
+    assert result.output.strip().endswith(f"quality.{limit}: must be >= 0 (got -1)")
 
 
 def test_forcing_field_or_rigid_on_a_levels_job_grows_every_feather():

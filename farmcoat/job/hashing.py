@@ -19,6 +19,7 @@ LATER_FIELDS = {
     "RenderSpec": {"channel_names", "exr_parts", "lod"},
     "FieldSpec": {"cutoff"},
     "CoatSpec": {"max_stem", "untangle"},
+    "QualitySpec": {"max_body_crossings"},
     "MaterialSpec": {
         "tip_colour",
         "tip_length",

@@ -451,10 +451,13 @@ class ExportSpec(Spec):
 class QualitySpec(Spec):
     """Coat quality, measured on every frame with exact tests (:mod:`farmcoat.measure`) and recorded
     in the manifest; ``farmcoat check`` fails a frame whose figures exceed a threshold given here
-    (one left out is not checked). ``pop_threshold`` (feather lengths) is where a tip's motion in
-    its root's skin frame between frames counts as a pop."""
+    (one left out is not checked). ``max_body_crossings`` bounds the feathers (all coats) with a
+    triangle crossing the body surface, vertices inside or not (a shallow dip of a triangle edge
+    through the skin). ``pop_threshold`` (feather lengths) is where a tip's motion in its root's
+    skin frame between frames counts as a pop."""
 
     max_pairs: Optional[Index] = None
+    max_body_crossings: Optional[Index] = None
     max_inside_percent: Optional[Percent] = None
     max_pop: Optional[NonNegative] = None
     max_bald_percent: Optional[Percent] = None
