@@ -64,13 +64,15 @@ def test_the_worker_refuses_again_a_job_outside_its_roots(area, tmp_path):
     allowed, outside, job = area
     permissive = open_farm(None, tmp_path / "farm", roots=[tmp_path])
     result = submit(job, out_dir=outside / "out", farm=permissive)
+    submitted = sorted((outside / "out").rglob("*"))  # the permissive submit's plan and manifest
     strict = open_farm(None, tmp_path / "farm", roots=[allowed])
     runtime = tasks.Runtime(strict, "w@test", lease=30.0)
     strict.store.update(result.job_id, [1], lambda f, r: st.claim(r, strict.store.now(), runtime.name, "t", 30.0))
     assert tasks._run_frame(runtime, strict.store.job(result.job_id), 1, "t") == "failed"
     rec = strict.store.frames(result.job_id)[1]
     assert rec["attempts"] == 1 and "outside the farm's roots" in rec["error"] and "\n" not in rec["error"]
-    assert not (outside / "out").exists()
+    assert sorted((outside / "out").rglob("*")) == submitted
+    assert not (outside / "out" / "frames").exists() and not (outside / "out" / "logs").exists()
 
 
 def test_roots_from_the_environment_and_their_errors(tmp_path, monkeypatch):

@@ -426,9 +426,10 @@ def test_export_writes_both_files(job, tmp_path):
     cue = managers.export_opencue(job, chunk=2)
     assert cue == out / "tiny.cue.xml" and cue.read_text() == managers.opencue_outline(job, chunk=2)
     ojd = managers.export_deadline(job)
-    assert ojd == out / "tiny.template.yaml" and yaml.safe_load(ojd.read_text()) == managers.deadline_template(job)
+    assert ojd == out / "tiny.template.yaml"
+    assert yaml.safe_load(ojd.read_text()) == managers.deadline_template(job, template_dir=out)
     as_json = managers.export_deadline(job, tmp_path / "t.json", chunk=4)
-    assert json.loads(as_json.read_text()) == managers.deadline_template(job, chunk=4)
+    assert json.loads(as_json.read_text()) == managers.deadline_template(job, chunk=4, template_dir=tmp_path)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
     with pytest.raises(FarmcoatError, match=r"\.yaml, \.yml or \.json"):
         managers.export_deadline(job, tmp_path / "t.txt")
