@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from farmcoat.errors import FarmcoatError
-from farmcoat.geometry import times_columns
+from farmcoat.geometry import times_columns, vector_length
 
 
 @dataclass
@@ -63,9 +63,9 @@ def camera_basis(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float6
     """Return unit ``(right, up, forward)`` world vectors of a valid ``camera`` (see the module docstring)."""
     validate_camera(camera)
     forward = np.asarray(camera.target, dtype=np.float64) - np.asarray(camera.origin, dtype=np.float64)
-    forward /= np.linalg.norm(forward)
+    forward /= vector_length(forward)  # (not np.linalg.norm, BLAS's: a level of detail compares these bits)
     right = np.cross(forward, np.asarray(camera.up, dtype=np.float64))
-    right /= np.linalg.norm(right)
+    right /= vector_length(right)
     return right, np.cross(right, forward), forward
 
 

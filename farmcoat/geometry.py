@@ -77,13 +77,36 @@ def weld(vertices: ArrayLike, faces: ArrayLike) -> Weld:
 
 
 def times_columns(points: ArrayLike, matrix: ArrayLike) -> NDArray[np.float64]:
-    """``points @ matrix`` for (M,3) points (or one 3-vector) and a (3,K) matrix (or a 3-vector), as
-    three products and two sums in a fixed order: the same bits on any CPU. numpy's ``@`` goes to
-    BLAS, whose kernels (and their use of fused multiply-adds) OpenBLAS picks by CPU, and per-shot
-    choices (key states, levels of detail) compare these values."""
-    p = np.asarray(points, dtype=np.float64)
-    m = np.asarray(matrix, dtype=np.float64)
-    return (p[..., 0:1] * m[0] + p[..., 1:2] * m[1] + p[..., 2:3] * m[2]).reshape(p.shape[:-1] + m.shape[1:])
+    """``points @ matrix`` by numpy's matmul rules (a matrix, a stack of matrices or one vector on
+    either side: (M,3) points and a (3,K) matrix, 4x4 transforms, a (K,) vector of weights and a
+    (K,L) table), each entry the sum of its K products in index order, the first product first, in
+    plain IEEE arithmetic: the same bits on any CPU. numpy's ``@`` goes to BLAS, whose kernels (and
+    their use of fused multiply-adds) OpenBLAS picks by CPU, and per-shot choices (key states,
+    levels of detail) compare these values, as the posed bodies' plans and coats do."""
+    a = np.asarray(points, dtype=np.float64)
+    b = np.asarray(matrix, dtype=np.float64)
+    rows = a if a.ndim > 1 else a[None, :]
+    cols = b if b.ndim > 1 else b[:, None]
+    inner = rows.shape[-1]
+    if cols.shape[-2] != inner:
+        raise ValueError(f"times_columns: shapes {a.shape} and {b.shape} do not multiply")
+    if inner == 0:
+        out = np.zeros(np.broadcast_shapes(rows.shape[:-2], cols.shape[:-2]) + (rows.shape[-2], cols.shape[-1]))
+    else:
+        out = rows[..., :, 0:1] * cols[..., 0:1, :]
+        for k in range(1, inner):
+            out = out + rows[..., :, k : k + 1] * cols[..., k : k + 1, :]
+    if a.ndim == 1:
+        out = out[..., 0, :]
+    if b.ndim == 1:
+        out = out[..., 0]
+    return out
+
+
+def vector_length(v: ArrayLike) -> float:
+    """The length of one vector, its squares summed in index order (:func:`times_columns`): numpy's
+    ``np.linalg.norm`` of a vector is BLAS's dot product, whose bits depend on the CPU."""
+    return float(np.sqrt(times_columns(v, v)))
 
 
 def face_normals_unnormalised(vertices: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
@@ -179,8 +202,7 @@ def check_mesh(
 def bounding_diagonal(vertices: ArrayLike) -> float:
     """Length of the diagonal of the axis-aligned bounding box."""
     V = np.asarray(vertices, dtype=np.float64)
-    d = V.max(axis=0) - V.min(axis=0)
-    return float(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))  # not BLAS's ddot (CPU-dependent bits)
+    return vector_length(V.max(axis=0) - V.min(axis=0))
 
 
 def winding_number(vertices: ArrayLike, faces: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:

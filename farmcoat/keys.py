@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FarmcoatError
-from .geometry import MAX_COORDINATE, coordinate_problem, times_columns
+from .geometry import MAX_COORDINATE, coordinate_problem, times_columns, vector_length
 
 MODES = ("step", "linear", "smooth")
 SPACES = ("surface", "world")
@@ -313,13 +313,14 @@ def key_vectors_at(curves, frame, rest_vertices, vertices, faces, normals_rest, 
         else:
             world = _world_direction(curve, frame)
             tangential = world - times_columns(world, n) * n
-            if np.linalg.norm(tangential) <= _PARALLEL:
+            size = vector_length(tangential)
+            if size <= _PARALLEL:
                 raise FarmcoatError(
                     f"{curve.label}: at frame {frame:g} the world direction {np.round(world, 6).tolist()} "
                     f"is along the surface normal at vertex {key_vertices[i]}, so it points nowhere in the "
                     "surface"
                 )
-            direction = tangential / np.linalg.norm(tangential)
+            direction = tangential / size
         vectors[i] = direction * length
     return key_vertices, vectors
 

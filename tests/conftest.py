@@ -213,6 +213,7 @@ def _own_disk_cache(tmp_path_factory):
 SLOW_MODULES = {
     "test_goldens.py",
     "test_examples.py",
+    "test_cross_cpu.py",
     "test_workers.py",
     "test_farm_faults.py",
     "test_farm_clock.py",

@@ -35,7 +35,7 @@ import scipy.sparse
 from farmcoat.animation.body import Body
 from farmcoat.animation.transforms import slerp, trs_matrix
 from farmcoat.errors import FarmcoatError
-from farmcoat.geometry import coordinate_problem
+from farmcoat.geometry import coordinate_problem, times_columns, vector_length
 
 _DTYPE = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
@@ -233,7 +233,7 @@ class _Sampler:
             else:
                 out = (1 - u) * values[k] + u * values[k + 1]
         if self.rotation:
-            return out / np.linalg.norm(out)
+            return out / vector_length(out)
         return np.array(out, dtype=np.float64)
 
 
@@ -249,6 +249,11 @@ class _Part:
     inverse_bind: np.ndarray | None = None  # (J, 4, 4)
     skin_weights: scipy.sparse.csr_matrix | None = None  # (V, J), rows sum to 1
     uv: np.ndarray | None = None  # (V, 2) TEXCOORD_0, v up as in OBJ; None unless every primitive has it
+
+    def morphed(self, weights: np.ndarray) -> np.ndarray:
+        """The positions with the morph targets blended in by ``weights`` (K,)."""
+        blend = times_columns(weights, self.deltas.reshape(len(self.deltas), self.positions.size))
+        return self.positions + blend.reshape(self.positions.shape)
 
 
 class GltfScene:
@@ -686,7 +691,7 @@ class GltfScene:
         world = local.copy()
         for n in self.order:
             if self.parent[n] != -1:
-                world[n] = world[self.parent[n]] @ local[n]
+                world[n] = times_columns(world[self.parent[n]], local[n])
         return np.concatenate([self._deform(part, world, morph.get(part.node)) for part in self.parts])
 
     def bind_pose(self) -> np.ndarray:
@@ -695,19 +700,21 @@ class GltfScene:
         posed = self.pose()
         out, start = [], 0
         for part in self.parts:
-            p = part.positions + np.tensordot(part.default_weights, part.deltas, axes=1)
+            p = part.morphed(part.default_weights)
             out.append(p if part.joints is not None else posed[start : start + len(p)])
             start += len(p)
         return np.concatenate(out)
 
     @staticmethod
     def _deform(part: _Part, world: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-        w = part.default_weights if weights is None else weights
-        p = part.positions + np.tensordot(w, part.deltas, axes=1)
+        p = part.morphed(part.default_weights if weights is None else weights)
         if part.joints is None:
             m = world[part.node]
-            return p @ m[:3, :3].T + m[:3, 3]
-        joint_mats = world[part.joints] @ part.inverse_bind  # (J, 4, 4)
+            return times_columns(p, m[:3, :3].T) + m[:3, 3]
+        # (Every product here in a fixed order, not BLAS's: the posed body's last bits are the
+        # plan's and coats' own, and must be the same on every farm node. The sparse product and
+        # einsum below are numpy's and scipy's own loops, the same on any CPU.)
+        joint_mats = times_columns(world[part.joints], part.inverse_bind)  # (J, 4, 4)
         per_vertex = (part.skin_weights @ joint_mats[:, :3, :].reshape(len(joint_mats), 12)).reshape(-1, 3, 4)
         return np.einsum("vij,vj->vi", per_vertex[:, :, :3], p) + per_vertex[:, :, 3]
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from farmcoat.geometry import times_columns, vector_length
+
 
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` for quaternions ``(..., 4)``; ``q`` need not be unit."""
@@ -39,7 +41,7 @@ def slerp(q0, q1, u) -> np.ndarray:
     the shorter arc (as the glTF spec's reference implementation)."""
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
-    d = float(np.dot(q0, q1))
+    d = float(times_columns(q0, q1))  # (not np.dot: BLAS's bits depend on the CPU)
     if d < 0.0:
         q1, d = -q1, -d
     if d > 1.0 - 1e-9:
@@ -48,7 +50,7 @@ def slerp(q0, q1, u) -> np.ndarray:
     else:
         a = np.arccos(d)
         q = (np.sin((1.0 - u) * a) * q0 + np.sin(u * a) * q1) / np.sin(a)
-    return q / np.linalg.norm(q)
+    return q / vector_length(q)
 
 
 def decompose(matrices) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
