@@ -7,4 +7,14 @@ bash scripts/setup.sh
 .venv/bin/ruff check farmcoat tests benchmarks docs scripts scenes
 .venv/bin/ruff format --check --quiet farmcoat tests benchmarks docs scripts scenes
 .venv/bin/mypy
+# The documentation site (docs/, mkdocs.yml): a broken link, a missing page or a job field the
+# reference cannot describe fails here. Built into a throwaway folder, its log shown only when it
+# fails (not with --quiet: mkdocs 1.6 then counts no warning, and --strict passes everything).
+site=$(mktemp -d)
+if ! log=$(NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --site-dir "$site" 2>&1); then
+  echo "$log" >&2
+  rm -rf "$site"
+  exit 1
+fi
+rm -rf "$site"
 exec .venv/bin/python -m pytest "$@"

@@ -52,10 +52,23 @@ from .vocabulary import (
 class BodySpec(Spec):
     """The base mesh (the rest pose) and how it moves: a glTF ``animation`` or a mesh ``sequence``."""
 
-    mesh: InputFile
-    animation: Optional[Annotated[str, Field(min_length=1)]] = None
-    sequence: Optional[SequencePattern] = None
-    rest_frame: Optional[Int] = None
+    mesh: InputFile = Field(
+        description="The body in its rest pose: any mesh file trimesh reads (OBJ, PLY, STL, OFF, ...) or a "
+        "glTF (.glb, .gltf) with its skins and morph targets; with ``sequence``, the sequence's reference mesh."
+    )
+    animation: Optional[Annotated[str, Field(min_length=1)]] = Field(
+        None, description="The glTF animation to play, by name (default: the file's first animation, if any)."
+    )
+    sequence: Optional[SequencePattern] = Field(
+        None,
+        description="A mesh per frame instead of an animation: a path pattern naming the frame once, such as "
+        "``frames/body_{frame:04d}.ply``; every file has the mesh's vertices and triangles.",
+    )
+    rest_frame: Optional[Int] = Field(
+        None,
+        description="The frame whose pose is the rest pose, where roots are placed and plans are built "
+        "(default: the glTF's bind pose or the reference mesh).",
+    )
 
     @model_validator(mode="after")
     def _one_motion(self):
@@ -67,9 +80,13 @@ class BodySpec(Spec):
 class RegionSpec(Spec):
     """A subset of vertices: ``indices``, or those within ``radius`` of the point ``near``."""
 
-    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = None
-    near: Optional[Vec3] = None
-    radius: Optional[Positive] = None
+    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = Field(
+        None, description="The region's body vertices, by index."
+    )
+    near: Optional[Vec3] = Field(
+        None, description="The centre of a ball: the region is the rest-pose vertices within ``radius`` of it."
+    )
+    radius: Optional[Positive] = Field(None, description="The radius of the ball around ``near`` [mesh units].")
 
     @model_validator(mode="after")
     def _one_kind(self):
@@ -86,12 +103,23 @@ ROOT_SELECTORS = ("every", "indices", "mask_file", "spacing", "count")
 class RootsSpec(Spec):
     """Where feathers grow: every vertex (no selector), or one selector, optionally within a region."""
 
-    every: Optional[Count] = None
-    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = None
-    mask_file: Optional[InputFile] = None
-    spacing: Optional[Positive] = None
-    count: Optional[Count] = None
-    region: Optional[RegionSpec] = None
+    every: Optional[Count] = Field(None, description="A feather on every k-th body vertex (0, k, 2k, ...).")
+    indices: Optional[Annotated[list[Index], Field(min_length=1)]] = Field(
+        None, description="A feather on each of these body vertices."
+    )
+    mask_file: Optional[InputFile] = Field(
+        None,
+        description="A feather on each vertex the mask marks: a ``.npy`` array or a text file of 0s and 1s, "
+        "one per body vertex.",
+    )
+    spacing: Optional[Positive] = Field(
+        None,
+        description="Roots thinned in vertex order so that no two are closer than this, on the rest pose [mesh units].",
+    )
+    count: Optional[Count] = Field(
+        None, description="This many well-spread roots (farthest-point sampling on the rest pose)."
+    )
+    region: Optional[RegionSpec] = Field(None, description="Only the roots inside this region of the body.")
 
     @model_validator(mode="after")
     def _one_selector(self):
@@ -119,14 +147,22 @@ class FieldSpec(Spec):
     """The field parameters of FIELD.md; all but ``neighbours`` and ``cutoff`` may be keyframed. ``n2``
     is a distance in mesh units."""
 
-    n1: keyframable() = 0.5
-    n2: keyframable(gt=0)
-    k1: keyframable(ge=0) = 8.0
-    k2: keyframable(ge=0) = 8.0
-    b: keyframable(ge=0) = 0.01
-    neighbours: Count = 10
-    #: Where the K nearest set changes: FIELD.md's exact sums (hard) or the smooth cut-off weight.
-    cutoff: Literal["hard", "smooth"] = "hard"
+    n1: keyframable() = Field(
+        0.5, description="Repulsion from the surface: how strongly the field pushes a feather off the body."
+    )
+    n2: keyframable(gt=0) = Field(
+        description="The cut-over distance where repulsion turns to attraction back towards the surface, "
+        "about the spacing of the body's vertices [mesh units]."
+    )
+    k1: keyframable(ge=0) = Field(8.0, description="How fast the normal term decays with distance (a power).")
+    k2: keyframable(ge=0) = Field(8.0, description="How fast the tangent term decays with distance (a power).")
+    b: keyframable(ge=0) = Field(0.01, description="The weight of the normal term in the width field G.")
+    neighbours: Count = Field(10, description="K: how many of the nearest body vertices the field sums.")
+    cutoff: Literal["hard", "smooth"] = Field(
+        "hard",
+        description="Where the K nearest change: ``hard``, FIELD.md's exact sums, or ``smooth``, each term "
+        "weighted down to 0 at the (K+1)-th nearest distance, so the field is continuous.",
+    )
 
     def at(self, frame) -> dict:
         """The parameters at ``frame`` as keyword arguments of ``VectorField``."""
@@ -135,19 +171,33 @@ class FieldSpec(Spec):
 
 
 class KeyFrameSpec(Spec):
-    frame: Int
-    direction: Direction
-    length: Positive
+    """One keyframe of a key vector: the direction feathers point and their length at ``frame``."""
+
+    frame: Int = Field(description="The frame of this keyframe.")
+    direction: Direction = Field(
+        description="Where the feathers point, in rest-pose world coordinates (projected onto the surface)."
+    )
+    length: Positive = Field(description="The feathers' length here: the template's scale [mesh units].")
 
 
 class KeySpec(Spec):
     """A key vector curve at one vertex (``vertex``, or the rest vertex nearest ``near``)."""
 
-    vertex: Optional[Index] = None
-    near: Optional[Vec3] = None
-    space: Literal["surface", "world"] = "surface"
-    interpolation: Mode = "smooth"
-    curve: Annotated[list[KeyFrameSpec], Field(min_length=1), AfterValidator(increasing)]
+    vertex: Optional[Index] = Field(None, description="The key's body vertex, by index.")
+    near: Optional[Vec3] = Field(None, description="The key's body vertex: the rest-pose vertex nearest this point.")
+    space: Literal["surface", "world"] = Field(
+        "surface",
+        description="``surface``: the direction turns with the skin as the body moves; ``world``: it stays "
+        "fixed in the world, projected onto the skin at each frame.",
+    )
+    interpolation: Mode = Field(
+        "smooth",
+        description="Between keyframes: ``step`` (hold), ``linear`` or ``smooth`` (a spline that never "
+        "overshoots); directions turn by angle.",
+    )
+    curve: Annotated[list[KeyFrameSpec], Field(min_length=1), AfterValidator(increasing)] = Field(
+        description="The keyframes, frames strictly increasing; one keyframe for a key that stands still."
+    )
 
     @model_validator(mode="after")
     def _one_place(self):
@@ -172,7 +222,7 @@ class KeySpec(Spec):
 class KeysFileSpec(Spec):
     """A file of key vectors alone (for ``farmcoat coat``): ``keys:`` as in a job's coat."""
 
-    keys: Annotated[list[KeySpec], Field(min_length=1)]
+    keys: Annotated[list[KeySpec], Field(min_length=1)] = Field(description="The key vectors, as in a coat.")
 
 
 def _unique(items):
@@ -185,20 +235,41 @@ def _unique(items):
 
 
 class CoatSpec(Spec):
-    name: Name
-    template: TemplateRef
-    roots: Annotated[RootsSpec, BeforeValidator(_roots)] = RootsSpec()
-    scale: keyframable(gt=0) = 1.0
-    orientation: Literal["heat", "diffusion"] = "heat"
-    field: FieldSpec
-    deform: Literal["field", "rigid", "levels"] = "field"
-    #: ``deform: levels`` only: leave out the feathers whose level would float their base more than
-    #: this many feather lengths above the root (see :meth:`farmcoat.levels.LevelPlan.build`)
-    max_stem: Optional[Positive] = None
-    #: ``deform: levels`` only: leave out, once per shot, the fewest feathers that leave no two
-    #: meeting on the rest pose in any key state (see :meth:`farmcoat.levels.LevelPlan.build`)
-    untangle: bool = False
-    keys: Annotated[list[KeySpec], Field(min_length=1)]
+    """One coat: a template copied to each root and deformed along the coat's field, oriented by its keys."""
+
+    name: Name = Field(description="The coat's name: in file names, materials, levels of detail and Cryptomatte.")
+    template: TemplateRef = Field(
+        description="The feather: ``builtin:NAME`` (``farmcoat template`` lists them) or a mesh file, length "
+        "along +y, width along x, base at the smallest y."
+    )
+    roots: Annotated[RootsSpec, BeforeValidator(_roots)] = Field(
+        RootsSpec(), description="Where feathers grow (default, or ``all``: on every body vertex)."
+    )
+    scale: keyframable(gt=0) = Field(1.0, description="Multiplies every feather's length (the keys' lengths).")
+    orientation: Literal["heat", "diffusion"] = Field(
+        "heat",
+        description="How the keys are spread over the surface: ``heat`` (the vector heat method) or "
+        "``diffusion`` (the paper's iterative diffusion, for comparison).",
+    )
+    field: FieldSpec = Field(description="The vector field that bends the feathers (FIELD.md's parameters).")
+    deform: Literal["field", "rigid", "levels"] = Field(
+        "field",
+        description="How feathers are built: ``field`` (along the field's lines, FIELD.md), ``rigid`` (flat "
+        "on the root's tangent plane) or ``levels`` (each on its own level set, planned once per shot).",
+    )
+    max_stem: Optional[Positive] = Field(
+        None,
+        description="``deform: levels`` only: leave out the feathers whose level would float their base more "
+        "than this above the root [feather lengths].",
+    )
+    untangle: bool = Field(
+        False,
+        description="``deform: levels`` only: leave out, once per shot, the fewest feathers that leave none "
+        "meeting another or inside the body in any key state.",
+    )
+    keys: Annotated[list[KeySpec], Field(min_length=1)] = Field(
+        description="The key vectors: at a few vertices, the direction and length of the feathers there."
+    )
 
     @model_validator(mode="after")
     def _stem_needs_levels(self):
@@ -215,10 +286,10 @@ class CoatSpec(Spec):
 class CameraSpec(Spec):
     """A look-at camera; ``fov`` is the horizontal field of view in degrees."""
 
-    origin: KeyVec3
-    target: KeyVec3
-    up: Direction = (0.0, 1.0, 0.0)
-    fov: keyframable(gt=0, lt=180) = 40.0
+    origin: KeyVec3 = Field(description="Where the camera is [mesh units].")
+    target: KeyVec3 = Field(description="The point the camera looks at [mesh units].")
+    up: Direction = Field((0.0, 1.0, 0.0), description="The direction that is up in the picture.")
+    fov: keyframable(gt=0, lt=180) = Field(40.0, description="The horizontal field of view [degrees].")
 
     def at(self, frame) -> dict:
         """``origin``, ``target``, ``up`` (arrays) and ``fov`` at ``frame`` (keywords of scene.Camera)."""
@@ -231,28 +302,36 @@ class CameraSpec(Spec):
 
 
 class ConstantLightSpec(Spec):
-    type: Literal["constant"]
-    radiance: Radiance = (1.0, 1.0, 1.0)
+    """Light of one colour from every direction (a uniform sky)."""
+
+    type: Literal["constant"] = Field(description="``constant``.")
+    radiance: Radiance = Field((1.0, 1.0, 1.0), description="Its colour and strength (linear RGB).")
 
 
 class DirectionalLightSpec(Spec):
-    type: Literal["directional"]
-    direction: Direction
-    irradiance: Radiance = (3.0, 3.0, 3.0)
+    """Parallel light from far away (a sun)."""
+
+    type: Literal["directional"] = Field(description="``directional``.")
+    direction: Direction = Field(description="The direction the light travels (from the light to the scene).")
+    irradiance: Radiance = Field((3.0, 3.0, 3.0), description="Its colour and strength (linear RGB).")
 
 
 class EnvmapLightSpec(Spec):
-    type: Literal["envmap"]
-    filename: InputFile
-    scale: Positive = 1.0
+    """Light from an environment map around the scene."""
+
+    type: Literal["envmap"] = Field(description="``envmap``.")
+    filename: InputFile = Field(description="The environment map: a latitude-longitude image (EXR, HDR, PNG, ...).")
+    scale: Positive = Field(1.0, description="Multiplies the map's values.")
 
 
 class AreaLightSpec(Spec):
-    type: Literal["area"]
-    position: Vec3
-    target: Vec3 = (0.0, 0.0, 0.0)
-    size: Positive = 1.0
-    radiance: Radiance = (10.0, 10.0, 10.0)
+    """A square emitter facing its target (a soft box)."""
+
+    type: Literal["area"] = Field(description="``area``.")
+    position: Vec3 = Field(description="The centre of the square [mesh units].")
+    target: Vec3 = Field((0.0, 0.0, 0.0), description="The point it faces [mesh units].")
+    size: Positive = Field(1.0, description="The length of the square's side [mesh units].")
+    radiance: Radiance = Field((10.0, 10.0, 10.0), description="Its colour and strength (linear RGB).")
 
     @model_validator(mode="after")
     def _aimed(self):
@@ -270,8 +349,8 @@ class ColourRegionSpec(Spec):
     """The base colour of the feathers rooted in a region of the body (a region as a coat's
     ``roots.region`` gives it)."""
 
-    region: RegionSpec
-    colour: Colour
+    region: RegionSpec = Field(description="The body region whose feathers take the colour.")
+    colour: Colour = Field(description="Their base colour (linear RGB).")
 
 
 class MaterialSpec(Spec):
@@ -288,21 +367,39 @@ class MaterialSpec(Spec):
     stripes along each vane, their gaps ``barb_gap`` transparent, both through Mitsuba's ``mask``
     BSDF. The defaults change nothing."""
 
-    type: Literal["principled", "diffuse", "roughplastic"] = "diffuse"
-    colour: Colour = (0.5, 0.5, 0.5)
-    roughness: Unit = 0.5
-    variation: Unit = 0.0
-    tip_colour: Optional[Colour] = None
-    tip_length: Unit = 0.25
-    bars: Annotated[int, Field(ge=0, le=64, strict=True)] = 0
-    bar_colour: Optional[Colour] = None
-    bar_width: Unit = 0.35
-    outline: Unit = 0.0
-    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = 0
-    barb_gap: Unit = 0.5
-    colour_map: Optional[InputFile] = None
-    colour_map_strength: Unit = 1.0
-    colour_regions: list[ColourRegionSpec] = []
+    type: Literal["principled", "diffuse", "roughplastic"] = Field(
+        "diffuse", description="The BSDF: ``diffuse``, ``principled`` or ``roughplastic``."
+    )
+    colour: Colour = Field((0.5, 0.5, 0.5), description="The base colour (linear RGB).")
+    roughness: Unit = Field(0.5, description="Surface roughness (principled and roughplastic).")
+    variation: Unit = Field(0.0, description="How much each feather's colour varies at random (seeded by ``seed``).")
+    tip_colour: Optional[Colour] = Field(None, description="The colour of the feathers' tips (linear RGB).")
+    tip_length: Unit = Field(
+        0.25, description="How much of the feather the tip colour covers (1: a gradient from base to tip)."
+    )
+    bars: Annotated[int, Field(ge=0, le=64, strict=True)] = Field(
+        0, description="The number of dark bands across each feather."
+    )
+    bar_colour: Optional[Colour] = Field(None, description="The bands' colour (default: the base colour at 40 %).")
+    bar_width: Unit = Field(0.35, description="How much of each band's period is dark.")
+    outline: Unit = Field(
+        0.0, description="The width of a soft, serrated alpha edge, as a share of the half vane (0: none)."
+    )
+    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = Field(
+        0, description="Barb stripes along each vane, their gaps transparent (0: none)."
+    )
+    barb_gap: Unit = Field(0.5, description="The transparent share of the space between barb stripes.")
+    colour_map: Optional[InputFile] = Field(
+        None,
+        description="A texture on the body's uv (PNG, JPEG or EXR): each feather takes the colour under its "
+        "root; on ``body_material``, the body's own texture.",
+    )
+    colour_map_strength: Unit = Field(
+        1.0, description="How much of the map's colour is mixed over ``colour`` (needs ``colour_map``)."
+    )
+    colour_regions: list[ColourRegionSpec] = Field(
+        [], description="Coat materials: regions of the body whose feathers take a colour of their own."
+    )
 
     @model_validator(mode="after")
     def _mapped(self):
@@ -319,11 +416,23 @@ class LodSpec(Spec):
     or 32 without), filling ``barb_width`` of the space between them (default: ``1 - barb_gap``
     of a material with barbs, else 0.6); ``curve`` ``bspline`` (smooth) or ``linear`` (cheaper)."""
 
-    alpha_px: NonNegative = 16.0
-    barb_px: Optional[Positive] = 256.0
-    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = 0
-    barb_width: Optional[number(gt=0, le=1)] = None
-    curve: Literal["bspline", "linear"] = "bspline"
+    alpha_px: NonNegative = Field(
+        16.0, description="From this projected size a feather is a card with the material's alpha [pixels]."
+    )
+    barb_px: Optional[Positive] = Field(
+        256.0, description="From this projected size a feather is barb curves (null: never) [pixels]."
+    )
+    barbs: Annotated[int, Field(ge=0, le=512, strict=True)] = Field(
+        0, description="Barb curves per vane (0: the material's ``barbs``, or 32 without)."
+    )
+    barb_width: Optional[number(gt=0, le=1)] = Field(
+        None,
+        description="The share of the space between barbs they fill (default: ``1 - barb_gap`` of a material "
+        "with barbs, else 0.6).",
+    )
+    curve: Literal["bspline", "linear"] = Field(
+        "bspline", description="The curves' kind: ``bspline`` (smooth) or ``linear`` (cheaper)."
+    )
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -334,32 +443,53 @@ class LodSpec(Spec):
 
 
 class RenderSpec(Spec):
-    renderer: Literal["mitsuba", "povray"] = "mitsuba"
-    variant: Literal["auto", "llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb"] = "auto"
-    width: Count = 320
-    height: Count = 240
-    spp: number(int, ge=1, le=UINT32_MAX) = 16  # Mitsuba's sample count is a uint32
-    integrator: Literal["path", "direct", "volpath"] = "path"
-    max_depth: Count = 6
-    half: bool = True
+    """How each frame is rendered: the renderer, the image, the camera, the lights and the materials."""
+
+    renderer: Literal["mitsuba", "povray"] = Field("mitsuba", description="``mitsuba`` (Mitsuba 3) or ``povray``.")
+    variant: Literal["auto", "llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb"] = Field(
+        "auto",
+        description="Mitsuba's variant: ``auto`` prefers CUDA, then LLVM, then scalar (``farmcoat doctor`` "
+        "says which it picks).",
+    )
+    width: Count = Field(320, description="The image's width [pixels].")
+    height: Count = Field(240, description="The image's height [pixels].")
+    spp: number(int, ge=1, le=UINT32_MAX) = Field(  # Mitsuba's sample count is a uint32
+        16, description="Samples per pixel."
+    )
+    integrator: Literal["path", "direct", "volpath"] = Field("path", description="Mitsuba's integrator.")
+    max_depth: Count = Field(6, description="The longest light path, in bounces (the path integrators).")
+    half: bool = Field(True, description="Colours and normals as 16-bit floats in the EXR (depth is always 32-bit).")
     aovs: Annotated[
         list[Literal["depth", "normal", "feather_id", "cryptomatte", "motion", "position"]], AfterValidator(_unique)
-    ] = []
-    #: EXR channel names: ``openexr`` (``Z``, ``N.X``..; the default, as the goldens have them) or
-    #: ``nuke`` (``depth.Z``, ``N.X``.., ``P.X``.., ``motion.X/Y``), see :mod:`farmcoat.render.exr`
-    channel_names: Literal["openexr", "nuke"] = "openexr"
-    #: EXR layout: ``single`` (one part, the default) or ``multipart`` (one part per layer: ``rgba``,
-    #: ``depth``, ``N``, ``P``, ``motion``, ``feather_id``, each Cryptomatte layer), see :mod:`farmcoat.render.exr`
-    exr_parts: Literal["single", "multipart"] = "single"
-    visible_only: bool = False
-    visible_margin: NonNegative = 0.1
-    camera: CameraSpec
-    lights: Annotated[list[LightSpec], Field(min_length=1)] = [ConstantLightSpec(type="constant")]
-    body_material: MaterialSpec = MaterialSpec()
-    coat_materials: dict[str, MaterialSpec] = {}
-    #: Level of detail per coat (by name): cards, cards with alpha or barb curves by projected size
-    lod: dict[str, LodSpec] = {}
-    png: bool = False
+    ] = Field([], description="Extra EXR layers: any of depth, normal, feather_id, cryptomatte, motion, position.")
+    channel_names: Literal["openexr", "nuke"] = Field(
+        "openexr",
+        description="EXR channel names: ``openexr`` (``Z``, ``N.X``, ...) or ``nuke`` (``depth.Z``, ``N.X``, "
+        "``P.X``, ``motion.X``, ...).",
+    )
+    exr_parts: Literal["single", "multipart"] = Field(
+        "single",
+        description="EXR layout: ``single`` (one part) or ``multipart`` (one part per layer: rgba, depth, N, P, "
+        "motion, feather_id, each Cryptomatte layer).",
+    )
+    visible_only: bool = Field(False, description="Grow only the feathers the camera can see (frustum culling).")
+    visible_margin: NonNegative = Field(
+        0.1, description="How much wider than the picture culling keeps feathers (0.1: 10 %)."
+    )
+    camera: CameraSpec = Field(description="The camera.")
+    lights: Annotated[list[LightSpec], Field(min_length=1)] = Field(
+        [ConstantLightSpec(type="constant")], description="The lights, each chosen by its ``type``."
+    )
+    body_material: MaterialSpec = Field(MaterialSpec(), description="The body's material.")
+    coat_materials: dict[str, MaterialSpec] = Field(
+        {}, description="Each coat's material, by coat name (default: the material's defaults)."
+    )
+    lod: dict[str, LodSpec] = Field(
+        {},
+        description="Level of detail, by coat name: cards, cards with alpha or barb curves by projected size "
+        "(a coat without one is drawn as cards with its material).",
+    )
+    png: bool = Field(False, description="Also write a tone-mapped PNG beside each EXR.")
 
     @model_validator(mode="after")
     def _curves_drawn(self):
@@ -418,12 +548,12 @@ class CheckSpec(Spec):
     outright when any pixel differs by more than ``hardfail``, and fails when the HDR-FLIP mean
     exceeds ``flip``."""
 
-    fail: NonNegative = 0.02
-    failpercent: number(ge=0, le=100) = 1.0
-    hardfail: NonNegative = 0.5
-    warn: NonNegative = 0.01
-    warnpercent: number(ge=0, le=100) = 0.1
-    flip: NonNegative = 0.01
+    fail: NonNegative = Field(0.02, description="The per-pixel difference that counts as failing.")
+    failpercent: number(ge=0, le=100) = Field(1.0, description="Pixels allowed over ``fail`` [%].")
+    hardfail: NonNegative = Field(0.5, description="Any pixel differing by more than this fails the frame.")
+    warn: NonNegative = Field(0.01, description="The per-pixel difference that counts as a warning.")
+    warnpercent: number(ge=0, le=100) = Field(0.1, description="Pixels allowed over ``warn`` before a warning [%].")
+    flip: NonNegative = Field(0.01, description="The largest HDR-FLIP mean a frame may have.")
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -444,8 +574,8 @@ class ExportSpec(Spec):
 
     usd: Optional[
         Annotated[list[Literal["coats", "body", "curves", "barbs"]], Field(min_length=1), AfterValidator(_unique)]
-    ] = None
-    meters_per_unit: Positive = 1.0
+    ] = Field(None, description="What each frame's USD stage holds: any of coats, body, curves, barbs.")
+    meters_per_unit: Positive = Field(1.0, description="The stage's unit: metres per mesh unit.")
 
 
 class QualitySpec(Spec):
@@ -454,27 +584,40 @@ class QualitySpec(Spec):
     (one left out is not checked). ``pop_threshold`` (feather lengths) is where a tip's motion in
     its root's skin frame between frames counts as a pop."""
 
-    max_pairs: Optional[Index] = None
-    max_inside_percent: Optional[Percent] = None
-    max_pop: Optional[NonNegative] = None
-    max_bald_percent: Optional[Percent] = None
-    pop_threshold: Positive = 0.1
+    max_pairs: Optional[Index] = Field(None, description="The most intersecting feather pairs a frame may have.")
+    max_inside_percent: Optional[Percent] = Field(
+        None, description="The largest share of feather vertices inside the body [%]."
+    )
+    max_pop: Optional[NonNegative] = Field(
+        None, description="The farthest a tip may move in its root's skin frame between frames [feather lengths]."
+    )
+    max_bald_percent: Optional[Percent] = Field(
+        None, description="The largest share of the body's area that no feather covers [%]."
+    )
+    pop_threshold: Positive = Field(0.1, description="Tip motion that counts as a pop [feather lengths].")
 
 
 class Job(Spec):
-    """A validated job. Load one with :func:`load_job`."""
+    """A shot: the body and how it moves, its coats, the frames and how they are rendered and
+    checked. Load one, validated, with :func:`load_job`."""
 
-    name: JobName
-    frames: Annotated[str, BeforeValidator(frame_range_text)] = "1"
-    fps: Positive = 24.0
-    output: OutputDir
-    seed: Index = 0
-    body: BodySpec
-    coats: Annotated[list[CoatSpec], Field(min_length=1)]
-    render: Optional[RenderSpec] = None
-    check: CheckSpec = CheckSpec()
-    quality: Optional[QualitySpec] = None
-    export: Optional[ExportSpec] = None
+    name: JobName = Field(description="The job's name: it starts the name of every file a frame writes.")
+    frames: Annotated[str, BeforeValidator(frame_range_text)] = Field(
+        "1", description="The frames: a range such as 1-48, 1-48x2 or 1,5,10-20, or one frame number."
+    )
+    fps: Positive = Field(24.0, description="Frames per second: frame f is at time f / fps of a glTF animation.")
+    output: OutputDir = Field(description="The run directory the frames, logs and manifest go to.")
+    seed: Index = Field(0, description="Seeds the renderer's sampler and the colour variation.")
+    body: BodySpec = Field(description="The body the coats grow on, and how it moves.")
+    coats: Annotated[list[CoatSpec], Field(min_length=1)] = Field(description="The coats, grown in this order.")
+    render: Optional[RenderSpec] = Field(
+        None, description="How frames are rendered (none: each frame writes its coats as PLY instead)."
+    )
+    check: CheckSpec = Field(CheckSpec(), description="The thresholds of ``farmcoat check`` against golden images.")
+    quality: Optional[QualitySpec] = Field(
+        None, description="Measure every frame's coat quality, record it, and fail ``farmcoat check`` above these."
+    )
+    export: Optional[ExportSpec] = Field(None, description="What each frame writes beside its EXR (USD).")
 
     _path: Optional[Path] = PrivateAttr(None)
     _shown: str = PrivateAttr("job")

@@ -15,20 +15,30 @@ from .vocabulary import Int, Mode, Real, Spec, Vec3, increasing, invalid, limits
 
 
 class ScalarKey(Spec):
-    frame: Int
-    value: Real
+    """One keyframe of a :class:`Track`."""
+
+    frame: Int = Field(description="The keyframe's frame.")
+    value: Real = Field(description="The value at that frame.")
 
 
 class VectorKey(Spec):
-    frame: Int
-    value: Vec3
+    """One keyframe of a :class:`VectorTrack`."""
+
+    frame: Int = Field(description="The keyframe's frame.")
+    value: Vec3 = Field(description="The vector at that frame.")
 
 
 class Track(Spec):
     """A keyframed number: ``curve`` of ``{frame, value}``, interpolated by ``interpolation``."""
 
-    interpolation: Mode = "linear"
-    curve: Annotated[list[ScalarKey], Field(min_length=1), AfterValidator(increasing)]
+    interpolation: Mode = Field(
+        "linear",
+        description="Between keyframes: ``step`` (hold), ``linear`` or ``smooth`` (a spline that never "
+        "overshoots); outside them the first or last value holds.",
+    )
+    curve: Annotated[list[ScalarKey], Field(min_length=1), AfterValidator(increasing)] = Field(
+        description="The keyframes, frames strictly increasing."
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -44,7 +54,9 @@ class Track(Spec):
 class VectorTrack(Track):
     """A keyframed 3-vector."""
 
-    curve: Annotated[list[VectorKey], Field(min_length=1), AfterValidator(increasing)]
+    curve: Annotated[list[VectorKey], Field(min_length=1), AfterValidator(increasing)] = Field(
+        description="The keyframes, frames strictly increasing."
+    )
 
 
 def _bounded_track(problem):
