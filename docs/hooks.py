@@ -6,7 +6,9 @@
   in it goes to the unit column).
 - ``<!-- benchmark-results -->`` becomes every ``benchmarks/results/*.md`` the benchmarks have
   written, or a line saying how to produce them.
-- The docstrings' reStructuredText roles (``:func:`x```) are dropped from the rendered API pages.
+- The docstrings' reStructuredText roles (``:func:`x```) are dropped from the rendered API pages,
+  and the command line's tables show no default where an option has none (mkdocs-click 0.9 prints
+  click 8.3's ``Sentinel.UNSET`` there).
 
 A type the reference cannot name is a warning, so ``mkdocs build --strict`` fails on it.
 """
@@ -31,6 +33,7 @@ BENCHMARK_RESULTS = "<!-- benchmark-results -->"
 _UNIT = re.compile(r"\s*\[([^\[\],]+)\]\.?$")
 _ROLE = re.compile(r":(?:func|class|meth|mod|attr|data|exc|obj):(<code>)~?")
 _ROLE_TEXT = re.compile(r":(?:func|class|meth|mod|attr|data|exc|obj):`~?")
+_UNSET = "<td><code>Sentinel.UNSET</code></td>"
 
 
 # -- the job reference ---------------------------------------------------------------------------
@@ -138,7 +141,7 @@ def type_text(annotation, where: str) -> str:
         text = " or ".join(type_text(a, where) for a in rest)
         return f"{text}, or null" if len(rest) < len(args) else text
     if origin is typing.Literal:
-        return "one of " + ", ".join(f"`{a}`" for a in args)
+        return f"`{args[0]}`" if len(args) == 1 else "one of " + ", ".join(f"`{a}`" for a in args)
     if origin is list:
         item = type_text(args[0], where)
         if typing.get_origin(args[0]) is typing.Literal:
@@ -295,5 +298,6 @@ def on_page_markdown(markdown: str, page, config, files) -> str:
 
 
 def on_page_content(html: str, page, config, files) -> str:
-    """Drop the reStructuredText roles the docstrings use (``:func:`x``` renders as ``x``)."""
-    return _ROLE.sub(r"\1", html)
+    """Drop the reStructuredText roles the docstrings use (``:func:`x``` renders as ``x``), and the
+    click sentinel that stands for an option without a default."""
+    return _ROLE.sub(r"\1", html).replace(_UNSET, "<td>–</td>")
