@@ -248,7 +248,7 @@ def test_a_job_asks_for_cryptomatte_and_its_frames_carry_stable_names(tmp_path):
         assert all(name.startswith("contour/") for name in manifest) and manifest
         names.append(set(manifest))
         (coat,) = [m for m in cryptomatte_api.Cryptomatte.load(str(path)) if m.metadata().name() == "CryptoCoat"]
-        ids = read_exr(path)["feather_id"]
+        ids = read_exr(path)["id.feather"]
         under = coat.mask("contour")[ids >= 0]  # the coat's matte where the id pass hit a feather
         assert under.mean() > 0.5 > coat.mask("contour")[ids < 0].mean()
     assert names[0] & names[1]  # the same feathers keep their names from frame to frame

@@ -20,14 +20,14 @@ def test_round_trip_channel_names_and_values(tmp_path):
     path = tmp_path / "f.exr"
     write_exr(path, layers, half=True, metadata={"job": "coat", "frame": "12"})
     ch = read_exr(path)
-    assert set(ch) == {"R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "feather_id"}
+    assert set(ch) == {"R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "id.feather"}
     assert all(a.dtype == np.float32 and a.shape == (6, 7) for a in ch.values())
     # half-stored colour is close, depth and ids (always float32) are exact
     np.testing.assert_allclose(ch["G"], layers["rgba"][:, :, 1], atol=1e-3)
     np.testing.assert_allclose(ch["A"], layers["rgba"][:, :, 3], atol=1e-3)
     np.testing.assert_allclose(ch["N.Z"], layers["normal"][:, :, 2], atol=1e-3)
     assert np.array_equal(ch["Z"], layers["depth"])
-    assert np.array_equal(ch["feather_id"], layers["feather_id"])
+    assert np.array_equal(ch["id.feather"], layers["feather_id"])
 
 
 def test_header_types_size_and_metadata(tmp_path):
@@ -36,7 +36,7 @@ def test_header_types_size_and_metadata(tmp_path):
     hdr = read_exr_header(path)
     assert (hdr["width"], hdr["height"]) == (9, 4)
     assert hdr["channels"]["R"] == "half" and hdr["channels"]["N.X"] == "half"
-    assert hdr["channels"]["Z"] == "float" and hdr["channels"]["feather_id"] == "float"
+    assert hdr["channels"]["Z"] == "float" and hdr["channels"]["id.feather"] == "float"
     assert hdr["compression"] == "ZIP_COMPRESSION"
     assert hdr["attributes"] == {"job": "coat", "frame": "12"}
 

@@ -52,16 +52,16 @@ def test_one_part_per_layer_read_back_with_openexr(tmp_path):
     meta, _ = _write(path, "multipart")
     f = OpenEXR.File(str(path), separate_channels=True)
     parts = {p.name(): p for p in f.parts}
-    assert list(parts) == ["rgba", "depth", "N", "P", "motion", "feather_id", "CryptoFeather", "CryptoCoat"]
+    assert list(parts) == ["rgba", "depth", "N", "P", "motion", "id", "CryptoFeather", "CryptoCoat"]
     channels = {name: sorted(p.channels) for name, p in parts.items()}
     assert channels["rgba"] == ["A", "B", "G", "R"] and channels["depth"] == ["Z"]
     assert channels["N"] == ["N.X", "N.Y", "N.Z"] and channels["P"] == ["P.X", "P.Y", "P.Z"]
-    assert channels["motion"] == ["motion.X", "motion.Y"] and channels["feather_id"] == ["feather_id"]
+    assert channels["motion"] == ["motion.X", "motion.Y"] and channels["id"] == ["id.feather"]
     assert channels["CryptoFeather"] == sorted(f"CryptoFeather0{k}.{c}" for k in range(3) for c in "RGBA")
     assert channels["CryptoCoat"] == sorted(f"CryptoCoat0{k}.{c}" for k in range(3) for c in "RGBA")
     types = {name: {c.pixels.dtype for c in p.channels.values()} for name, p in parts.items()}
     assert types["rgba"] == types["N"] == {np.dtype(np.float16)}  # half colour and normals
-    for name in ("depth", "P", "motion", "feather_id", "CryptoFeather", "CryptoCoat"):
+    for name in ("depth", "P", "motion", "id", "CryptoFeather", "CryptoCoat"):
         assert types[name] == {np.dtype(np.float32)}, name
     for p in f.parts:
         assert p.header["compression"] == OpenEXR.ZIP_COMPRESSION and p.type() == OpenEXR.scanlineimage
@@ -78,7 +78,7 @@ def test_one_part_per_layer_read_back_with_openexr(tmp_path):
     assert crypto_of("rgba") == crypto
     assert crypto_of("CryptoFeather") == {k: v for k, v in crypto.items() if k.startswith(feather_key)}
     assert crypto_of("CryptoCoat") == {k: v for k, v in crypto.items() if not k.startswith(feather_key)}
-    assert crypto_of("depth") == crypto_of("feather_id") == {}
+    assert crypto_of("depth") == crypto_of("id") == {}
 
 
 def test_multipart_reads_like_the_single_part_file(tmp_path):
@@ -243,7 +243,7 @@ def test_a_multipart_run_checks_against_a_single_part_golden(tmp_path):
     assert read_exr_header(outputs["multipart"])["parts"] == [
         "rgba",
         "depth",
-        "feather_id",
+        "id",
         "CryptoFeather",
         "CryptoCoat",
     ]

@@ -95,7 +95,7 @@ def test_camera_motion_matches_the_projection_of_known_points(tmp_path):
     # Rendered: at every covered pixel the motion is that of the point seen there (its P).
     layers, job = _render(tmp_path, visible=True)
     assert {"motion.X", "motion.Y", "P.X", "P.Y", "P.Z", "Z"} <= set(layers)
-    hit = layers["feather_id"] >= -0.5
+    hit = layers["id.feather"] >= -0.5
     hit |= layers["Z"] < 1e3
     assert hit.mean() > 0.2
     P = np.stack([layers[f"P.{c}"] for c in "XYZ"], axis=-1)[hit]
@@ -141,7 +141,7 @@ def test_frame_coat_roots_bypasses_culling_and_keeps_vertex_order(tmp_path):
 
 def test_nuke_channel_names_read_back_with_openexr(tmp_path):
     layers, _ = _render(tmp_path, names="nuke")
-    assert {"depth.Z", "N.X", "N.Y", "N.Z", "P.X", "P.Y", "P.Z", "motion.X", "motion.Y", "feather_id"} <= set(layers)
+    assert {"depth.Z", "N.X", "N.Y", "N.Z", "P.X", "P.Y", "P.Z", "motion.X", "motion.Y", "id.feather"} <= set(layers)
     assert "Z" not in layers
     header = read_exr_header(next((tmp_path / "out").rglob("*.exr")))
     for name in ("depth.Z", "P.X", "P.Y", "P.Z", "motion.X", "motion.Y"):

@@ -196,10 +196,10 @@ def test_render_to_exr(tmp_path, sphere_scene):
     path = tmp_path / "frame.exr"
     layers = render_to_exr(Mitsuba(), sphere_scene, path, metadata={"job": "test"})
     ch = read_exr(path)
-    assert {"R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "feather_id"} <= set(ch)
+    assert {"R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "id.feather"} <= set(ch)
     np.testing.assert_allclose(ch["R"], layers["rgba"][:, :, 0], rtol=1e-3, atol=1e-3)
     assert np.array_equal(ch["Z"], layers["depth"])
-    assert np.array_equal(ch["feather_id"], layers["feather_id"].astype(np.float32))
+    assert np.array_equal(ch["id.feather"], layers["feather_id"].astype(np.float32))
     attrs = read_exr_header(path)["attributes"]
     assert attrs["renderer"] == "mitsuba" and attrs["job"] == "test" and attrs["variant"].endswith("_rgb")
     assert [p.name for p in tmp_path.iterdir()] == ["frame.exr"]

@@ -9,8 +9,9 @@ layer          shape                channels (pixel type)
 ``rgb``        (H, W, 3)            ``R``, ``G``, ``B`` (half or float)
 ``depth``      (H, W)               ``Z`` (always float: half loses depth)
 ``normal``     (H, W, 3)            ``N.X``, ``N.Y``, ``N.Z`` (half or float)
-``feather_id`` (H, W)               ``feather_id`` (always float: ids stay exact
-                                    integers up to 2**24)
+``feather_id`` (H, W)               ``id.feather`` (always float: ids stay exact
+                                    integers up to 2**24; layer ``id``, so Nuke
+                                    does not file it under ``other``)
 ``position``   (H, W, 3)            ``P.X``, ``P.Y``, ``P.Z`` (always float: world
                                     position of the first hit)
 ``motion``     (H, W, 2)            ``motion.X``, ``motion.Y`` (always float:
@@ -20,16 +21,31 @@ layer          shape                channels (pixel type)
 ``names="nuke"`` (:data:`NAMINGS`) writes depth as ``depth.Z`` instead, so Nuke shows a
 ``depth`` layer next to ``N``, ``P`` and ``motion``; the other channels are the same.
 
-Files are scanline images with ZIP compression, written atomically: one part by default, or
-(``parts="multipart"``, :data:`PARTS`) one part per layer, in the table's order, named ``rgba``,
-``depth``, ``N``, ``P``, ``motion``, ``feather_id``, then one part per Cryptomatte layer named as
-the layer (``CryptoFeather`` holding ``CryptoFeather00.R`` ...) and one per other extra channel
-layer. Channels keep their single-part names in every part (as OpenEXR's ``SplitChannels`` does),
-so :func:`read_exr` returns the same ``{channel: array}`` for both kinds of file and a multi-part
-frame compares with a single-part golden. ``metadata`` becomes string header attributes (e.g. job
-name, frame, renderer) readable with :func:`read_exr_header`; in a multi-part file every part
-carries it, except a Cryptomatte layer's ``cryptomatte/<key>/`` attributes, which go in the first
-part (where Nuke reads a file's metadata) and in that layer's own part.
+Files are scanline images written atomically: one part by default, or (``parts="multipart"``,
+:data:`PARTS`) one part per layer, in the table's order, named ``rgba``, ``depth``, ``N``, ``P``,
+``motion``, ``id``, then one part per Cryptomatte layer named as the layer (``CryptoFeather``
+holding ``CryptoFeather00.R`` ...) and one per other extra channel layer. Channels keep their
+single-part names in every part (as OpenEXR's ``SplitChannels`` does), so :func:`read_exr` returns
+the same ``{channel: array}`` for both kinds of file and a multi-part frame compares with a
+single-part golden. ``metadata`` becomes string header attributes (e.g. job name, frame, renderer)
+readable with :func:`read_exr_header`; in a multi-part file every part carries it, except a
+Cryptomatte layer's ``cryptomatte/<key>/`` attributes, which go in the first part (where Nuke reads
+a file's metadata) and in that layer's own part.
+
+What a compositor would otherwise set by hand (OpenEXR's standard attributes):
+
+* compression (:data:`COMPRESSIONS`): the beauty's is chosen (``zip`` by default; ``dwaa`` and
+  ``dwab`` are lossy); every data part (depth, normals, position, motion, ids, Cryptomatte) is
+  ZIP, since a lossy codec would corrupt ids and hashes. A single-part file has one compression for
+  all its channels, so a lossy one is refused there unless the file holds the beauty alone.
+* colour (:data:`COLORSPACES`): the renders are linear Rec.709 (sRGB primaries, D65 white), written
+  as such (``lin_rec709_scene``) or converted to ACEScg (``acescg``: the beauty's RGB times
+  :func:`rgb_matrix` Rec.709 -> AP1, Bradford-adapted to the ACES white). The part holding the
+  beauty gets ``chromaticities`` and the Color Interop Forum's ``colorInteropID``
+  (``lin_rec709_scene`` or ``lin_ap1_scene``, also as ``oiio:ColorSpace`` for OpenImageIO); a
+  multi-part file's data parts get ``colorInteropID`` ``data`` and no chromaticities.
+* time (every part): ``framesPerSecond`` (a rational, :func:`frame_rate`) and ``timeCode`` (the
+  frame's SMPTE time code, :func:`timecode`).
 """
 
 from __future__ import annotations
@@ -42,6 +58,7 @@ import struct
 import sys
 import tempfile
 import threading
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +76,7 @@ LAYERS = {
     "normal": (("N.X", "N.Y", "N.Z"), 3, False, "N"),
     "position": (("P.X", "P.Y", "P.Z"), 3, True, "P"),
     "motion": (("motion.X", "motion.Y"), 2, True, "motion"),
-    "feather_id": (("feather_id",), 0, True, "feather_id"),
+    "feather_id": (("id.feather",), 0, True, "id"),
 }
 
 #: how a file is laid out: ``single`` (one part, every channel) or ``multipart`` (one part per layer)
@@ -86,9 +103,98 @@ _RESERVED = {
     "name",
     "version",
     "chunkCount",
+    # written from write_exr's settings
+    "chromaticities",
+    "colorInteropID",
+    "oiio:ColorSpace",
+    "framesPerSecond",
+    "timeCode",
 }
 
+#: ``compression`` -> OpenEXR's compression of the beauty (data parts are always ZIP)
+COMPRESSIONS = {
+    "zip": OpenEXR.ZIP_COMPRESSION,
+    "zips": OpenEXR.ZIPS_COMPRESSION,
+    "piz": OpenEXR.PIZ_COMPRESSION,
+    "dwaa": OpenEXR.DWAA_COMPRESSION,
+    "dwab": OpenEXR.DWAB_COMPRESSION,
+    "none": OpenEXR.NO_COMPRESSION,
+    "rle": OpenEXR.RLE_COMPRESSION,
+}
+#: the lossy :data:`COMPRESSIONS` (DWA's DCT rounds every channel named R, G, B, Y, RY or BY)
+LOSSY = ("dwaa", "dwab")
+
+#: CIE xy of the red, green and blue primaries and the white point: ITU-R BT.709 with D65, the
+#: space of every render (Mitsuba's RGB variants and POV-Ray take and give linear sRGB primaries)
+REC709 = ((0.64, 0.33), (0.30, 0.60), (0.15, 0.06), (0.3127, 0.3290))
+#: ACES AP1 primaries with the ACES white (ACEScg, Academy S-2014-004)
+AP1 = ((0.713, 0.293), (0.165, 0.830), (0.128, 0.044), (0.32168, 0.33767))
+#: ``colorspace`` -> (its Color Interop ID: OpenEXR's ``colorInteropID``, OCIO's alias), its primaries)
+COLORSPACES = {"lin_rec709_scene": ("lin_rec709_scene", REC709), "acescg": ("lin_ap1_scene", AP1)}
+_DATA = "data"  # the Color Interop ID of non-colour channels
+
+# CIE XYZ -> cone responses (Bradford), the chromatic adaptation of OCIO's ACES configs
+_BRADFORD = np.array([[0.8951, 0.2664, -0.1614], [-0.7502, 1.7135, 0.0367], [0.0389, -0.0685, 1.0296]])
+
 _TYPE_NAMES = {np.dtype(np.float16): "half", np.dtype(np.float32): "float", np.dtype(np.uint32): "uint"}
+
+
+def _xyz(xy) -> np.ndarray:
+    """CIE XYZ with Y = 1 of a chromaticity (x, y)."""
+    x, y = xy
+    return np.array([x / y, 1.0, (1.0 - x - y) / y])
+
+
+def _rgb_to_xyz(space) -> np.ndarray:
+    """3x3 linear RGB -> XYZ of a space given as :data:`REC709` (its white at Y = 1)."""
+    *primaries, white = space
+    columns = np.column_stack([_xyz(p) for p in primaries])
+    return columns * np.linalg.solve(columns, _xyz(white))
+
+
+def rgb_matrix(source, target) -> np.ndarray:
+    """3x3 matrix taking linear RGB in ``source`` to ``target`` (spaces as :data:`REC709`, e.g.
+    :data:`AP1`), the white adapted with Bradford: ``rgb_target = M @ rgb_source``."""
+    cones = _BRADFORD @ _xyz(source[3]), _BRADFORD @ _xyz(target[3])
+    adapt = np.linalg.solve(_BRADFORD, np.diag(cones[1] / cones[0]) @ _BRADFORD)
+    return np.linalg.solve(_rgb_to_xyz(target), adapt @ _rgb_to_xyz(source))
+
+
+def _chromaticities(space) -> tuple[float, ...]:
+    """A space's primaries and white as OpenEXR's ``chromaticities`` (red x, red y, ... white y)."""
+    return tuple(float(c) for xy in space for c in xy)
+
+
+def frame_rate(fps: float) -> Fraction | None:
+    """``framesPerSecond`` of a frame rate: an NTSC rate (within 0.005 of n * 1000/1001, as 23.976,
+    29.97 or 59.94 are written) as ``n*1000/1001``, any other as the nearest fraction with a
+    denominator up to 1001 (24 -> 24/1, 12.5 -> 25/2); None where that is 0 or does not fit
+    OpenEXR's 32-bit rational."""
+    nominal = round(fps * 1.001)
+    ntsc = Fraction(nominal * 1000, 1001)
+    if nominal >= 1 and fps != round(fps) and abs(fps - ntsc) < 0.005:
+        return ntsc
+    rate = Fraction(fps).limit_denominator(1001)
+    return rate if 0 < rate.numerator < 2**31 else None
+
+
+def timecode(frame: int, rate: Fraction) -> OpenEXR.TimeCode | None:
+    """The SMPTE time code (non-drop-frame) of ``frame``, counted from 00:00:00:00 at frame 0 and
+    wrapping at 24 hours (so a frame before 0 is the day before's), at the rate's whole frames a
+    second: the rate itself when whole, 24 or 30 for 23.976 or 29.97 (as SMPTE counts them). None
+    for other fractional rates and rates over 30 (a time code's frame field holds 0-29)."""
+    if rate.denominator == 1001 and rate.numerator % 1000 == 0:
+        per_second = rate.numerator // 1000
+    elif rate.denominator == 1:
+        per_second = rate.numerator
+    else:
+        return None
+    if not 1 <= per_second <= 30:
+        return None
+    seconds, frames = divmod(int(frame) % (per_second * 86400), per_second)
+    code = OpenEXR.TimeCode()
+    code.hours, code.minutes, code.seconds, code.frame = seconds // 3600, seconds // 60 % 60, seconds % 60, frames
+    return code
 
 
 def _layer_channels(name: str, array, half: bool, path, naming: str = "openexr") -> dict[str, np.ndarray]:
@@ -116,19 +222,30 @@ def write_exr(
     extra: dict | None = None,
     names: str = "openexr",
     parts: str = "single",
+    compression: str = "zip",
+    colorspace: str = "lin_rec709_scene",
+    fps: float | None = None,
+    frame: int | None = None,
 ) -> None:
-    """Write ``layers`` (see the module table) to ``path`` as one ZIP-compressed EXR, atomically.
+    """Write ``layers`` (see the module table) to ``path`` as one EXR, atomically.
 
     ``half`` stores colour and normal channels as 16-bit floats; depth and feather ids are always
     32-bit. ``metadata`` (str -> str) becomes string header attributes. ``extra`` adds channels by
     their full names, (H, W) float32 each (e.g. :func:`farmcoat.render.cryptomatte.encode`'s).
     ``names``: the channel naming, ``openexr`` or ``nuke`` (:data:`NAMINGS`). ``parts``: ``single``
     or ``multipart`` (:data:`PARTS`; the module docstring says what goes in which part).
+    ``compression``: the beauty's (:data:`COMPRESSIONS`; data parts are ZIP). ``colorspace``: the
+    beauty's (:data:`COLORSPACES`; the layers given are linear Rec.709). ``fps``: the frame rate
+    (``framesPerSecond``) and, with ``frame``, the frame's ``timeCode``.
     """
-    if names not in NAMINGS:
-        raise FarmcoatError(f"{path}: names: unknown channel naming {names!r} (valid: {', '.join(NAMINGS)})")
-    if parts not in PARTS:
-        raise FarmcoatError(f"{path}: parts: unknown EXR layout {parts!r} (valid: {', '.join(PARTS)})")
+    for field, what, value, valid in (
+        ("names", "channel naming", names, NAMINGS),
+        ("parts", "EXR layout", parts, PARTS),
+        ("compression", "compression", compression, COMPRESSIONS),
+        ("colorspace", "colour space", colorspace, COLORSPACES),
+    ):
+        if value not in valid:
+            raise FarmcoatError(f"{path}: {field}: unknown {what} {value!r} (valid: {', '.join(valid)})")
     if not layers:
         raise FarmcoatError(f"{path}: layers: nothing to write")
     attributes: dict[str, str] = {}
@@ -136,9 +253,12 @@ def write_exr(
         if key in _RESERVED:
             raise FarmcoatError(f"{path}: metadata.{key}: reserved EXR attribute name")
         attributes[str(key)] = str(value)
+    interop, space = COLORSPACES[colorspace]
     channels: dict[str, np.ndarray] = {}
     part_of: dict[str, str] = {}  # channel -> its part in a multi-part file
     for name, array in layers.items():
+        if name in ("rgba", "rgb") and space != REC709:
+            array = _converted(array, rgb_matrix(REC709, space))
         for channel, values in _layer_channels(name, array, half, path, names).items():
             if channel in channels:
                 raise FarmcoatError(f"{path}: channels: {channel} is given twice")
@@ -154,10 +274,30 @@ def write_exr(
         raise FarmcoatError(f"{path}: layers: channel sizes differ {shapes}")
     if 0 in next(iter(channels.values())).shape:
         raise FarmcoatError(f"{path}: layers: image is empty")
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    data = [c for c, part in part_of.items() if part != "rgba"]
+    if parts == "single" and compression in LOSSY and data:
+        raise FarmcoatError(
+            f"{path}: compression: {compression} is lossy and would round the data channels "
+            f"({', '.join(data[:3])}{', ...' if len(data) > 3 else ''}) of a single-part EXR: "
+            "write it multipart (data parts stay ZIP) or choose a lossless compression"
+        )
+    rate = None if fps is None else frame_rate(fps)
+    timing: dict = {} if rate is None else {"framesPerSecond": rate}
+    code = None if rate is None or frame is None else timecode(frame, rate)
+    if code is not None:
+        timing["timeCode"] = code
+    colour = {"chromaticities": _chromaticities(space), "colorInteropID": interop, "oiio:ColorSpace": interop}
+    not_colour = {"colorInteropID": _DATA, "oiio:ColorSpace": _DATA}
+
+    def header(beauty: bool) -> dict:
+        """What OpenEXR manages of a part holding the beauty or only data."""
+        codec = COMPRESSIONS[compression] if beauty else OpenEXR.ZIP_COMPRESSION
+        return {"compression": codec, "type": OpenEXR.scanlineimage, **timing, **(colour if beauty else not_colour)}
+
     with atomic_path(path) as tmp:
         if parts == "single":
-            OpenEXR.File({**header, **attributes}, channels).write(str(tmp))
+            beauty = "rgba" in part_of.values()
+            OpenEXR.File({**header(beauty), **attributes}, channels).write(str(tmp))
             return
         # Layer parts in the table's order, then the extra parts in the order they came.
         rank = {part: i for i, (*_, part) in enumerate(LAYERS.values())}
@@ -166,9 +306,21 @@ def write_exr(
         files = []
         for i, part in enumerate(order):
             own = {k: v for k, v in attributes.items() if part in crypto and k.startswith(crypto[part])}
-            part_header = {**header, **(attributes if i == 0 else {**common, **own})}
+            part_header = {**header(part == "rgba"), **(attributes if i == 0 else {**common, **own})}
             files.append(OpenEXR.Part(part_header, {c: a for c, a in channels.items() if part_of[c] == part}, part))
         OpenEXR.File(files).write(str(tmp))
+
+
+def _converted(array, matrix: np.ndarray):
+    """A colour layer (H, W, 3|4) with its RGB times ``matrix`` (alpha as it is: the colour is
+    premultiplied, and a linear map commutes with that); anything else as it came, for
+    :func:`_layer_channels` to refuse."""
+    array = np.asarray(array)
+    if array.ndim != 3 or array.shape[2] not in (3, 4):
+        return array
+    out = np.array(array, dtype=np.float32)
+    out[..., :3] = np.asarray(array[..., :3], dtype=np.float64) @ matrix.T
+    return out
 
 
 def _cryptomatte_layers(attributes: dict[str, str]) -> dict[str, str]:
@@ -598,3 +750,19 @@ def read_exr_header(path) -> dict:
         "attributes": attributes,
         "parts": names,
     }
+
+
+def colour_space(path) -> str | None:
+    """The ``colorInteropID`` of an EXR's first part (``lin_rec709_scene``, ``lin_ap1_scene``,
+    ``data``, ...), None where the file does not say; a bad file raises :func:`read_exr`'s error."""
+    f, _ = _open(path, header_only=True)
+    value = f.parts[0].header.get("colorInteropID")
+    return value if isinstance(value, str) else None
+
+
+def to_rec709(rgba, interop: str | None) -> np.ndarray:
+    """Colour (H, W, 3|4) of a file whose ``colorInteropID`` is ``interop`` in linear Rec.709, the
+    space previews encode for display: converted from the :data:`COLORSPACES` it names, as it is
+    for any other (Rec.709, data, none given)."""
+    space = {name: primaries for name, primaries in COLORSPACES.values()}.get(interop or "", REC709)
+    return np.asarray(rgba) if space == REC709 else _converted(rgba, rgb_matrix(space, REC709))

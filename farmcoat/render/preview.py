@@ -14,7 +14,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from farmcoat.errors import FarmcoatError
 from farmcoat.fileio import atomic_path
-from farmcoat.render.exr import read_exr
+from farmcoat.render.exr import colour_space, read_exr, to_rec709
 from farmcoat.rundir import frame_label
 
 MID_GREY = 0.18
@@ -53,13 +53,14 @@ def tonemap(rgba, background: float | None = MID_GREY) -> np.ndarray:
 
 
 def read_rgba(path) -> np.ndarray:
-    """(H,W,4) float32 premultiplied RGBA of an EXR frame (alpha 1 where the file has none)."""
+    """(H,W,4) float32 premultiplied RGBA of an EXR frame in linear Rec.709 (converted from the
+    colour space its header names, e.g. ACEScg; alpha 1 where the file has none)."""
     ch = read_exr(path)
     missing = [c for c in "RGB" if c not in ch]
     if missing:
         raise FarmcoatError(f"{path}: channels: no {', '.join(missing)} channel (found {', '.join(ch) or 'none'})")
     alpha = ch.get("A", np.ones_like(ch["R"]))
-    return np.stack([ch["R"], ch["G"], ch["B"], alpha], axis=-1)
+    return to_rec709(np.stack([ch["R"], ch["G"], ch["B"], alpha], axis=-1), colour_space(path))
 
 
 def write_png(path, image) -> None:
