@@ -242,3 +242,59 @@ def test_the_feather_id_channel_is_in_a_layer(tmp_path, parts):
     assert {c for c in names if "." not in c} == {"R", "G", "B", "A", "Z"}
     assert any("id.feather" in p["channels"] for p in _oiio_parts(path))
     assert np.array_equal(read_exr(path)["id.feather"], layers["feather_id"])
+
+
+def _job_dir(tmp_path, extra=""):
+    from .test_exr_parts import JOB
+    from .test_job import DATA
+
+    (tmp_path / "octahedron.obj").write_bytes((DATA / "octahedron.obj").read_bytes())
+    (tmp_path / "job.yaml").write_text(JOB + extra)
+    return tmp_path / "job.yaml"
+
+
+def test_job_fields_are_validated_in_one_line_and_hashed_only_when_set(tmp_path):
+    from farmcoat.job import job_hash, load_job
+
+    from .test_exr_parts import JOB
+
+    job = _job_dir(tmp_path)
+    plain = load_job(job)
+    assert (plain.render.exr_compression, plain.render.colorspace) == ("zip", "lin_rec709_scene")
+    job.write_text(JOB + "  exr_compression: zip\n  colorspace: lin_rec709_scene\n")
+    assert job_hash(load_job(job)) == job_hash(plain)  # the defaults keep the hash of older jobs
+    for line in ("  exr_compression: piz\n", "  colorspace: acescg\n"):
+        job.write_text(JOB + line)
+        assert job_hash(load_job(job)) != job_hash(plain), line
+    at = len(JOB.splitlines()) + 1
+    job.write_text(JOB + "  exr_compression: b44\n")
+    text = raises_one_line(lambda: load_job(job), f"job.yaml:{at}: render.exr_compression", "b44")
+    assert "dwaa" in text and "rle" in text
+    job.write_text(JOB + "  colorspace: srgb\n")
+    raises_one_line(lambda: load_job(job), f"job.yaml:{at}: render.colorspace", "srgb", "acescg")
+    # lossy on a single-part file with AOVs (depth, feather_id, cryptomatte): refused, naming the way out
+    job.write_text(JOB + "  exr_compression: dwaa\n")
+    raises_one_line(lambda: load_job(job), "render.exr_compression", "dwaa is lossy", "exr_parts: multipart")
+    job.write_text(JOB + "  exr_compression: dwab\n  exr_parts: multipart\n")
+    assert load_job(job).render.exr_compression == "dwab"
+
+
+def test_a_rendered_frame_carries_the_jobs_settings(tmp_path):
+    pytest.importorskip("mitsuba")
+    from farmcoat.runner import execute_frame
+
+    extra = "  exr_parts: multipart\n  exr_compression: dwaa\n  colorspace: acescg\n"
+    job = _job_dir(tmp_path, extra)
+    job.write_text(job.read_text().replace("frames: 1\n", "frames: 1\nfps: 23.976\n"))
+    outcome = execute_frame(job, 1, out_dir=tmp_path / "out")
+    assert outcome.record["status"] == "done", outcome.record["error"]
+    path = tmp_path / "out" / outcome.record["outputs"]["exr"]
+    parts = OpenEXR.File(str(path), separate_channels=True).parts
+    assert [p.name() for p in parts] == ["rgba", "depth", "id", "CryptoFeather", "CryptoCoat"]
+    assert [p.header["compression"] for p in parts] == [OpenEXR.DWAA_COMPRESSION] + [OpenEXR.ZIP_COMPRESSION] * 4
+    assert [p.header["colorInteropID"] for p in parts] == ["lin_ap1_scene"] + ["data"] * 4
+    for part in parts:
+        assert part.header["framesPerSecond"] == Fraction(24000, 1001)
+        tc = part.header["timeCode"]
+        assert (tc.hours, tc.minutes, tc.seconds, tc.frame) == (0, 0, 0, 1)
+    assert list(parts[2].channels) == ["id.feather"]

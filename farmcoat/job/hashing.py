@@ -16,7 +16,7 @@ from .schema import Job
 #: default, so a job written before them keeps its hash (and its finished frames stay up to date).
 LATER_FIELDS = {
     "Job": {"quality", "export"},
-    "RenderSpec": {"channel_names", "exr_parts", "lod"},
+    "RenderSpec": {"channel_names", "exr_parts", "exr_compression", "colorspace", "lod"},
     "FieldSpec": {"cutoff"},
     "CoatSpec": {"max_stem", "untangle"},
     "MaterialSpec": {

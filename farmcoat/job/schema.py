@@ -351,6 +351,22 @@ class RenderSpec(Spec):
     #: EXR layout: ``single`` (one part, the default) or ``multipart`` (one part per layer: ``rgba``,
     #: ``depth``, ``N``, ``P``, ``motion``, ``feather_id``, each Cryptomatte layer), see :mod:`farmcoat.render.exr`
     exr_parts: Literal["single", "multipart"] = "single"
+    exr_compression: Annotated[
+        Literal["zip", "zips", "piz", "dwaa", "dwab", "none", "rle"],
+        Field(
+            description="The beauty's EXR compression (OpenEXR's names; dwaa and dwab are lossy and need "
+            "exr_parts: multipart when there are AOVs). Data layers (depth, normals, position, motion, "
+            "ids, Cryptomatte) are always ZIP."
+        ),
+    ] = "zip"
+    colorspace: Annotated[
+        Literal["lin_rec709_scene", "acescg"],
+        Field(
+            description="The beauty's colour space in the EXR: lin_rec709_scene (the renders' own: linear, "
+            "Rec.709 primaries, D65) or acescg (converted to ACES AP1 primaries); written as the "
+            "chromaticities and colorInteropID attributes."
+        ),
+    ] = "lin_rec709_scene"
     visible_only: bool = False
     visible_margin: NonNegative = 0.1
     camera: CameraSpec
@@ -368,6 +384,17 @@ class RenderSpec(Spec):
                 if lod.barb_px is not None:
                     message = f"barb curves need the mitsuba renderer (set barb_px: null for {self.renderer})"
                     raise invalid(message, "lod", name, "barb_px")
+        return self
+
+    @model_validator(mode="after")
+    def _data_lossless(self):
+        # A single-part EXR has one compression for every channel: a lossy one would round the AOVs.
+        if self.exr_compression in ("dwaa", "dwab") and self.exr_parts == "single" and self.aovs:
+            raise invalid(
+                f"{self.exr_compression} is lossy and a single-part EXR would apply it to the AOVs "
+                f"({', '.join(self.aovs)}): set exr_parts: multipart (data parts stay ZIP) or a lossless compression",
+                "exr_compression",
+            )
         return self
 
     @model_validator(mode="after")

@@ -248,11 +248,15 @@ def render_frame_coats(job, coats, camera: Camera, paths: dict, threads=None, me
         renderer,
         build_scene(job, coats, camera, neighbour),
         paths["exr"],
+        threads=threads if threads is not None else env_threads(),
+        metadata=meta,
         half=render.half,
         names=render.channel_names,
         parts=render.exr_parts,
-        threads=threads if threads is not None else env_threads(),
-        metadata=meta,
+        compression=render.exr_compression,
+        colorspace=render.colorspace,
+        fps=job.fps,
+        frame=coats.frame,
     )
     if render.png:
         from .preview import tonemap, write_png

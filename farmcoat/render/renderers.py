@@ -101,16 +101,14 @@ def render_to_exr(
     renderer: Renderer,
     scene: Any,
     path: str | Path,
-    half: bool = True,
     threads: int | None = None,
     metadata: dict[str, str] | None = None,
-    names: str = "openexr",
-    parts: str = "single",
+    **settings: Any,
 ) -> dict[str, np.ndarray]:
     """Render ``scene`` and write its layers to the EXR ``path`` (atomically), with the renderer,
-    variant, spp and seed in the header beside ``metadata``; returns the layers. ``names``: the
-    EXR channel naming (``openexr`` or ``nuke``, see :data:`farmcoat.render.exr.NAMINGS`);
-    ``parts``: one part or one per layer (``single`` or ``multipart``, :data:`farmcoat.render.exr.PARTS`)."""
+    variant, spp and seed in the header beside ``metadata``; returns the layers. ``settings``: the
+    file's, as :func:`farmcoat.render.exr.write_exr` takes them (``half``, ``names``, ``parts``,
+    ``compression``, ``colorspace``, ``fps``, ``frame``)."""
     layers = renderer.render(scene, threads=threads)
     header = {**renderer.record(), "spp": str(scene.spp), "seed": str(scene.seed), **(metadata or {})}
     extra: dict[str, np.ndarray] = {}
@@ -118,7 +116,7 @@ def render_to_exr(
     if samples is not None:
         extra, crypto_header = _cryptomattes(scene, samples)
         header.update(crypto_header)
-    write_exr(path, layers, half=half, metadata=header, extra=extra, names=names, parts=parts)
+    write_exr(path, layers, metadata=header, extra=extra, **settings)
     return layers
 
 
