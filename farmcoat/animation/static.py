@@ -55,11 +55,19 @@ def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
+#: Mesh formats that are text only.
+_TEXT_FORMATS = (".obj", ".off")
+
+
 def _parse_mesh(path: Path) -> dict[str, np.ndarray]:
     """What trimesh reads of the file: ``vertices`` and ``faces`` (checked by read_mesh)."""
     import trimesh
 
     try:
+        if path.suffix.lower() in _TEXT_FORMATS:
+            # UTF-8 (or ASCII) only: trimesh guesses other encodings when charset_normalizer is
+            # installed (requests brings it), and then reads a UTF-16 file or binary data as text.
+            path.read_bytes().decode("utf-8")
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")  # trimesh and numpy warn about what is refused below
             mesh = trimesh.load(str(path), process=False, force="mesh", maintain_order=True)
