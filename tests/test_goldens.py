@@ -36,7 +36,8 @@ GOLDENS = Path(__file__).resolve().parent / "goldens"
 
 #: Set on top of every example job for its goldens (``farmcoat run JOB --set KEY=VALUE``).
 #: ``max_depth`` 3 keeps one indirect bounce: deeper paths among quills amplify float rounding
-#: (AVX2 codegen, below, moves 1.05% of their pixels by more than 0.02 at the jobs' 6, 0.057% at 3).
+#: (AVX2 codegen on an AVX-512 machine moved 1.05% of their pixels by more than 0.02 at the jobs' 6,
+#: 0.057% at 3).
 #: The variant is pinned because CUDA or scalar give other pixels.
 RENDER = {
     "render.width": 160,
@@ -49,19 +50,26 @@ RENDER = {
 
 # Tolerances, from tests/goldens/README.md (160 x 120 = 19200 pixels per frame). Measured noise:
 # exactly 0 between runs on one machine (same process, spawned processes, 1 or 2 threads, numba
-# compiled for another CPU). Dr.Jit code generated for AVX2 instead of this machine's AVX-512 (what
-# another x86 machine does) changes a few isolated pixels: more than 0.04 off, 0 pixels in every
-# frame but the quills' (4); FLIP mean <= 5.8e-5 (broad feathers, scales), 2.1e-4 (fur), 7.8e-4
-# (quills); max difference 0.103. The smallest real change, 1% of the feathers dropped, moves at
-# least 10 pixels by more than 0.04 (wingfold frame 48; demo 19 and 29, fur 75, quills 98; that is
-# with the other feathers' ids and so colours kept: today's renumbering moves 342 or more); n1 +5%
-# at least 129 pixels and FLIP 5.3e-3; the camera moved by 1 pixel at least 1568 pixels.
-#: Broad feathers and scales (demo, wingfold, scales, povray): fail with 4 or more pixels over 0.04
-#: (0.02% of 19200 is 3.84; noise 0, 1% dropped >= 10) or a FLIP mean over 0.003 (noise <= 5.8e-5,
-#: the visible_only close-ups 1.4e-3, n1 +5% >= 5.3e-3).
+# compiled for another CPU), and under knobs for another CPU's BLAS, numpy, libm and numba
+# (tests/test_cross_cpu.py: the plans and coats are the same bit for bit, or within 1.2e-15 under
+# libm without FMA, and so are the pixels). Dr.Jit's LLVM kernels, generated for the CPU it runs on,
+# change a few isolated pixels. Measured 2026-12-22 on an AMD EPYC (llvmlite's host CPU znver1, AVX2,
+# 8 lanes) against the goldens made there: Dr.Jit at 16 lanes (an AVX-512 machine's width) moved
+# more than 0.04 0 pixels in every frame but the quills' (4); FLIP mean <= 2.0e-5 (broad feathers,
+# scales), 1.2e-4 (fur, the bird), 6.4e-4 (quills); max difference 0.087. These frames against the
+# goldens they replaced, made on an AVX-512 machine (the jobs whose coats did not change): 0 pixels
+# but the quills' 6, FLIP <= 6.7e-4, max 0.103. Before, Dr.Jit's AVX2 codegen on that machine gave 4
+# pixels (quills) and FLIP <= 7.8e-4. The smallest real change, 1% of the feathers dropped, moves at
+# least 10 pixels by more than 0.04 (wingfold frame 48 on the earlier goldens; the demo 45 and 49 on
+# these; fur 75, quills 98; with the other feathers' ids and so colours kept); n1 +5% at least 129
+# pixels and FLIP 5.3e-3 (the demo's scale +5%: 2381 pixels); the camera moved by 1 pixel at least
+# 1568 pixels.
+#: Broad feathers and scales (demo, wingfold, scales, povray, bird): fail with 4 or more pixels over
+#: 0.04 (0.02% of 19200 is 3.84; noise 0, 1% dropped >= 10) or a FLIP mean over 0.003 (noise <=
+#: 2.3e-4, the visible_only close-ups 1.4e-3, n1 +5% >= 5.3e-3).
 BROAD = Thresholds(fail=0.04, failpercent=0.02, hardfail=0.5, warn=0.02, warnpercent=0.02, flip=0.003)
 #: Fur and quills (elephant, quills): light among many thin strands is noisier: fail with 20 or more
-#: pixels over 0.04 (noise <= 4, 1% dropped >= 75) or FLIP over 0.003 (noise <= 7.8e-4, 1% dropped
+#: pixels over 0.04 (noise <= 6, 1% dropped >= 75) or FLIP over 0.003 (noise <= 7.8e-4, 1% dropped
 #: >= 5.4e-3).
 STRANDS = Thresholds(fail=0.04, failpercent=0.1, hardfail=0.5, warn=0.02, warnpercent=0.1, flip=0.003)
 
