@@ -24,8 +24,9 @@ point on an edge, found from the other face) and its feathers move by at most 1.
 roots kept. ``test_the_demo_golden_passes_on_an_old_cpu`` renders the demo's goldens with its plan
 made on Prescott's BLAS, numpy's baseline and libm without FMA at once: 0 pixels differ.
 
-The module takes 380 s on this machine's 2 cores shared with other work (5.2 min of CPU; numba's
-generic kernels are 170 s of it), about 3 minutes on 2 idle cores.
+The module takes 403 s on this machine's 2 cores shared with other sessions (load about 3), 6.8
+minutes of CPU, about 3 of them numba compiling its kernels for a plain x86-64: some 3.5 minutes on
+2 idle cores (with the usual kernels already in numba's cache, as after any earlier test).
 """
 
 from __future__ import annotations
